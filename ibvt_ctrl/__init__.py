@@ -1,0 +1,30 @@
+"""ibvt-ctrl: image-based visual tracking adaptive control of mobile robots.
+
+A python-control block-diagram toolkit for the controller of "Image-based Visual
+Tracking Adaptive Control for Mobile Robots". See DESIGN.md for units and conventions.
+"""
+from . import errors, model, signals
+from .blocks import (make_camera, make_motor, make_plant, make_robot, make_world,
+                     make_world_plant)
+from .errors import (DivergenceError, IbvtError, SimulationError, SingularInteractionError,
+                     TargetLostError)
+from .params import (CameraParams, GainParams, MotorParams, Parameters, RobotParams,
+                     paper_parameters)
+from .scenario import (SCENARIOS, Scenario, WorldTarget, get_scenario, paper_scenario,
+                       still_scenario, world_line_scenario)
+from .sim import SimulationResult, simulate_open_loop
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "errors", "model", "signals",
+    "make_camera", "make_motor", "make_plant", "make_robot", "make_world",
+    "make_world_plant",
+    "DivergenceError", "IbvtError", "SimulationError", "SingularInteractionError",
+    "TargetLostError",
+    "CameraParams", "GainParams", "MotorParams", "Parameters", "RobotParams",
+    "paper_parameters",
+    "SCENARIOS", "Scenario", "WorldTarget", "get_scenario", "paper_scenario",
+    "still_scenario", "world_line_scenario",
+    "SimulationResult", "simulate_open_loop",
+]

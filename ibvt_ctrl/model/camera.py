@@ -1,0 +1,140 @@
+"""Camera–target visual interaction model (eqs. 1–3, 7, 12).
+
+Pure numpy functions. Every array argument may carry leading batch axes: ``s`` has shape
+``(..., 2)`` and the matrices returned have shape ``(..., 2, 2)``.
+
+Coordinates (DESIGN.md §1): x right, y down, z along the optical axis; image coordinates
+``s = [x, y]`` in metres on the sensor; the target point lies a constant height ``h`` below
+the optical centre, so ``Y = h`` and ``Z = λ h / y``.
+
+The matrices are the corrected ones of DESIGN.md §2 (the paper's eq. 3 has two misprints):
+
+    Φ = [[-x/Z, λ/Z], [-y/Z, 0]]
+    T = [[ x/Z, -(λ² + x²)/λ], [ y/Z, -x y/λ]],      det T = λ y / Z
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import DivergenceError, SingularInteractionError, TargetLostError
+from ..params import CameraParams, RobotParams
+
+__all__ = [
+    "check_image_point",
+    "depth",
+    "interaction_matrices",
+    "image_jacobian",
+    "camera_rhs",
+    "in_field_of_view",
+]
+
+
+def check_image_point(s, camera: CameraParams, fov: bool = False) -> None:
+    """Raise if the image point ``s`` [m] is not one the model can use.
+
+    Parameters
+    ----------
+    s : array_like, shape (..., 2)
+        Image coordinates [m].
+    camera : CameraParams
+    fov : bool
+        Also require the point to lie inside the image (|x|, |y| <= half extent).
+
+    Raises
+    ------
+    DivergenceError
+        ``s`` is not finite.
+    SingularInteractionError
+        ``y <= 0``: the target is at or above the horizon, ``Z = λh/y`` is not positive
+        and J = T J̄ is singular.
+    TargetLostError
+        ``fov`` is true and the point is outside the image.
+    """
+    s = np.asarray(s, dtype=float)
+    if not np.all(np.isfinite(s)):
+        raise DivergenceError("image point s is not finite", state=s, signal="x, y")
+    y = s[..., 1]
+    if np.any(y <= 0.0):
+        raise SingularInteractionError(
+            f"y <= 0 (target at or above the horizon, Z = λh/y undefined and J singular); "
+            f"min y = {np.min(y):.6g} m", state=s, signal="y")
+    if fov and not np.all(in_field_of_view(s, camera)):
+        half = camera.half_extent / camera.pixel_pitch
+        px = camera.to_px(s)
+        raise TargetLostError(
+            f"target outside the {camera.resolution[0]}×{camera.resolution[1]} image "
+            f"(|x| <= {half[0]:g} px, |y| <= {half[1]:g} px); s = "
+            f"{np.array2string(np.atleast_2d(px)[0], precision=2)} px",
+            state=s, signal="x, y")
+
+
+def in_field_of_view(s, camera: CameraParams):
+    """True where the image point ``s`` [m] lies inside the image (boundary included)."""
+    s = np.asarray(s, dtype=float)
+    return np.all(np.abs(s) <= camera.half_extent, axis=-1)
+
+
+def depth(s, camera: CameraParams):
+    """Depth ``Z = λ h / y`` [m] of the target point (DESIGN.md §1); shape ``(...)``."""
+    return camera.focal_length * camera.height / np.asarray(s, dtype=float)[..., 1]
+
+
+def interaction_matrices(s, camera: CameraParams):
+    """Φ and T of eq. 3 (corrected, DESIGN.md §2) at image point ``s`` [m].
+
+    Parameters
+    ----------
+    s : array_like, shape (..., 2)
+    camera : CameraParams
+
+    Returns
+    -------
+    Phi : ndarray, shape (..., 2, 2)
+        Target-motion matrix, ``ṡ = Φθ + Tη`` (dimensionless).
+    T : ndarray, shape (..., 2, 2)
+        Interaction matrix; columns in m/s per (m/s) and m/s per (rad/s).
+    """
+    s = np.asarray(s, dtype=float)
+    check_image_point(s, camera)
+    lam = camera.focal_length
+    x, y = s[..., 0], s[..., 1]
+    Z = lam * camera.height / y
+    zeros = np.zeros_like(x)
+    Phi = np.stack([np.stack([-x / Z, lam / Z + zeros], -1),
+                    np.stack([-y / Z, zeros], -1)], -2)
+    T = np.stack([np.stack([x / Z, -(lam**2 + x**2) / lam], -1),
+                  np.stack([y / Z, -x * y / lam], -1)], -2)
+    return Phi, T
+
+
+def image_jacobian(s, camera: CameraParams, robot: RobotParams):
+    """Φ and J = T J̄ (eq. 7): ``ṡ = Φθ + Jϖ``; shapes ``(..., 2, 2)``."""
+    Phi, T = interaction_matrices(s, camera)
+    return Phi, T @ robot.J_bar_matrix
+
+
+def camera_rhs(s, eta, theta, camera: CameraParams):
+    """Image-point velocity ``ṡ = Φθ + Tη`` (eq. 3) [m/s].
+
+    Parameters
+    ----------
+    s : array_like, shape (..., 2)
+        Image coordinates [m].
+    eta : array_like, shape (..., 2)
+        Robot velocities ``[ν, ω]`` [m/s, rad/s].
+    theta : array_like, shape (..., 2)
+        Target velocity ``[ν_t cosφ, ν_t sinφ]`` in the camera frame [m/s].
+    camera : CameraParams
+
+    Returns
+    -------
+    ndarray, shape (..., 2)
+    """
+    Phi, T = interaction_matrices(s, camera)
+    eta = np.asarray(eta, dtype=float)
+    theta = np.asarray(theta, dtype=float)
+    if not (np.all(np.isfinite(eta)) and np.all(np.isfinite(theta))):
+        raise DivergenceError("camera input η or θ is not finite",
+                              state=np.concatenate([np.ravel(eta), np.ravel(theta)]),
+                              signal="v, omega, theta1, theta2")
+    return (Phi @ theta[..., None])[..., 0] + (T @ eta[..., None])[..., 0]

@@ -1,0 +1,59 @@
+"""Differential-drive robot kinematics and dynamics (eqs. 4–6, 8, 13).
+
+Pure numpy functions; ``w`` (ϖ, wheel angular velocities [left, right] [rad/s]) and the
+other vectors may carry leading batch axes ``(..., 2)``.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import DivergenceError
+from ..params import RobotParams
+
+__all__ = ["wheel_to_body", "coriolis_matrix", "robot_rhs"]
+
+
+def wheel_to_body(w, robot: RobotParams):
+    """Robot velocities ``η = [ν, ω] = J̄ ϖ`` (eqs. 4, 5) [m/s, rad/s]; ω > 0 turns right."""
+    return (robot.J_bar_matrix @ np.asarray(w, dtype=float)[..., None])[..., 0]
+
+
+def coriolis_matrix(w, robot: RobotParams):
+    """C̄ = [[0, c(ω1-ω2)], [-c(ω1-ω2), 0]] (§IV; the form of ref. [10]) [N·m·s/rad].
+
+    Returns
+    -------
+    ndarray, shape (..., 2, 2)
+    """
+    w = np.asarray(w, dtype=float)
+    k = robot.coriolis_coeff * (w[..., 0] - w[..., 1])
+    z = np.zeros_like(k)
+    return np.stack([np.stack([z, k], -1), np.stack([-k, z], -1)], -2)
+
+
+def robot_rhs(w, tau, eps, robot: RobotParams):
+    """Wheel accelerations ``ϖ̇ = -M̄⁻¹C̄ϖ + M̄⁻¹τ + ε`` (eq. 13) [rad/s²].
+
+    Parameters
+    ----------
+    w : array_like, shape (..., 2)
+        Wheel angular velocities ϖ [rad/s].
+    tau : array_like, shape (..., 2)
+        Wheel torques τ [N·m].
+    eps : array_like, shape (..., 2)
+        Disturbance ε of eq. 13 (= -M̄⁻¹ε̄) [rad/s²].
+    robot : RobotParams
+
+    Returns
+    -------
+    ndarray, shape (..., 2)
+    """
+    w = np.asarray(w, dtype=float)
+    tau = np.asarray(tau, dtype=float)
+    eps = np.asarray(eps, dtype=float)
+    if not (np.all(np.isfinite(w)) and np.all(np.isfinite(tau)) and np.all(np.isfinite(eps))):
+        raise DivergenceError("robot state ϖ or input τ, ε is not finite",
+                              state=np.concatenate([np.ravel(w), np.ravel(tau), np.ravel(eps)]),
+                              signal="w1, w2, tau1, tau2, eps1, eps2")
+    force = tau - (coriolis_matrix(w, robot) @ w[..., None])[..., 0]
+    return (robot.B_matrix @ force[..., None])[..., 0] + eps

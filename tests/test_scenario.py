@@ -1,0 +1,116 @@
+"""Scenarios and exogenous signals."""
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import ibvt_ctrl as ib
+from ibvt_ctrl.signals import Constant, Exponential, Harmonic, Ramp, Signal, Step, VectorSignal
+
+
+def test_paper_scenario_signals():
+    sc = ib.paper_scenario()
+    t = np.array([0.0, 1.3])
+    # §IV, as printed (ε is the first vector printed as "d̄", DESIGN.md §2).
+    theta = np.column_stack([0.5 * np.sin(t + np.pi / 5),
+                             2.6 * np.cos(3.3 * t + np.pi / 7) + np.exp(-t)])
+    eps = np.column_stack([0.5 * np.cos(t + np.pi / 6),
+                           2 * np.cos(2.7 * t + np.pi / 3) + 1.2 * np.exp(-t)])
+    d_bar = np.column_stack([1.3 * np.sin(2.35 * t - np.pi / 6) + 1.45 * np.cos(1.75 * t + np.pi / 9),
+                             1.3 * np.sin(3.17 * t) + 1.4 * np.cos(1.85 * t + np.pi / 7)])
+    np.testing.assert_allclose(sc.theta(t), theta, rtol=1e-14)
+    np.testing.assert_allclose(sc.eps(t), eps, rtol=1e-14)
+    np.testing.assert_allclose(sc.d_bar(t), d_bar, rtol=1e-14)
+    # Voltage reading: d = -K2 d̄ (eq. 11); torque-rate reading: d = d̄.
+    np.testing.assert_allclose(sc.d(t), -85.95 * d_bar, rtol=1e-14)
+    np.testing.assert_allclose(ib.paper_scenario("torque-rate").d(t), d_bar, rtol=1e-14)
+    exo = sc.exogenous(t)
+    assert exo.shape == (2, 6)
+    np.testing.assert_allclose(exo[:, 4:], -85.95 * d_bar, rtol=1e-14)
+
+
+def test_paper_scenario_setup():
+    sc = ib.paper_scenario()
+    assert (sc.t_final, sc.dt, sc.steady_state_from) == (20.0, 0.01, 5.0)
+    np.testing.assert_allclose(sc.s0, np.array([-200.0, 200.0]) * 70.3125e-6, rtol=1e-15)
+    np.testing.assert_allclose(sc.sd, np.array([0.0, 10.0]) * 70.3125e-6, rtol=1e-15)
+    np.testing.assert_allclose(sc.initial_plant_state()[2:], 0.0)
+    grid = sc.time_grid()
+    assert grid.shape == (2001,) and grid[-1] == pytest.approx(20.0)
+    # DESIGN.md §3: s(0) means Z ≈ 0.25 m and s_d means Z ≈ 5.0 m with h = 0.1 m.
+    assert sc.params.camera.depth(sc.s0[1]) == pytest.approx(0.2489, abs=1e-4)
+    assert sc.params.camera.depth(sc.sd[1]) == pytest.approx(4.978, abs=1e-3)
+
+
+def test_theta_bound_matches_assumption_1():
+    # |θ1| <= 0.5, |θ2| <= 2.6 + 1 for t >= 0: the bounds δ of Assumption 1 (DESIGN.md §2).
+    np.testing.assert_allclose(ib.paper_scenario().theta.bound(), [0.5, 3.6])
+    t = np.linspace(0, 20, 20001)
+    assert np.all(np.abs(ib.paper_scenario().theta(t)) <= [0.5, 3.6])
+
+
+@pytest.mark.parametrize("changes, match", [
+    (dict(d_reading="volts"), r"d_reading = 'volts' must be one of \('voltage', 'torque-rate'\)"),
+    (dict(t_final=-1.0), r"t_final = -1\.0 must be finite and > 0"),
+    (dict(dt=0.0), r"dt = 0\.0 must be finite and > 0"),
+    (dict(dt=30.0), r"dt = 30\.0 must be <= t_final = 20\.0"),
+    (dict(steady_state_from=20.0), r"steady_state_from = 20\.0 must be in \[0, t_final = 20\.0\)"),
+    (dict(s0_px=(300.0, 10.0)), r"initial image point \[300\.0, 10\.0\] px is not usable: target outside"),
+    (dict(sd_px=(0.0, 0.0)), r"sd_px \[0\.0, 0\.0\] px is not usable: y <= 0"),
+    (dict(s0_px=(1.0, 2.0, 3.0)), r"s0_px = \(1\.0, 2\.0, 3\.0\) must be two finite numbers"),
+    (dict(theta=VectorSignal.zeros(3)), r"theta = .* must be a VectorSignal with 2 channels"),
+    (dict(eps=None), r"eps = None must be a VectorSignal with 2 channels"),
+    (dict(target=ib.WorldTarget.straight((0, 5), (0, 0))),
+     r"with a world-frame target, theta and s0_px follow from the geometry"),
+])
+def test_scenario_validation(changes, match):
+    with pytest.raises(ValueError, match=match):
+        ib.paper_scenario(**changes)
+
+
+def test_get_scenario():
+    assert ib.get_scenario("still").name == "still"
+    with pytest.raises(ValueError, match=r"scenario = 'nope' is not one of \['paper', 'still', 'world-line'\]"):
+        ib.get_scenario("nope")
+
+
+def test_world_scenario_initial_point_from_geometry():
+    sc = ib.world_line_scenario()
+    # Target at (0.5, 5.0) m, robot at the origin heading +z: X = 0.5, Z = 5.0, so
+    # x = λX/Z = 3.5 mm = 49.78 px, y = λh/Z = 0.7 mm = 9.956 px.
+    np.testing.assert_allclose(sc.params.camera.to_px(sc.s0), [49.7777778, 9.9555556], rtol=1e-7)
+    assert sc.exogenous(np.array([0.0])).shape == (1, 6)
+    np.testing.assert_array_equal(sc.exogenous(np.array([1.0]))[0, :2], 0.0)
+
+
+term = st.one_of(
+    st.builds(Constant, st.floats(-3, 3)),
+    st.builds(Ramp, st.floats(-3, 3)),
+    st.builds(Harmonic, st.floats(-3, 3), st.floats(0.1, 5), st.floats(-3, 3), st.booleans()),
+    st.builds(Exponential, st.floats(-3, 3), st.floats(0.0, 3)),
+)
+
+
+@settings(max_examples=100, deadline=None)
+@given(terms=st.lists(term, max_size=4), t=st.floats(0.0, 10.0))
+def test_signal_derivative_is_exact(terms, t):
+    sig = Signal(tuple(terms))
+    h = 1e-5
+    fd = (sig(t + h) - sig(t - h)) / (2 * h)
+    # Central difference: error ~ h²·max|f'''| <= 1e-10 · 3·5³ for these ranges.
+    assert sig.derivative()(t) == pytest.approx(fd, abs=1e-6)
+
+
+def test_step_signal_and_errors():
+    s = Signal((Step(2.0, 1.0),))
+    np.testing.assert_array_equal(s(np.array([0.5, 1.0, 2.0])), [0.0, 2.0, 2.0])
+    with pytest.raises(ValueError, match=r"Step\(amplitude=2\.0, time=1\.0\) has no derivative"):
+        s.derivative()
+    with pytest.raises(ValueError, match=r"Signal\.terms\[0\] = 'sin' is not one of"):
+        Signal(("sin",))
+    with pytest.raises(ValueError, match=r"Harmonic\.frequency = nan must be finite"):
+        Harmonic(1.0, math.nan)
+    with pytest.raises(ValueError, match=r"WorldTarget\.position = .* must be a VectorSignal with 2 channels"):
+        ib.WorldTarget(VectorSignal.zeros(3))
