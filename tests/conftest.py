@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+from hypothesis import settings
 
 import ibvt_ctrl as ib
 
@@ -13,3 +14,8 @@ def p():
 def rng():
     # Seeded: every run draws the same points.
     return np.random.default_rng(20261212)
+
+
+# Property tests draw the same examples on every run and machine (reproducible CI).
+settings.register_profile("ci", derandomize=True, print_blob=True)
+settings.load_profile("ci")

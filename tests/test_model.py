@@ -154,9 +154,12 @@ def test_det_J_closed_form(x, y):
 
 
 @settings(max_examples=100, deadline=None)
-@given(x=st.floats(-0.018, 0.018), y=st.floats(-0.018, 0.018), Z=st.floats(0.1, 10.0))
+@given(x=st.floats(-0.018, 0.018),
+       y=st.one_of(st.just(0.0), st.floats(1e-9, 0.018), st.floats(-0.018, -1e-9)),
+       Z=st.floats(0.1, 10.0))
 def test_det_T_vanishes_exactly_when_y_is_zero(x, y, Z):
-    """For any depth Z, det T(x, y, Z) = λy/Z: zero exactly when y = 0."""
+    """For any depth Z, det T(x, y, Z) = λy/Z: zero exactly when y = 0 (|y| >= 1 nm keeps
+    the product out of floating-point underflow)."""
     lam = CAM.focal_length
     T = np.array([[x / Z, -(lam**2 + x**2) / lam], [y / Z, -x * y / lam]])
     det = T[0, 0] * T[1, 1] - T[0, 1] * T[1, 0]
