@@ -3,7 +3,7 @@
 A python-control block-diagram toolkit for the controller of "Image-based Visual
 Tracking Adaptive Control for Mobile Robots". See DESIGN.md for units and conventions.
 """
-from . import errors, model, signals
+from . import analysis, errors, model, signals
 from .blocks import (make_camera, make_motor, make_plant, make_robot, make_world,
                      make_world_plant)
 from .errors import (DivergenceError, IbvtError, SimulationError, SingularInteractionError,

@@ -149,6 +149,10 @@ class Scenario:
         Initial robot pose ``(p_x, p_z, ψ)`` [m, m, rad] for a world-frame scenario.
     model_params : Parameters or None
         The controller's model of the plant, where it differs from ``params``.
+    fov_check : bool
+        Stop with :class:`~ibvt_ctrl.errors.TargetLostError` when the target leaves the
+        image. False models an unbounded image plane (as the paper's simulation does);
+        ``y <= 0`` always stops.
     """
 
     name: str = "custom"
@@ -167,6 +171,7 @@ class Scenario:
     target: WorldTarget | None = None
     pose0: tuple = (0.0, 0.0, 0.0)
     model_params: Parameters | None = None
+    fov_check: bool = True
 
     def __post_init__(self):
         o = "Scenario"

@@ -79,13 +79,15 @@ def depth(s, camera: CameraParams):
     return camera.focal_length * camera.height / np.asarray(s, dtype=float)[..., 1]
 
 
-def interaction_matrices(s, camera: CameraParams):
+def interaction_matrices(s, camera: CameraParams, Z=None):
     """Φ and T of eq. 3 (corrected, DESIGN.md §2) at image point ``s`` [m].
 
     Parameters
     ----------
     s : array_like, shape (..., 2)
     camera : CameraParams
+    Z : array_like, shape (...), optional
+        Depth [m] measured by the camera; default ``λh/y`` (DESIGN.md §1).
 
     Returns
     -------
@@ -98,7 +100,7 @@ def interaction_matrices(s, camera: CameraParams):
     check_image_point(s, camera)
     lam = camera.focal_length
     x, y = s[..., 0], s[..., 1]
-    Z = lam * camera.height / y
+    Z = lam * camera.height / y if Z is None else np.asarray(Z, dtype=float)
     zeros = np.zeros_like(x)
     Phi = np.stack([np.stack([-x / Z, lam / Z + zeros], -1),
                     np.stack([-y / Z, zeros], -1)], -2)
@@ -107,9 +109,10 @@ def interaction_matrices(s, camera: CameraParams):
     return Phi, T
 
 
-def image_jacobian(s, camera: CameraParams, robot: RobotParams):
-    """Φ and J = T J̄ (eq. 7): ``ṡ = Φθ + Jϖ``; shapes ``(..., 2, 2)``."""
-    Phi, T = interaction_matrices(s, camera)
+def image_jacobian(s, camera: CameraParams, robot: RobotParams, Z=None):
+    """Φ and J = T J̄ (eq. 7): ``ṡ = Φθ + Jϖ``; shapes ``(..., 2, 2)``. ``Z`` as in
+    :func:`interaction_matrices`."""
+    Phi, T = interaction_matrices(s, camera, Z)
     return Phi, T @ robot.J_bar_matrix
 
 

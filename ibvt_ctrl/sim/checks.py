@@ -10,7 +10,7 @@ from ..params import CameraParams
 __all__ = ["check_trajectory"]
 
 
-def check_trajectory(t, states, state_names, camera: CameraParams) -> None:
+def check_trajectory(t, states, state_names, camera: CameraParams, fov: bool = True) -> None:
     """Raise at the first sample where a trajectory is non-finite or loses the target.
 
     Parameters
@@ -22,6 +22,8 @@ def check_trajectory(t, states, state_names, camera: CameraParams) -> None:
     state_names : sequence of str
         Names of the columns of ``states``.
     camera : CameraParams
+    fov : bool
+        Also require the image point to stay inside the image.
 
     Raises
     ------
@@ -39,7 +41,7 @@ def check_trajectory(t, states, state_names, camera: CameraParams) -> None:
         raise DivergenceError("state is not finite", t=t[k], state=states[k],
                               signal=names[col])
     s = states[:, [names.index("x"), names.index("y")]]
-    ok = in_field_of_view(s, camera) & (s[:, 1] > 0.0)
+    ok = (in_field_of_view(s, camera) if fov else True) & (s[:, 1] > 0.0)
     if not ok.all():
         k = int(np.argmin(ok))
         px = camera.to_px(s[k])

@@ -32,7 +32,7 @@ def _as_voltage_signal(u) -> VectorSignal:
 def simulate_open_loop(scenario: Scenario, u, *, t_final: float | None = None,
                        input_step: float = 1e-3, method: str = "RK45",
                        rtol: float = 1e-8, atol: float = 1e-10,
-                       fov_check: bool = True) -> SimulationResult:
+                       fov_check: bool | None = None) -> SimulationResult:
     """Simulate the plant under given motor voltages with ``ct.input_output_response``.
 
     Parameters
@@ -49,8 +49,9 @@ def simulate_open_loop(scenario: Scenario, u, *, t_final: float | None = None,
         linearly between these points.
     method, rtol, atol
         ``scipy.integrate.solve_ivp`` method and tolerances.
-    fov_check : bool
-        Stop with :class:`~ibvt_ctrl.errors.TargetLostError` when the target leaves the image.
+    fov_check : bool, optional
+        Stop with :class:`~ibvt_ctrl.errors.TargetLostError` when the target leaves the
+        image; default ``scenario.fov_check``.
 
     Returns
     -------
@@ -59,6 +60,7 @@ def simulate_open_loop(scenario: Scenario, u, *, t_final: float | None = None,
         ``engine="python-control"``.
     """
     u_sig = _as_voltage_signal(u)
+    fov_check = scenario.fov_check if fov_check is None else bool(fov_check)
     t_end = scenario.t_final if t_final is None else float(t_final)
     if not (np.isfinite(t_end) and t_end > 0):
         raise ValueError(f"t_final = {t_final!r} must be finite and > 0")
@@ -92,7 +94,7 @@ def simulate_open_loop(scenario: Scenario, u, *, t_final: float | None = None,
         raise DivergenceError(f"integrator failed: {exc}") from None
     wall = time.perf_counter() - start
     states = resp.states.T
-    check_trajectory(resp.time, states, state_names, p.camera)
+    check_trajectory(resp.time, states, state_names, p.camera, fov=fov_check)
     signals = {name: resp.outputs[k] for k, name in enumerate(output_names)}
     signals["u1"], signals["u2"] = u_sig(resp.time).T
     exo_out = scenario.exogenous(resp.time)

@@ -1,0 +1,49 @@
+"""Performance metrics of a closed-loop run (pixels at the edge, DESIGN.md §1, §5)."""
+from __future__ import annotations
+
+import numpy as np
+
+from ..sim.result import SimulationResult
+
+__all__ = ["steady_state_metrics", "total_variation"]
+
+
+def total_variation(u) -> np.ndarray:
+    """Total variation ``Σ|u[k+1] - u[k]|`` per column of ``u`` (N, m) [V]: voltage chatter."""
+    u = np.asarray(u, dtype=float)
+    return np.sum(np.abs(np.diff(u, axis=0)), axis=0)
+
+
+def steady_state_metrics(res: SimulationResult, t_from: float | None = None) -> dict:
+    """Steady-state tracking metrics of one run.
+
+    Parameters
+    ----------
+    res : SimulationResult
+    t_from : float, optional
+        Start of the steady-state window [s]; default ``res.scenario.steady_state_from``
+        (5 s of the paper's 20 s, DESIGN.md §3).
+
+    Returns
+    -------
+    dict
+        ``max_abs_error_px`` and ``rms_error_px`` (each ``{"x", "y"}``) over t >= t_from,
+        ``max_abs_voltage_V`` over the whole run, ``max_abs_voltage_ss_V`` and
+        ``voltage_total_variation_V`` (sum over both motors) over the window, and
+        ``steady_state_from_s``.
+    """
+    t0 = res.scenario.steady_state_from if t_from is None else float(t_from)
+    mask = res.t >= t0 - 1e-12
+    if not mask.any():
+        raise ValueError(f"t_from = {t0!r} s is after the end of the run ({res.t[-1]} s)")
+    e = res.e1_px[mask]
+    u = res.stack(("u1", "u2"))
+    return {
+        "max_abs_error_px": {"x": float(np.max(np.abs(e[:, 0]))), "y": float(np.max(np.abs(e[:, 1])))},
+        "rms_error_px": {"x": float(np.sqrt(np.mean(e[:, 0] ** 2))),
+                         "y": float(np.sqrt(np.mean(e[:, 1] ** 2)))},
+        "max_abs_voltage_V": float(np.max(np.abs(u))),
+        "max_abs_voltage_ss_V": float(np.max(np.abs(u[mask]))),
+        "voltage_total_variation_V": float(np.sum(total_variation(u[mask]))),
+        "steady_state_from_s": t0,
+    }

@@ -1,0 +1,86 @@
+"""Controller blocks and closed loops (python-control ``nlsys``, DESIGN.md §4)."""
+from __future__ import annotations
+
+import control as ct
+import numpy as np
+
+from ..laws.controller import (CONTROLLER_INPUTS, CONTROLLER_OUTPUTS, ControllerCore,
+                               ControllerOptions)
+from ..params import Parameters
+from .plant import PLANT_INPUTS, PLANT_OUTPUTS
+
+__all__ = ["make_controller", "make_closed_loop", "CLOSED_LOOP_INPUTS", "CLOSED_LOOP_OUTPUTS"]
+
+CLOSED_LOOP_INPUTS = ("theta1", "theta2", "eps1", "eps2", "d1", "d2", "x_d", "y_d")
+CLOSED_LOOP_OUTPUTS = PLANT_OUTPUTS + CONTROLLER_OUTPUTS
+
+
+def make_controller(name: str, p: Parameters, options: ControllerOptions | None = None, *,
+                    delta_bound=None, block_name: str = "controller") -> ct.NonlinearIOSystem:
+    """A controller as a python-control block.
+
+    Parameters
+    ----------
+    name : {"adaptive-eso", "backstepping"}
+        See :mod:`ibvt_ctrl.laws.controller`.
+    p : Parameters
+        The controller's model of the plant and its gains.
+    options : ControllerOptions, optional
+        ``period=None`` (default) gives a continuous-time block; a period gives a
+        discrete-time block with ``dt = period``.
+    delta_bound : array_like (2,), optional
+        True bound δ of θ, only for the diagnostic output ``V`` (eq. 42).
+    block_name : str
+
+    Returns
+    -------
+    ct.NonlinearIOSystem
+        Inputs ``x, y, Z, w1, w2, tau1, tau2, x_d, y_d``; outputs ``u1, u2`` and the
+        diagnostics ``e1_x_px, e1_y_px, e2_*, e3_*, delta_hat*, eps_hat*, d_hat*, V,
+        u_cmd*``; states ``core.state_names``. The block carries its
+        :class:`~ibvt_ctrl.laws.controller.ControllerCore` as ``.core``.
+
+    Notes
+    -----
+    python-control's ``interconnect`` first evaluates every block's output with the
+    internal inputs at zero; for a measurement with ``y <= 0`` the output function
+    therefore returns zeros instead of raising. The plant's camera block is the one that
+    raises for such a state.
+    """
+    core = ControllerCore(name, p, options, delta_bound=delta_bound)
+    n_out = len(CONTROLLER_OUTPUTS)
+
+    def outfcn(t, xc, meas, params):
+        if not core.measurement_is_valid(meas):
+            return np.zeros(n_out)
+        return core.outputs(xc, core.evaluate_cached(xc, meas))
+
+    if core.sampled:
+        def updfcn(t, xc, meas, params):
+            return core.next_state(xc, meas, core.evaluate_cached(xc, meas))
+        dt = core.options.period
+    else:
+        def updfcn(t, xc, meas, params):
+            return core.derivative(xc, meas, core.evaluate_cached(xc, meas))
+        dt = 0
+
+    sys = ct.nlsys(updfcn, outfcn, name=block_name, states=list(core.state_names),
+                   inputs=list(CONTROLLER_INPUTS), outputs=list(CONTROLLER_OUTPUTS), dt=dt)
+    sys.core = core
+    return sys
+
+
+def make_closed_loop(plant: ct.InputOutputSystem, ctrl: ct.InputOutputSystem, *,
+                     name: str = "closed_loop") -> ct.InterconnectedSystem:
+    """Plant and controller connected by signal name (``check_unused=True``).
+
+    Inputs: those of ``theta1, theta2, eps1, eps2, d1, d2, x_d, y_d`` that the blocks take
+    (a world plant supplies θ itself); outputs the plant's, then the controller's. Swapping the controller is one argument; any block with the controller
+    signal names fits.
+    """
+    inputs = [n for n in CLOSED_LOOP_INPUTS
+              if n in plant.input_labels or n in ctrl.input_labels]
+    outputs = list(plant.output_labels) + [n for n in ctrl.output_labels
+                                           if n not in plant.output_labels]
+    return ct.interconnect([plant, ctrl], name=name, inplist=inputs, inputs=inputs,
+                           outlist=outputs, outputs=outputs, check_unused=True)

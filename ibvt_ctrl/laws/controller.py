@@ -1,0 +1,305 @@
+"""The controllers of §III–IV as one evaluation, in continuous or sampled time.
+
+:class:`ControllerCore` strings the steps of :mod:`.backstepping` together with the bound
+estimator (eq. 19), the two ESOs (eqs. 25, 34) and the derivative estimates of ϖ_d and τ_d.
+The python-control blocks, the sampled engine and (later) the batch engine all call it, so
+each equation lives in one place.
+
+Controllers (``CONTROLLERS``):
+
+``"adaptive-eso"``
+    eqs. 39–41 with the update law (19) and the ESOs (25), (34) — the paper's design.
+``"backstepping"``
+    the standard backstepping of §IV: same gains, no δ̂, no ESOs, no σ terms.
+
+Derivatives ϖ̇_d, τ̇_d (not specified by the paper; DESIGN.md §3), ``derivative=``:
+
+``"filter"``
+    first-order command filter ``ṁ = (c - m)/T_f``, derivative ``(c - m)/T_f``
+    (continuous; sampled: its ZOH-exact discretization).
+``"backward"``
+    backward difference ``(c[k] - c[k-1])/Ts`` (sampled controller only).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from ..params import Parameters
+from .backstepping import (bound_rate, lyapunov, virtual_torque, virtual_wheel_speed,
+                           voltage_law, _mtv, _mv)
+from .eso import ESO_FORMS, DiscreteESO, eso_rhs
+
+__all__ = [
+    "CONTROLLERS",
+    "CONTROLLER_INPUTS",
+    "CONTROLLER_OUTPUTS",
+    "DERIVATIVES",
+    "ControllerOptions",
+    "ControllerCore",
+    "LawTerms",
+]
+
+#: name -> whether the controller has the bound estimator, the ESOs and the σ terms.
+CONTROLLERS = {"adaptive-eso": True, "backstepping": False}
+DERIVATIVES = ("filter", "backward")
+
+CONTROLLER_INPUTS = ("x", "y", "Z", "w1", "w2", "tau1", "tau2", "x_d", "y_d")
+CONTROLLER_OUTPUTS = ("u1", "u2", "e1_x_px", "e1_y_px", "e2_1", "e2_2", "e3_1", "e3_2",
+                      "delta_hat1", "delta_hat2", "eps_hat1", "eps_hat2", "d_hat1", "d_hat2",
+                      "V", "u_cmd1", "u_cmd2")
+
+
+@dataclass(frozen=True)
+class ControllerOptions:
+    """How a controller is realised (the gains are in :class:`~ibvt_ctrl.params.GainParams`).
+
+    Parameters
+    ----------
+    period : float or None
+        Sample period of a sampled controller [s]; None for continuous time.
+    derivative : {"filter", "backward"} or None
+        Estimate of ϖ̇_d and τ̇_d. None: ``"filter"`` in continuous time, ``"backward"``
+        for a sampled controller (DESIGN.md §3); ``"backward"`` needs a period.
+    eso_form : {"current", "zoh", "euler"}
+        Discretization of the ESOs of a sampled controller (:mod:`.eso`).
+    voltage_limit : float or None
+        Symmetric motor voltage limit [V]; None (the paper) for none. The motor ESO is told
+        the applied voltage, so saturation is not mistaken for a disturbance.
+    """
+
+    period: float | None = None
+    derivative: str | None = None
+    eso_form: str = "current"
+    voltage_limit: float | None = None
+
+    def __post_init__(self):
+        o = "ControllerOptions"
+        if self.period is not None:
+            v = float(self.period)
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f"{o}.period = {self.period!r} must be None or finite and > 0 [s]")
+            object.__setattr__(self, "period", v)
+        if self.derivative is not None and self.derivative not in DERIVATIVES:
+            raise ValueError(f"{o}.derivative = {self.derivative!r} must be one of {DERIVATIVES}")
+        if self.eso_form not in ESO_FORMS:
+            raise ValueError(f"{o}.eso_form = {self.eso_form!r} must be one of {ESO_FORMS}")
+        if self.voltage_limit is not None:
+            v = float(self.voltage_limit)
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f"{o}.voltage_limit = {self.voltage_limit!r} must be None or "
+                                 f"finite and > 0 [V]")
+            object.__setattr__(self, "voltage_limit", v)
+
+
+class LawTerms(NamedTuple):
+    """Every intermediate of one evaluation of the law (SI units)."""
+
+    e1: np.ndarray
+    Phi: np.ndarray
+    J: np.ndarray
+    w_d: np.ndarray
+    w_d_dot: np.ndarray
+    e2: np.ndarray
+    eps_hat: np.ndarray      # x̂2 used by the law (posterior in the "current" form)
+    x1_hat: np.ndarray       # x̂1 matching eps_hat
+    tau_d: np.ndarray
+    tau_d_dot: np.ndarray
+    e3: np.ndarray
+    d_hat: np.ndarray        # ẑ2 used by the law
+    z1_hat: np.ndarray
+    u_cmd: np.ndarray
+    u: np.ndarray            # after the voltage limit
+    known1: np.ndarray       # f1 + g2 (eq. 24)
+    known2: np.ndarray       # f2 + g3 (eq. 33), plus K2(u - u_cmd) under saturation
+
+
+class ControllerCore:
+    """One controller: its states, its evaluation, and its continuous or sampled update.
+
+    Parameters
+    ----------
+    name : {"adaptive-eso", "backstepping"}
+    params : Parameters
+        The controller's model of the plant and its gains.
+    options : ControllerOptions
+    delta_bound : array_like (2,), optional
+        The true bound δ (only for the diagnostic V of eq. 42; the law never uses it).
+
+    Notes
+    -----
+    State vectors (``state_names``): ``adaptive-eso`` has δ̂ (2), the ESO of eq. 25
+    (x̂1, x̂2 = ε̂), the ESO of eq. 34 (ẑ1, ẑ2 = d̂), and the memories of the two
+    derivative estimates; ``backstepping`` has only the memories. Measurements are the
+    vector of ``CONTROLLER_INPUTS`` with a leading batch axis allowed.
+    """
+
+    def __init__(self, name: str, params: Parameters, options: ControllerOptions | None = None,
+                 delta_bound=None):
+        if name not in CONTROLLERS:
+            raise ValueError(f"controller = {name!r} is not one of {sorted(CONTROLLERS)}")
+        if not isinstance(params, Parameters):
+            raise ValueError(f"params = {params!r} must be a Parameters")
+        self.name = name
+        self.params = params
+        self.options = options if options is not None else ControllerOptions()
+        self.derivative = self.options.derivative or (
+            "filter" if self.options.period is None else "backward")
+        if self.derivative == "backward" and self.options.period is None:
+            raise ValueError("derivative = 'backward' needs a sampled controller "
+                             "(options.period = None is continuous); use 'filter'")
+        self.adaptive = CONTROLLERS[name]
+        self.delta_bound = None if delta_bound is None else np.asarray(delta_bound, dtype=float)
+        g = params.gains
+        self._W = g.matrix("W")
+        self._W_inv = np.linalg.inv(self._W)
+        Ts = self.options.period
+        self.sampled = Ts is not None
+        if self.derivative == "filter":
+            self._deriv_gain = 1.0 / g.derivative_filter_tc
+            self._mem_keep = np.exp(-Ts / g.derivative_filter_tc) if self.sampled else None
+        else:
+            self._deriv_gain = 1.0 / Ts
+            self._mem_keep = 0.0
+        if self.sampled and self.adaptive:
+            self._eso1 = DiscreteESO(g.rho1, Ts, self.options.eso_form)
+            self._eso2 = DiscreteESO(g.rho2, Ts, self.options.eso_form)
+        names = []
+        if self.adaptive:
+            names += ["delta_hat1", "delta_hat2", "x1_hat1", "x1_hat2", "eps_hat1", "eps_hat2",
+                      "z1_hat1", "z1_hat2", "d_hat1", "d_hat2"]
+        names += ["w_mem1", "w_mem2", "tau_mem1", "tau_mem2"]
+        self.state_names = tuple(names)
+        self._cache_key = None
+        self._cache_val = None
+
+    # ----------------------------------------------------------------- state layout
+    def _split(self, state):
+        state = np.asarray(state, dtype=float)
+        if state.shape[-1] != len(self.state_names):
+            raise ValueError(f"controller state has {state.shape[-1]} entries; "
+                             f"{self.name} has {len(self.state_names)}: {self.state_names}")
+        if self.adaptive:
+            return (state[..., 0:2], state[..., 2:4], state[..., 4:6], state[..., 6:8],
+                    state[..., 8:10], state[..., 10:12], state[..., 12:14])
+        zeros = np.zeros(state.shape[:-1] + (2,))
+        return (zeros, zeros, zeros, zeros, zeros, state[..., 0:2], state[..., 2:4])
+
+    def _join(self, delta, x1, x2, z1, z2, w_mem, tau_mem):
+        parts = ([delta, x1, x2, z1, z2] if self.adaptive else []) + [w_mem, tau_mem]
+        return np.concatenate(parts, axis=-1)
+
+    @staticmethod
+    def _unpack(meas):
+        meas = np.asarray(meas, dtype=float)
+        if meas.shape[-1] != len(CONTROLLER_INPUTS):
+            raise ValueError(f"controller measurement has {meas.shape[-1]} entries; expected "
+                             f"{len(CONTROLLER_INPUTS)}: {CONTROLLER_INPUTS}")
+        return (meas[..., 0:2], meas[..., 2], meas[..., 3:5], meas[..., 5:7], meas[..., 7:9])
+
+    # ----------------------------------------------------------------- evaluation
+    def evaluate(self, state, meas) -> LawTerms:
+        """All terms of the law at one instant (eqs. 39–41), from the controller state and
+        the measurement vector (``CONTROLLER_INPUTS``)."""
+        p, g, adaptive = self.params, self.params.gains, self.adaptive
+        delta, x1, x2, z1, z2, w_mem, tau_mem = self._split(state)
+        s, Z, w, tau, sd = self._unpack(meas)
+        e1, Phi, J, w_d = virtual_wheel_speed(s, sd, delta, p.camera, p.robot, g,
+                                              adaptive=adaptive, Z=Z)
+        e2 = w - w_d
+        w_d_dot = (w_d - w_mem) * self._deriv_gain
+        if adaptive and self.sampled:
+            x1, x2 = self._eso1.correct(x1, x2, e2)
+        tau_d = virtual_torque(w, e1, J, e2, w_d_dot, x2, p.robot, g, adaptive=adaptive)
+        e3 = tau - tau_d
+        tau_d_dot = (tau_d - tau_mem) * self._deriv_gain
+        if adaptive and self.sampled:
+            z1, z2 = self._eso2.correct(z1, z2, e3)
+        u_cmd = voltage_law(tau, w, e2, e3, tau_d_dot, z2, p.robot, p.motor, g,
+                            adaptive=adaptive)
+        lim = self.options.voltage_limit
+        u = u_cmd if lim is None else np.clip(u_cmd, -lim, lim)
+        B = p.robot.B_matrix
+        damping2 = e2 / (4.0 * g.sigma) if adaptive else 0.0
+        damping3 = e3 / (4.0 * g.sigma) if adaptive else 0.0
+        known1 = (-_mv(g.matrix("Gamma2"), e2) - _mtv(J, e1) + _mv(B, e3) - x2 - damping2)
+        known2 = (-_mv(g.matrix("Gamma3"), e3) - _mtv(B, e2) - z2 - damping3
+                  + np.asarray(p.motor.K2) * (u - u_cmd))
+        return LawTerms(e1, Phi, J, w_d, w_d_dot, e2, x2, x1, tau_d, tau_d_dot, e3, z2, z1,
+                        u_cmd, u, known1, known2)
+
+    def evaluate_cached(self, state, meas) -> LawTerms:
+        """:meth:`evaluate` with a one-entry cache (python-control evaluates a block's
+        output several times per right-hand side at the same point)."""
+        key = (np.asarray(state, dtype=float).tobytes(), np.asarray(meas, dtype=float).tobytes())
+        if key != self._cache_key:
+            self._cache_val = self.evaluate(state, meas)
+            self._cache_key = key
+        return self._cache_val
+
+    def initial_state(self, meas) -> np.ndarray:
+        """Controller state at t = 0: δ̂ = 0, the ESOs at the measured errors with zero
+        disturbance estimates, derivative memories at the first commands (zero ϖ̇_d, τ̇_d)."""
+        meas = np.asarray(meas, dtype=float)
+        batch = meas.shape[:-1]
+        zeros = np.zeros(batch + (2,))
+        state = self._join(zeros, zeros, zeros, zeros, zeros, zeros, zeros)
+        # Two passes: the first finds ϖ_d (independent of the memories), the second τ_d.
+        t1 = self.evaluate(state, meas)
+        state = self._join(zeros, t1.e2, zeros, zeros, zeros, t1.w_d, zeros)
+        t2 = self.evaluate(state, meas)
+        return self._join(zeros, t2.e2, zeros, t2.e3, zeros, t2.w_d, t2.tau_d)
+
+    # ----------------------------------------------------------------- time update
+    def derivative(self, state, meas, terms: LawTerms | None = None) -> np.ndarray:
+        """Continuous-time state derivative (eqs. 19, 25, 34 and the command filters)."""
+        if self.sampled:
+            raise ValueError(f"{self.name} is sampled (period {self.options.period} s); "
+                             f"use next_state")
+        t = self.evaluate(state, meas) if terms is None else terms
+        _, _, _, _, _, w_mem, tau_mem = self._split(state)
+        w_mem_dot = (t.w_d - w_mem) * self._deriv_gain
+        tau_mem_dot = (t.tau_d - tau_mem) * self._deriv_gain
+        if not self.adaptive:
+            return self._join(None, None, None, None, None, w_mem_dot, tau_mem_dot)
+        g = self.params.gains
+        delta_dot = bound_rate(t.Phi, t.e1, self._W_inv)
+        x1_dot, x2_dot = eso_rhs(t.x1_hat, t.eps_hat, t.e2, t.known1, g.rho1)
+        z1_dot, z2_dot = eso_rhs(t.z1_hat, t.d_hat, t.e3, t.known2, g.rho2)
+        return self._join(delta_dot, x1_dot, x2_dot, z1_dot, z2_dot, w_mem_dot, tau_mem_dot)
+
+    def next_state(self, state, meas, terms: LawTerms | None = None) -> np.ndarray:
+        """Sampled-time state update, from sample k to k+1."""
+        if not self.sampled:
+            raise ValueError(f"{self.name} is continuous; use derivative")
+        t = self.evaluate(state, meas) if terms is None else terms
+        delta, _, _, _, _, w_mem, tau_mem = self._split(state)
+        keep = self._mem_keep
+        w_mem = keep * w_mem + (1.0 - keep) * t.w_d
+        tau_mem = keep * tau_mem + (1.0 - keep) * t.tau_d
+        if not self.adaptive:
+            return self._join(None, None, None, None, None, w_mem, tau_mem)
+        Ts = self.options.period
+        delta = delta + Ts * bound_rate(t.Phi, t.e1, self._W_inv)
+        x1, x2 = self._eso1.predict(t.x1_hat, t.eps_hat, t.e2, t.known1)
+        z1, z2 = self._eso2.predict(t.z1_hat, t.d_hat, t.e3, t.known2)
+        return self._join(delta, x1, x2, z1, z2, w_mem, tau_mem)
+
+    # ----------------------------------------------------------------- outputs
+    def outputs(self, state, terms: LawTerms) -> np.ndarray:
+        """The output vector of ``CONTROLLER_OUTPUTS``."""
+        delta = self._split(state)[0]
+        cam = self.params.camera
+        e1_px = cam.to_px(terms.e1)
+        dt = None if self.delta_bound is None or not self.adaptive else self.delta_bound - delta
+        V = lyapunov(terms.e1, terms.e2, terms.e3, dt, self._W)
+        return np.concatenate([terms.u, e1_px, terms.e2, terms.e3, delta, terms.eps_hat,
+                               terms.d_hat, V[..., None], terms.u_cmd], axis=-1)
+
+    def measurement_is_valid(self, meas) -> bool:
+        """False for a measurement the law cannot use (y <= 0 or non-finite)."""
+        meas = np.asarray(meas, dtype=float)
+        return bool(np.all(np.isfinite(meas)) and np.all(meas[..., 1] > 0.0)
+                    and np.all(meas[..., 2] > 0.0))

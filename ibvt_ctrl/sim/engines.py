@@ -1,0 +1,258 @@
+"""Closed-loop simulation engines behind :func:`simulate`.
+
+``"python-control"``
+    The continuous closed loop (``make_closed_loop``) integrated by
+    ``ct.input_output_response`` (scipy ``solve_ivp``): the reference.
+``"sampled"``
+    Sampled-data: the controller runs at the camera period ``scenario.dt`` (discrete ESOs,
+    backward-difference or discretized filter derivatives), its voltages are held (ZOH),
+    and the continuous plant is integrated between samples by classical fourth-order
+    Runge–Kutta with ``substeps`` equal steps per period (default: steps of at most
+    1 ms, i.e. 10 per 10 ms sample; the motor pole R = 135 /s then has h·R ≤ 0.14).
+
+Further engines register with :func:`register_engine` (the batch engine does).
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import control as ct
+import numpy as np
+
+from ..blocks.controllers import make_closed_loop, make_controller
+from ..blocks.plant import PLANT_STATES, make_plant
+from ..blocks.world import WORLD_STATES, make_world_plant
+from ..errors import DivergenceError, SimulationError, TargetLostError
+from ..laws.controller import CONTROLLER_OUTPUTS, ControllerCore, ControllerOptions
+from ..model.camera import in_field_of_view
+from ..model.plant import plant_rhs
+from ..model.robot import wheel_to_body
+from ..model.world import pose_rhs, target_velocity_in_camera
+from ..scenario import EXOGENOUS_SIGNALS, Scenario
+from .checks import check_trajectory
+from .result import SimulationResult
+
+__all__ = ["ENGINES", "register_engine", "simulate", "measurement"]
+
+ENGINES: dict = {}
+
+
+def register_engine(name: str, fn) -> None:
+    """Make ``fn(scenario, controller, options, **kwargs) -> SimulationResult`` available
+    as ``simulate(..., engine=name)``."""
+    ENGINES[name] = fn
+
+
+def _delta_bound(scenario: Scenario):
+    return None if scenario.theta is None else scenario.theta.bound()
+
+
+def measurement(xp, scenario: Scenario) -> np.ndarray:
+    """Controller measurement vector (``CONTROLLER_INPUTS``) from plant states ``(..., 6)``:
+    the image point, the depth ``Z = λh/y`` the camera gives, ϖ, τ and the reference."""
+    xp = np.asarray(xp, dtype=float)
+    cam = scenario.params.camera
+    Z = cam.focal_length * cam.height / xp[..., 1]
+    sd = np.broadcast_to(scenario.sd, xp.shape[:-1] + (2,))
+    return np.concatenate([xp[..., 0:2], Z[..., None], xp[..., 2:6], sd], axis=-1)
+
+
+def simulate(scenario: Scenario, controller: str = "adaptive-eso", engine: str = "sampled",
+             *, options: ControllerOptions | None = None, **engine_kwargs) -> SimulationResult:
+    """Simulate ``controller`` on ``scenario`` with ``engine``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Plant parameters (``scenario.params``), the controller's model
+        (``scenario.controller_params``), initial state, reference and exogenous signals.
+    controller : {"adaptive-eso", "backstepping"}
+    engine : {"python-control", "sampled", ...}
+        See :data:`ENGINES`.
+    options : ControllerOptions, optional
+        Derivative estimate, ESO form, voltage limit. The sampled engines set the period
+        to ``scenario.dt``; the python-control engine uses a continuous controller.
+    **engine_kwargs
+        Passed to the engine (tolerances, method, substeps).
+
+    Returns
+    -------
+    SimulationResult
+
+    Raises
+    ------
+    TargetLostError, SingularInteractionError, DivergenceError
+        When the target leaves the image or a signal diverges: when and which.
+    """
+    if engine not in ENGINES:
+        raise ValueError(f"engine = {engine!r} is not one of {sorted(ENGINES)}")
+    if not isinstance(scenario, Scenario):
+        raise ValueError(f"scenario = {scenario!r} must be a Scenario")
+    return ENGINES[engine](scenario, controller, options or ControllerOptions(), **engine_kwargs)
+
+
+# --------------------------------------------------------------------------- python-control
+def _simulate_python_control(scenario: Scenario, controller: str, options: ControllerOptions,
+                             *, method: str = "LSODA", rtol: float = 1e-6, atol: float = 1e-9,
+                             input_step: float = 1e-3, max_step: float | None = None):
+    if options.period is not None:
+        raise ValueError(f"the python-control engine runs a continuous controller; got "
+                         f"options.period = {options.period!r} (use engine='sampled')")
+    p = scenario.params
+    if scenario.target is None:
+        plant = make_plant(p, fov_check=scenario.fov_check)
+        plant_states = PLANT_STATES
+    else:
+        plant = make_world_plant(p, scenario.target, fov_check=scenario.fov_check)
+        plant_states = PLANT_STATES + WORLD_STATES
+    ctrl = make_controller(controller, scenario.controller_params, options,
+                           delta_bound=_delta_bound(scenario))
+    loop = make_closed_loop(plant, ctrl)
+    t_out = scenario.time_grid()
+    t_in = np.linspace(0.0, scenario.t_final, int(math.ceil(scenario.t_final / input_step)) + 1)
+    exo = scenario.exogenous(t_in)
+    sd = np.broadcast_to(scenario.sd, (t_in.size, 2))
+    by_name = dict(zip(EXOGENOUS_SIGNALS, exo.T)) | {"x_d": sd[:, 0], "y_d": sd[:, 1]}
+    U = np.array([by_name[n] for n in loop.input_labels])
+    xp0 = scenario.initial_plant_state()
+    xc0 = ctrl.core.initial_state(measurement(xp0, scenario))
+    x0 = np.concatenate([xp0, scenario.pose0 if scenario.target is not None else [], xc0])
+    kwargs = dict(rtol=rtol, atol=atol)
+    if max_step is not None:
+        kwargs["max_step"] = max_step
+    start = time.perf_counter()
+    try:
+        resp = ct.input_output_response(loop, t_in, U, x0, evaluation_times=t_out,
+                                        solve_ivp_method=method, solve_ivp_kwargs=kwargs)
+    except SimulationError:
+        raise
+    except RuntimeError as exc:
+        raise DivergenceError(f"integrator failed: {exc}") from None
+    wall = time.perf_counter() - start
+    n_plant = len(plant_states)
+    check_trajectory(resp.time, resp.states[:n_plant].T, plant_states, p.camera,
+                     fov=scenario.fov_check)
+    signals = {name: resp.outputs[k] for k, name in enumerate(loop.output_labels)}
+    exo_out = scenario.exogenous(resp.time)
+    for k, name in enumerate(EXOGENOUS_SIGNALS):
+        signals.setdefault(name, exo_out[:, k])
+    return SimulationResult(t=resp.time, signals=signals, scenario=scenario,
+                            controller=controller, engine="python-control", wall_time_s=wall,
+                            info=dict(method=method, rtol=rtol, atol=atol,
+                                      nfev=int(getattr(resp, "nfev", -1) or -1)))
+
+
+# --------------------------------------------------------------------------- sampled
+def _sampled_rhs(scenario: Scenario, world: bool):
+    """Right-hand side of the plant (and pose, for a world scenario) for the sampled loop."""
+    p = scenario.params
+    if not world:
+        return lambda t, x, u, exo: plant_rhs(x, u, exo, p)
+    target = scenario.target
+
+    def rhs(t, x, u, exo):
+        xp, pose = x[..., :6], x[..., 6:9]
+        theta = target_velocity_in_camera(target.velocity(t), pose[..., 2])
+        exo = np.concatenate([theta, exo[..., 2:]], axis=-1)
+        eta = wheel_to_body(xp[..., 2:4], p.robot)
+        return np.concatenate([plant_rhs(xp, u, exo, p), pose_rhs(pose[..., 2], eta)], -1)
+
+    return rhs
+
+
+#: With the field-of-view check off, an image point this many image half-widths from the
+#: centre counts as diverged.
+DIVERGENCE_IMAGE_FACTOR = 100.0
+
+
+def _check_sample(t, x, names, camera, fov):
+    if not np.all(np.isfinite(x)):
+        col = int(np.argmin(np.isfinite(x)))
+        raise DivergenceError("state is not finite", t=t, state=x, signal=names[col])
+    s = x[0:2]
+    if not fov and np.any(np.abs(s) > DIVERGENCE_IMAGE_FACTOR * camera.half_extent):
+        raise DivergenceError(f"image point beyond {DIVERGENCE_IMAGE_FACTOR:g} image "
+                              f"half-widths (field-of-view check off)", t=t, state=x,
+                              signal="x, y")
+    if not (s[1] > 0.0 and (not fov or in_field_of_view(s, camera))):
+        px = camera.to_px(s)
+        raise TargetLostError(f"target left the {camera.resolution[0]}×{camera.resolution[1]} "
+                              f"image at s = [{px[0]:.1f}, {px[1]:.1f}] px", t=t, state=x,
+                              signal="x, y")
+
+
+def _simulate_sampled(scenario: Scenario, controller: str, options: ControllerOptions, *,
+                      substeps: int | None = None, max_substep: float = 1e-3):
+    Ts = scenario.dt
+    if options.period is not None and abs(options.period - Ts) > 1e-12 * Ts:
+        raise ValueError(f"options.period = {options.period!r} differs from the scenario's "
+                         f"camera period dt = {Ts!r}; change scenario.dt")
+    opts = ControllerOptions(period=Ts, derivative=options.derivative, eso_form=options.eso_form,
+                             voltage_limit=options.voltage_limit)
+    core = ControllerCore(controller, scenario.controller_params, opts,
+                          delta_bound=_delta_bound(scenario))
+    n_sub = int(substeps) if substeps is not None else max(1, int(math.ceil(Ts / max_substep - 1e-9)))
+    if n_sub < 1:
+        raise ValueError(f"substeps = {substeps!r} must be >= 1")
+    h = Ts / n_sub
+    world = scenario.target is not None
+    rhs = _sampled_rhs(scenario, world)
+    names = PLANT_STATES + (WORLD_STATES if world else ())
+    n = int(round(scenario.t_final / Ts))
+    t_half = np.arange(2 * n * n_sub + 1) * (h / 2)
+    exo_half = scenario.exogenous(t_half)
+    cam = scenario.params.camera
+    x = np.concatenate([scenario.initial_plant_state(), scenario.pose0 if world else []])
+    xc = core.initial_state(measurement(x[:6], scenario))
+    states = np.empty((n + 1, x.size))
+    outs = np.empty((n + 1, len(CONTROLLER_OUTPUTS)))
+    start = time.perf_counter()
+    for k in range(n + 1):
+        tk = k * Ts
+        _check_sample(tk, x, names, cam, scenario.fov_check)
+        meas = measurement(x[:6], scenario)
+        terms = core.evaluate(xc, meas)
+        states[k] = x
+        outs[k] = core.outputs(xc, terms)
+        if k == n:
+            break
+        if not np.all(np.isfinite(xc)):
+            col = int(np.argmin(np.isfinite(xc)))
+            raise DivergenceError("controller state is not finite", t=tk, state=xc,
+                                  signal=core.state_names[col])
+        xc = core.next_state(xc, meas, terms)
+        u = terms.u
+        base = 2 * k * n_sub
+        try:
+            for j in range(n_sub):
+                i = base + 2 * j
+                t0 = tk + j * h
+                k1 = rhs(t0, x, u, exo_half[i])
+                k2 = rhs(t0 + h / 2, x + (h / 2) * k1, u, exo_half[i + 1])
+                k3 = rhs(t0 + h / 2, x + (h / 2) * k2, u, exo_half[i + 1])
+                k4 = rhs(t0 + h, x + h * k3, u, exo_half[i + 2])
+                x = x + (h / 6) * (k1 + 2 * k2 + 2 * k3 + k4)
+        except SimulationError as exc:  # a stage left the model's domain between samples
+            raise type(exc)(exc.condition + " (between samples)", t=t0, state=x,
+                            signal=exc.signal) from None
+    wall = time.perf_counter() - start
+    t = np.arange(n + 1) * Ts
+    signals = {name: states[:, k] for k, name in enumerate(names)}
+    signals["Z"] = cam.focal_length * cam.height / signals["y"]
+    eta = wheel_to_body(states[:, 2:4], scenario.params.robot)
+    signals["v"], signals["omega"] = eta[:, 0], eta[:, 1]
+    signals.update({name: outs[:, k] for k, name in enumerate(CONTROLLER_OUTPUTS)})
+    exo_out = scenario.exogenous(t)
+    if world:
+        theta = target_velocity_in_camera(scenario.target.velocity(t), states[:, 8])
+        exo_out[:, 0:2] = theta
+    signals.update({name: exo_out[:, k] for k, name in enumerate(EXOGENOUS_SIGNALS)})
+    return SimulationResult(t=t, signals=signals, scenario=scenario, controller=controller,
+                            engine="sampled", wall_time_s=wall,
+                            info=dict(period=Ts, substeps=n_sub, derivative=core.derivative,
+                                      eso_form=opts.eso_form))
+
+
+register_engine("python-control", _simulate_python_control)
+register_engine("sampled", _simulate_sampled)
