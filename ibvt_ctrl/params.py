@@ -254,6 +254,11 @@ class MotorParams:
         return cls(R=tuple(Rm / L), K1=tuple(n**2 * Kt * Ke / L), K2=tuple(n * Kt / L))
 
     @cached_property
+    def diagonals(self) -> tuple:
+        """``(R, K1, K2)`` diagonals as read-only arrays of shape (2,)."""
+        return tuple(_readonly(np.array(v)) for v in (self.R, self.K1, self.K2))
+
+    @cached_property
     def R_matrix(self) -> np.ndarray:
         """R [1/s] as a diagonal matrix (read-only)."""
         return _readonly(np.diag(self.R))
@@ -313,12 +318,18 @@ class GainParams:
         object.__setattr__(self, "sgn_boundary_layer",
                            _nonnegative(o, "sgn_boundary_layer", self.sgn_boundary_layer))
 
+    @cached_property
+    def _matrices(self) -> dict:
+        return {n: _readonly(np.array(getattr(self, n))) for n in ("Gamma1", "Gamma2", "Gamma3", "W")}
+
     def matrix(self, name: str) -> np.ndarray:
-        """One of the matrix gains (``"Gamma1"``, ``"Gamma2"``, ``"Gamma3"``, ``"W"``)."""
-        if name not in ("Gamma1", "Gamma2", "Gamma3", "W"):
+        """One of the matrix gains (``"Gamma1"``, ``"Gamma2"``, ``"Gamma3"``, ``"W"``),
+        as a read-only array."""
+        try:
+            return self._matrices[name]
+        except KeyError:
             raise ValueError(f"GainParams.matrix: name = {name!r} is not one of "
-                             f"'Gamma1', 'Gamma2', 'Gamma3', 'W'")
-        return np.array(getattr(self, name))
+                             f"'Gamma1', 'Gamma2', 'Gamma3', 'W'") from None
 
 
 # --------------------------------------------------------------------------- the set

@@ -19,6 +19,7 @@ __all__ = [
     "virtual_wheel_speed",
     "virtual_torque",
     "voltage_law",
+    "motor_zoh_rate_gain",
     "lyapunov",
 ]
 
@@ -128,11 +129,19 @@ def virtual_torque(w, e1, J, e2, w_d_dot, eps_hat, robot: RobotParams, gains: Ga
 
 
 def voltage_law(tau, w, e2, e3, tau_d_dot, d_hat, robot: RobotParams, motor: MotorParams,
-                gains: GainParams, *, adaptive: bool = True):
+                gains: GainParams, *, adaptive: bool = True, rate_gain=1.0):
     """Step 3: the motor voltages (eqs. 31, 37, 41; Γ3 where eq. 41 misprints Γ2).
 
-    ``u = K2⁻¹(τ̇_d - Γ3e3 - Bᵀe2 + Rτ + K1ϖ - ẑ2 - e3/(4σ))``; without ``adaptive``
-    the ESO estimate ẑ2 and the damping term are dropped.
+    ``u = K2⁻¹(κ(τ̇_d - Γ3e3 - Bᵀe2 - ẑ2 - e3/(4σ)) + Rτ + K1ϖ)``; without
+    ``adaptive`` the ESO estimate ẑ2 and the damping term are dropped.
+
+    Parameters
+    ----------
+    rate_gain : float or array_like (2,)
+        κ, 1 in the paper. A sampled controller holding u for Ts can set
+        ``κ = RTs / (1 - exp(-RTs))`` so that the exact ZOH response of the motor's
+        electrical pole (eq. 14) gives the commanded torque increment over one sample
+        (:func:`motor_zoh_rate_gain`).
 
     Returns
     -------
@@ -140,10 +149,19 @@ def voltage_law(tau, w, e2, e3, tau_d_dot, d_hat, robot: RobotParams, motor: Mot
         u [V].
     """
     rate = (np.asarray(tau_d_dot, dtype=float) - _mv(gains.matrix("Gamma3"), e3)
-            - _mtv(robot.B_matrix, e2) + np.asarray(motor.R) * tau + np.asarray(motor.K1) * w)
+            - _mtv(robot.B_matrix, e2))
     if adaptive:
         rate = rate - np.asarray(d_hat, dtype=float) - np.asarray(e3) / (4.0 * gains.sigma)
-    return rate / np.asarray(motor.K2)
+    cancel = np.asarray(motor.R) * tau + np.asarray(motor.K1) * w
+    return (np.asarray(rate_gain) * rate + cancel) / np.asarray(motor.K2)
+
+
+def motor_zoh_rate_gain(motor: MotorParams, period: float) -> np.ndarray:
+    """κ = RTs / (1 - exp(-RTs)) per motor: the factor by which a torque-rate command must
+    be scaled when u is held for ``period`` [s] against the electrical pole -R (eq. 14).
+    Tends to 1 as RTs → 0 (1.82 for the paper's R = 135.25 /s at 10 ms)."""
+    x = np.asarray(motor.R) * float(period)
+    return x / -np.expm1(-x)
 
 
 def lyapunov(e1, e2, e3, delta_tilde=None, W=None):

@@ -28,8 +28,8 @@ from typing import NamedTuple
 import numpy as np
 
 from ..params import Parameters
-from .backstepping import (bound_rate, lyapunov, virtual_torque, virtual_wheel_speed,
-                           voltage_law, _mtv, _mv)
+from .backstepping import (bound_rate, lyapunov, motor_zoh_rate_gain, virtual_torque,
+                           virtual_wheel_speed, voltage_law, _mtv, _mv)
 from .eso import ESO_FORMS, DiscreteESO, eso_rhs
 
 __all__ = [
@@ -68,12 +68,18 @@ class ControllerOptions:
     voltage_limit : float or None
         Symmetric motor voltage limit [V]; None (the paper) for none. The motor ESO is told
         the applied voltage, so saturation is not mistaken for a disturbance.
+    motor_zoh_compensation : bool
+        Sampled controller only: scale the torque-rate command by
+        κ = RTs/(1 - exp(-RTs)) (:func:`~ibvt_ctrl.laws.backstepping.motor_zoh_rate_gain`)
+        so that the held voltage yields the intended torque increment despite the motor's
+        electrical pole being faster than the sampling. Off in the paper's design.
     """
 
     period: float | None = None
     derivative: str | None = None
     eso_form: str = "current"
     voltage_limit: float | None = None
+    motor_zoh_compensation: bool = False
 
     def __post_init__(self):
         o = "ControllerOptions"
@@ -145,9 +151,9 @@ class ControllerCore:
         self.name = name
         self.params = params
         self.options = options if options is not None else ControllerOptions()
-        self.derivative = self.options.derivative or (
+        self.derivative_estimate = self.options.derivative or (
             "filter" if self.options.period is None else "backward")
-        if self.derivative == "backward" and self.options.period is None:
+        if self.derivative_estimate == "backward" and self.options.period is None:
             raise ValueError("derivative = 'backward' needs a sampled controller "
                              "(options.period = None is continuous); use 'filter'")
         self.adaptive = CONTROLLERS[name]
@@ -157,12 +163,14 @@ class ControllerCore:
         self._W_inv = np.linalg.inv(self._W)
         Ts = self.options.period
         self.sampled = Ts is not None
-        if self.derivative == "filter":
+        if self.derivative_estimate == "filter":
             self._deriv_gain = 1.0 / g.derivative_filter_tc
             self._mem_keep = np.exp(-Ts / g.derivative_filter_tc) if self.sampled else None
         else:
             self._deriv_gain = 1.0 / Ts
             self._mem_keep = 0.0
+        self._rate_gain = (motor_zoh_rate_gain(params.motor, Ts)
+                           if self.sampled and self.options.motor_zoh_compensation else 1.0)
         if self.sampled and self.adaptive:
             self._eso1 = DiscreteESO(g.rho1, Ts, self.options.eso_form)
             self._eso2 = DiscreteESO(g.rho2, Ts, self.options.eso_form)
@@ -218,7 +226,7 @@ class ControllerCore:
         if adaptive and self.sampled:
             z1, z2 = self._eso2.correct(z1, z2, e3)
         u_cmd = voltage_law(tau, w, e2, e3, tau_d_dot, z2, p.robot, p.motor, g,
-                            adaptive=adaptive)
+                            adaptive=adaptive, rate_gain=self._rate_gain)
         lim = self.options.voltage_limit
         u = u_cmd if lim is None else np.clip(u_cmd, -lim, lim)
         B = p.robot.B_matrix

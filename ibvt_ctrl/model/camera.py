@@ -51,10 +51,10 @@ def check_image_point(s, camera: CameraParams, fov: bool = False) -> None:
         ``fov`` is true and the point is outside the image.
     """
     s = np.asarray(s, dtype=float)
-    if not np.all(np.isfinite(s)):
+    if not np.isfinite(s.sum()):  # one reduction: NaN and inf propagate into the sum
         raise DivergenceError("image point s is not finite", state=s, signal="x, y")
     y = s[..., 1]
-    if np.any(y <= 0.0):
+    if np.min(y) <= 0.0:
         raise SingularInteractionError(
             f"y <= 0 (target at or above the horizon, Z = λh/y undefined and J singular); "
             f"min y = {np.min(y):.6g} m", state=s, signal="y")
@@ -101,11 +101,17 @@ def interaction_matrices(s, camera: CameraParams, Z=None):
     lam = camera.focal_length
     x, y = s[..., 0], s[..., 1]
     Z = lam * camera.height / y if Z is None else np.asarray(Z, dtype=float)
-    zeros = np.zeros_like(x)
-    Phi = np.stack([np.stack([-x / Z, lam / Z + zeros], -1),
-                    np.stack([-y / Z, zeros], -1)], -2)
-    T = np.stack([np.stack([x / Z, -(lam**2 + x**2) / lam], -1),
-                  np.stack([y / Z, -x * y / lam], -1)], -2)
+    Phi = np.empty(s.shape[:-1] + (2, 2))
+    T = np.empty(s.shape[:-1] + (2, 2))
+    x_Z, y_Z = x / Z, y / Z
+    Phi[..., 0, 0] = -x_Z
+    Phi[..., 0, 1] = lam / Z
+    Phi[..., 1, 0] = -y_Z
+    Phi[..., 1, 1] = 0.0
+    T[..., 0, 0] = x_Z
+    T[..., 0, 1] = -(lam**2 + x**2) / lam
+    T[..., 1, 0] = y_Z
+    T[..., 1, 1] = -x * y / lam
     return Phi, T
 
 
@@ -116,7 +122,7 @@ def image_jacobian(s, camera: CameraParams, robot: RobotParams, Z=None):
     return Phi, T @ robot.J_bar_matrix
 
 
-def camera_rhs(s, eta, theta, camera: CameraParams):
+def camera_rhs(s, eta, theta, camera: CameraParams, *, check: bool = True):
     """Image-point velocity ``ṡ = Φθ + Tη`` (eq. 3) [m/s].
 
     Parameters
@@ -128,6 +134,9 @@ def camera_rhs(s, eta, theta, camera: CameraParams):
     theta : array_like, shape (..., 2)
         Target velocity ``[ν_t cosφ, ν_t sinφ]`` in the camera frame [m/s].
     camera : CameraParams
+    check : bool
+        Check that η and θ are finite (a caller that has checked them passes False;
+        ``y <= 0`` and a non-finite ``s`` are always checked).
 
     Returns
     -------
@@ -136,7 +145,7 @@ def camera_rhs(s, eta, theta, camera: CameraParams):
     Phi, T = interaction_matrices(s, camera)
     eta = np.asarray(eta, dtype=float)
     theta = np.asarray(theta, dtype=float)
-    if not (np.all(np.isfinite(eta)) and np.all(np.isfinite(theta))):
+    if check and not np.isfinite(eta.sum() + theta.sum()):
         raise DivergenceError("camera input η or θ is not finite",
                               state=np.concatenate([np.ravel(eta), np.ravel(theta)]),
                               signal="v, omega, theta1, theta2")

@@ -12,7 +12,7 @@ from ..params import MotorParams
 __all__ = ["motor_rhs", "torque_rate_disturbance"]
 
 
-def motor_rhs(tau, w, u, d, motor: MotorParams):
+def motor_rhs(tau, w, u, d, motor: MotorParams, *, check: bool = True):
     """Torque rates ``τ̇ = -Rτ - K1ϖ + K2u + d`` (eq. 14) [N·m/s].
 
     Parameters
@@ -27,6 +27,8 @@ def motor_rhs(tau, w, u, d, motor: MotorParams):
         Disturbance d of eq. 14 [N·m/s] (a voltage disturbance d̄ enters as d = -K2 d̄,
         see :func:`torque_rate_disturbance`).
     motor : MotorParams
+    check : bool
+        Check that the arguments are finite (False: the caller has).
 
     Returns
     -------
@@ -36,14 +38,14 @@ def motor_rhs(tau, w, u, d, motor: MotorParams):
     w = np.asarray(w, dtype=float)
     u = np.asarray(u, dtype=float)
     d = np.asarray(d, dtype=float)
-    if not all(np.all(np.isfinite(a)) for a in (tau, w, u, d)):
+    if check and not np.isfinite(tau.sum() + w.sum() + u.sum() + d.sum()):
         raise DivergenceError("motor state τ or input ϖ, u, d is not finite",
                               state=np.concatenate([np.ravel(a) for a in (tau, w, u, d)]),
                               signal="tau1, tau2, w1, w2, u1, u2, d1, d2")
-    R, K1, K2 = (np.asarray(v) for v in (motor.R, motor.K1, motor.K2))
+    R, K1, K2 = motor.diagonals
     return -R * tau - K1 * w + K2 * u + d
 
 
 def torque_rate_disturbance(d_bar, motor: MotorParams):
     """``d = -K2 d̄`` (eq. 11): the torque-rate disturbance of a voltage disturbance d̄ [V]."""
-    return -np.asarray(motor.K2) * np.asarray(d_bar, dtype=float)
+    return -motor.diagonals[2] * np.asarray(d_bar, dtype=float)

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import DivergenceError
 from ..params import Parameters
 from .camera import camera_rhs
 from .motor import motor_rhs
@@ -30,8 +31,13 @@ def plant_rhs(xp, u, exo, p: Parameters):
     """
     xp = np.asarray(xp, dtype=float)
     exo = np.asarray(exo, dtype=float)
+    u = np.asarray(u, dtype=float)
+    if not np.isfinite(xp.sum() + u.sum() + exo.sum()):
+        raise DivergenceError("plant state or input is not finite",
+                              state=np.concatenate([np.ravel(xp), np.ravel(u)]),
+                              signal="x, y, w1, w2, tau1, tau2, u1, u2")
     s, w, tau = xp[..., 0:2], xp[..., 2:4], xp[..., 4:6]
     eta = wheel_to_body(w, p.robot)
-    return np.concatenate([camera_rhs(s, eta, exo[..., 0:2], p.camera),
-                           robot_rhs(w, tau, exo[..., 2:4], p.robot),
-                           motor_rhs(tau, w, u, exo[..., 4:6], p.motor)], axis=-1)
+    return np.concatenate([camera_rhs(s, eta, exo[..., 0:2], p.camera, check=False),
+                           robot_rhs(w, tau, exo[..., 2:4], p.robot, check=False),
+                           motor_rhs(tau, w, u, exo[..., 4:6], p.motor, check=False)], axis=-1)

@@ -27,11 +27,13 @@ def coriolis_matrix(w, robot: RobotParams):
     """
     w = np.asarray(w, dtype=float)
     k = robot.coriolis_coeff * (w[..., 0] - w[..., 1])
-    z = np.zeros_like(k)
-    return np.stack([np.stack([z, k], -1), np.stack([-k, z], -1)], -2)
+    C = np.zeros(w.shape[:-1] + (2, 2))
+    C[..., 0, 1] = k
+    C[..., 1, 0] = -k
+    return C
 
 
-def robot_rhs(w, tau, eps, robot: RobotParams):
+def robot_rhs(w, tau, eps, robot: RobotParams, *, check: bool = True):
     """Wheel accelerations ``ϖ̇ = -M̄⁻¹C̄ϖ + M̄⁻¹τ + ε`` (eq. 13) [rad/s²].
 
     Parameters
@@ -43,6 +45,8 @@ def robot_rhs(w, tau, eps, robot: RobotParams):
     eps : array_like, shape (..., 2)
         Disturbance ε of eq. 13 (= -M̄⁻¹ε̄) [rad/s²].
     robot : RobotParams
+    check : bool
+        Check that the arguments are finite (False: the caller has).
 
     Returns
     -------
@@ -51,9 +55,11 @@ def robot_rhs(w, tau, eps, robot: RobotParams):
     w = np.asarray(w, dtype=float)
     tau = np.asarray(tau, dtype=float)
     eps = np.asarray(eps, dtype=float)
-    if not (np.all(np.isfinite(w)) and np.all(np.isfinite(tau)) and np.all(np.isfinite(eps))):
+    if check and not np.isfinite(w.sum() + tau.sum() + eps.sum()):
         raise DivergenceError("robot state ϖ or input τ, ε is not finite",
                               state=np.concatenate([np.ravel(w), np.ravel(tau), np.ravel(eps)]),
                               signal="w1, w2, tau1, tau2, eps1, eps2")
-    force = tau - (coriolis_matrix(w, robot) @ w[..., None])[..., 0]
-    return (robot.B_matrix @ force[..., None])[..., 0] + eps
+    # C̄ϖ = c(ω1-ω2)[ω2, -ω1]  (same as coriolis_matrix(w) @ w, without building C̄)
+    k = robot.coriolis_coeff * (w[..., 0] - w[..., 1])
+    force = tau - np.stack([k * w[..., 1], -k * w[..., 0]], -1)
+    return force @ robot.B_matrix.T + eps

@@ -14,6 +14,7 @@ Further engines register with :func:`register_engine` (the batch engine does).
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 
@@ -188,8 +189,7 @@ def _simulate_sampled(scenario: Scenario, controller: str, options: ControllerOp
     if options.period is not None and abs(options.period - Ts) > 1e-12 * Ts:
         raise ValueError(f"options.period = {options.period!r} differs from the scenario's "
                          f"camera period dt = {Ts!r}; change scenario.dt")
-    opts = ControllerOptions(period=Ts, derivative=options.derivative, eso_form=options.eso_form,
-                             voltage_limit=options.voltage_limit)
+    opts = dataclasses.replace(options, period=Ts)
     core = ControllerCore(controller, scenario.controller_params, opts,
                           delta_bound=_delta_bound(scenario))
     n_sub = int(substeps) if substeps is not None else max(1, int(math.ceil(Ts / max_substep - 1e-9)))
@@ -250,7 +250,7 @@ def _simulate_sampled(scenario: Scenario, controller: str, options: ControllerOp
     signals.update({name: exo_out[:, k] for k, name in enumerate(EXOGENOUS_SIGNALS)})
     return SimulationResult(t=t, signals=signals, scenario=scenario, controller=controller,
                             engine="sampled", wall_time_s=wall,
-                            info=dict(period=Ts, substeps=n_sub, derivative=core.derivative,
+                            info=dict(period=Ts, substeps=n_sub, derivative=core.derivative_estimate,
                                       eso_form=opts.eso_form))
 
 
