@@ -4,8 +4,11 @@ A python-control block-diagram toolkit for the controller of "Image-based Visual
 Tracking Adaptive Control for Mobile Robots". See DESIGN.md for units and conventions.
 """
 from . import analysis, errors, model, signals
+from .analysis.metrics import steady_state_metrics
 from .blocks import (make_camera, make_motor, make_plant, make_robot, make_world,
                      make_world_plant)
+from .blocks.controllers import make_closed_loop, make_controller
+from .laws.controller import CONTROLLERS, ControllerOptions
 from .errors import (DivergenceError, IbvtError, SimulationError, SingularInteractionError,
                      TargetLostError)
 from .params import (CameraParams, GainParams, MotorParams, Parameters, RobotParams,
@@ -13,6 +16,7 @@ from .params import (CameraParams, GainParams, MotorParams, Parameters, RobotPar
 from .scenario import (SCENARIOS, Scenario, WorldTarget, get_scenario, paper_scenario,
                        still_scenario, world_line_scenario)
 from .sim import SimulationResult, simulate_open_loop
+from .sim.engines import ENGINES, simulate
 
 __version__ = "0.1.0"
 
@@ -26,5 +30,7 @@ __all__ = [
     "paper_parameters",
     "SCENARIOS", "Scenario", "WorldTarget", "get_scenario", "paper_scenario",
     "still_scenario", "world_line_scenario",
-    "SimulationResult", "simulate_open_loop",
+    "SimulationResult", "simulate_open_loop", "ENGINES", "simulate",
+    "steady_state_metrics", "make_closed_loop", "make_controller", "CONTROLLERS",
+    "ControllerOptions",
 ]

@@ -1,5 +1,5 @@
-"""Command-line interface ``ibvt-ctrl``. The only module that reads ``sys.argv``,
-writes files or prints."""
+"""Command-line interface ``ibvt-ctrl``. The only module, with :mod:`ibvt_ctrl.report`,
+that reads ``sys.argv``, reads or writes files, or prints."""
 from __future__ import annotations
 
 import argparse
@@ -7,9 +7,9 @@ import json
 import sys
 from pathlib import Path
 
-import numpy as np
-
+from .config import scenario_from_mapping
 from .errors import IbvtError
+from .laws.controller import CONTROLLERS
 from .scenario import SCENARIOS, get_scenario
 from .sim.openloop import simulate_open_loop
 
@@ -17,11 +17,42 @@ __all__ = ["main", "build_parser"]
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from .report import STUDIES
+    from .sim.engines import ENGINES
+
     parser = argparse.ArgumentParser(
         prog="ibvt-ctrl",
         description="Image-based visual tracking adaptive control of mobile robots "
                     "(python-control toolkit).")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    rep = sub.add_parser(
+        "report", help="run studies and write reports/ (the main job)",
+        description="Run the studies and write, per study, report.md, metrics.json and PNG "
+                    "figures under OUT/<study>/, and OUT/index.html linking them.")
+    rep.add_argument("studies", nargs="*", metavar="STUDY",
+                     help=f"studies to run (default: all): {', '.join(STUDIES)}")
+    rep.add_argument("--out", type=Path, default=Path("reports"), metavar="DIR",
+                     help="output folder (default: %(default)s)")
+    rep.add_argument("--quick", action="store_true",
+                     help="fewer and shorter runs (for a smoke test)")
+
+    sim = sub.add_parser(
+        "simulate", help="simulate one controller on one scenario",
+        description="Simulate a closed loop and print its steady-state metrics.")
+    sim.add_argument("--controller", required=True, choices=sorted(CONTROLLERS),
+                     help="controller to run")
+    sim.add_argument("--scenario", default="paper", metavar="NAME|FILE.toml",
+                     help=f"a named scenario ({', '.join(sorted(SCENARIOS))}) or a TOML file "
+                          "(keys: base, t_final, dt, s0_px, sd_px, d_reading, fov_check, ... and "
+                          "tables [camera], [robot], [motor], [gains]) (default: %(default)s)")
+    sim.add_argument("--engine", default="sampled", choices=sorted(ENGINES),
+                     help="simulation engine (default: %(default)s)")
+    sim.add_argument("--json", type=Path, default=None, metavar="FILE",
+                     help="write controller, scenario, engine, metrics and wall time as JSON")
+    sim.add_argument("--plot", type=Path, default=None, metavar="FILE",
+                     help="save a summary figure (image plane, errors, voltages) to FILE")
+
     ol = sub.add_parser(
         "open-loop", help="simulate the plant under constant motor voltages",
         description="Simulate the camera-robot-motor plant (eqs. 12-14) under constant "
@@ -35,14 +66,80 @@ def build_parser() -> argparse.ArgumentParser:
                     help="right motor voltage [V] (default: %(default)s)")
     ol.add_argument("--t-final", type=float, default=2.0,
                     help="horizon [s] (default: %(default)s)")
+    ol.add_argument("--fov-check", action="store_true",
+                    help="stop when the target leaves the image even if the scenario does "
+                         "not (the paper scenario models an unbounded image plane)")
     ol.add_argument("--json", type=Path, default=None, metavar="FILE",
                     help="also write the final state and summary to FILE as JSON")
     return parser
 
 
+def _load_scenario(spec: str):
+    path = Path(spec)
+    if spec.endswith(".toml"):
+        if sys.version_info >= (3, 11):
+            import tomllib
+        else:  # pragma: no cover
+            import tomli as tomllib
+        try:
+            data = tomllib.loads(path.read_text())
+        except OSError as exc:
+            raise ValueError(f"cannot read scenario file {spec!r}: {exc.strerror}") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise ValueError(f"{spec}: not valid TOML: {exc}") from None
+        return scenario_from_mapping(data, source=spec)
+    return get_scenario(spec)
+
+
+def _write_json(path: Path, data) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(data, indent=2) + "\n")
+
+
+def _simulate(args) -> int:
+    from .analysis.metrics import steady_state_metrics
+    from .sim.engines import simulate
+
+    sc = _load_scenario(args.scenario)
+    res = simulate(sc, args.controller, args.engine)
+    m = steady_state_metrics(res)
+    metrics = {k: m[k] for k in ("max_abs_error_px", "rms_error_px", "max_abs_voltage_V",
+                                 "steady_state_from_s")}
+    print(f"{args.controller} on scenario {sc.name!r}, {args.engine} engine: "
+          f"{res.t[-1]:g} s simulated in {res.wall_time_s:.2f} s")
+    print(f"  max |e1| for t >= {m['steady_state_from_s']:g} s: "
+          f"x {m['max_abs_error_px']['x']:.3f} px, y {m['max_abs_error_px']['y']:.3f} px")
+    print(f"  RMS  e1 for t >= {m['steady_state_from_s']:g} s: "
+          f"x {m['rms_error_px']['x']:.3f} px, y {m['rms_error_px']['y']:.3f} px")
+    print(f"  max |u| {m['max_abs_voltage_V']:.2f} V")
+    if args.json is not None:
+        _write_json(args.json, {"controller": args.controller, "scenario": sc.name,
+                                "engine": args.engine, "metrics": metrics,
+                                "wall_time_s": res.wall_time_s})
+        print(f"  wrote {args.json}")
+    if args.plot is not None:
+        from .plotting import summary_figure
+
+        args.plot.parent.mkdir(parents=True, exist_ok=True)
+        summary_figure(res).savefig(args.plot, dpi=110)
+        print(f"  wrote {args.plot}")
+    return 0
+
+
+def _report(args) -> int:
+    from .report import write_reports
+
+    walls = write_reports(args.out, args.studies, quick=args.quick,
+                          progress=lambda msg: print(msg, flush=True))
+    print(f"wrote {args.out / 'index.html'}; " +
+          ", ".join(f"{k} {v:.1f} s" for k, v in walls.items()))
+    return 0
+
+
 def _open_loop(args) -> int:
     sc = get_scenario(args.scenario)
-    res = simulate_open_loop(sc, (args.u1, args.u2), t_final=args.t_final)
+    res = simulate_open_loop(sc, (args.u1, args.u2), t_final=args.t_final,
+                             fov_check=True if args.fov_check else None)
     s_px = res.s_px
     summary = {
         "scenario": sc.name,
@@ -63,8 +160,7 @@ def _open_loop(args) -> int:
     print(f"  wheel speeds ϖ(T) = {summary['w_final_rad_s']} rad/s, "
           f"v = {summary['v_final_m_s']:.4f} m/s, ω = {summary['omega_final_rad_s']:.4f} rad/s")
     if args.json is not None:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(summary, indent=2) + "\n")
+        _write_json(args.json, summary)
         print(f"  wrote {args.json}")
     return 0
 
@@ -73,17 +169,15 @@ def main(argv=None) -> int:
     """Entry point of the ``ibvt-ctrl`` console script; returns the exit code."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    commands = {"open-loop": _open_loop, "simulate": _simulate, "report": _report}
     try:
-        if args.command == "open-loop":
-            return _open_loop(args)
+        return commands[args.command](args)
     except IbvtError as exc:
         print(f"ibvt-ctrl: simulation stopped: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 1
     except ValueError as exc:
         print(f"ibvt-ctrl: error: {exc}", file=sys.stderr)
         return 2
-    parser.error(f"unknown command {args.command!r}")
-    return 2
 
 
 if __name__ == "__main__":  # pragma: no cover

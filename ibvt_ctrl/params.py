@@ -290,13 +290,18 @@ class GainParams:
     W : 2×2 matrix
         Adaptation gain matrix of the bound estimator (eq. 19), δ̂̇ = W⁻¹|Φᵀe1| [s²]
         (δ̂ in m/s, Φ dimensionless, e1 in m). Not in the paper; in SI units it must be
-        small for δ̂ to reach the bounds of θ within seconds (DESIGN.md §3).
+        small for δ̂ to reach the bounds of θ within seconds (DESIGN.md §3). Default
+        3e-5 I: on the paper scenario δ̂ passes the true bounds (0.5, 2.6 m/s after the
+        e^{-t} transient) within 2 s (``ibvt-ctrl report paper``).
     derivative_filter_tc : float
         Time constant T_f of the first-order command filters that produce ϖ̇_d and τ̇_d
-        [s]. Not in the paper.
+        in continuous time [s]. Not in the paper; default 0.01 s.
     sgn_boundary_layer : float
         Width ϵ of the boundary layer tanh(·/ϵ) replacing sgn(·) in eq. 18, in the units
-        of e1ᵀΦ_i [m]. 0 means the exact sgn of the paper.
+        of Φ_iᵀe1 [m]. 0 means the exact sgn of the paper. Near s_d (Z ≈ 5 m) the layer
+        acts as a gain (λ/Z)²δ̂/ϵ on e1x, about 40 /s at the default 3e-6 m: the widest
+        layer that keeps a 10 ms sampled loop chatter-free is also what sets the
+        steady-state error (``ibvt-ctrl report paper``, period sweep).
     """
 
     Gamma1: Matrix2 = ((4.0, 0.0), (0.0, 4.0))
@@ -305,9 +310,9 @@ class GainParams:
     rho1: float = 45.0
     rho2: float = 45.0
     sigma: float = 0.3
-    W: Matrix2 = ((1e-5, 0.0), (0.0, 1e-5))
+    W: Matrix2 = ((3e-5, 0.0), (0.0, 3e-5))
     derivative_filter_tc: float = 0.01
-    sgn_boundary_layer: float = 0.0
+    sgn_boundary_layer: float = 3e-6
 
     def __post_init__(self):
         o = "GainParams"

@@ -280,13 +280,16 @@ class Scenario:
         return replace(self, **changes)
 
 
-def paper_scenario(d_reading: str = "voltage", **changes) -> Scenario:
+def paper_scenario(d_reading: str = "torque-rate", **changes) -> Scenario:
     """The simulation of the paper's §IV (DESIGN.md §3).
 
     Parameters
     ----------
-    d_reading : {"voltage", "torque-rate"}
-        How the listed d̄ enters eq. 14 (:data:`D_READINGS`).
+    d_reading : {"torque-rate", "voltage"}
+        How the listed d̄ enters eq. 14 (:data:`D_READINGS`). Default ``"torque-rate"``
+        (d = d̄): with it the standard backstepping gives the paper's 49 px x error
+        (51 px here); read as a voltage disturbance (d = -K2 d̄) it gives 244 px
+        (``ibvt-ctrl report paper``).
     **changes
         Any other :class:`Scenario` field to override.
 
@@ -295,11 +298,13 @@ def paper_scenario(d_reading: str = "voltage", **changes) -> Scenario:
     Scenario
         20 s, dt = 0.01 s, s(0) = [-200, 200] px, s_d = [0, 10] px, θ, ε, d̄ of §IV,
         ϖ(0) = τ(0) = 0, steady state from a quarter of the horizon (5 s), paper
-        parameters.
+        parameters, and no field-of-view limit (``fov_check=False``): the paper's
+        simulation has none, and its baseline's projection leaves the 512 × 512 image
+        within 0.1 s (the paper study shows it with the check on).
     """
     base = dict(name="paper", params=paper_parameters(), t_final=20.0, dt=0.01,
                 s0_px=(-200.0, 200.0), sd_px=(0.0, 10.0), theta=paper_theta(),
-                eps=paper_eps(), d_bar=paper_d_bar(), d_reading=d_reading)
+                eps=paper_eps(), d_bar=paper_d_bar(), d_reading=d_reading, fov_check=False)
     base.update(changes)
     return Scenario(**base)
 
@@ -307,7 +312,7 @@ def paper_scenario(d_reading: str = "voltage", **changes) -> Scenario:
 def still_scenario(**changes) -> Scenario:
     """The paper's initial and desired image points with a still target and no
     disturbances (θ = ε = d = 0): the nominal case."""
-    base = dict(name="still")
+    base = dict(name="still", fov_check=True)
     base.update(changes)
     return paper_scenario(theta=VectorSignal.zeros(2), eps=VectorSignal.zeros(2),
                           d_bar=VectorSignal.zeros(2), **base)

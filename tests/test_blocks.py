@@ -112,7 +112,7 @@ def test_target_lost_in_open_loop_paper_scenario():
     # The paper's target moves fast sideways (θ2 up to 3.6 m/s at Z = 0.25 m): with no
     # control it leaves the image within a tenth of a second.
     with pytest.raises(ib.TargetLostError, match=r"outside the 512×512 image.*at t = 0\.0[5-9]\d* s"):
-        ib.simulate_open_loop(ib.paper_scenario(), (0.0, 0.0), t_final=1.0)
+        ib.simulate_open_loop(ib.paper_scenario(fov_check=True), (0.0, 0.0), t_final=1.0)
 
 
 def test_interconnect_zero_pass_does_not_raise():

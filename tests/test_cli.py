@@ -25,7 +25,7 @@ def test_open_loop_json(tmp_path):
 
 
 def test_target_lost_exits_1_with_one_line(capsys):
-    assert main(["open-loop", "--scenario", "paper", "--u1", "0", "--u2", "0"]) == 1
+    assert main(["open-loop", "--scenario", "paper", "--fov-check", "--u1", "0", "--u2", "0"]) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("ibvt-ctrl: simulation stopped: TargetLostError")
 

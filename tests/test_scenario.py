@@ -23,10 +23,11 @@ def test_paper_scenario_signals():
     np.testing.assert_allclose(sc.theta(t), theta, rtol=1e-14)
     np.testing.assert_allclose(sc.eps(t), eps, rtol=1e-14)
     np.testing.assert_allclose(sc.d_bar(t), d_bar, rtol=1e-14)
-    # Voltage reading: d = -K2 d̄ (eq. 11); torque-rate reading: d = d̄.
-    np.testing.assert_allclose(sc.d(t), -85.95 * d_bar, rtol=1e-14)
-    np.testing.assert_allclose(ib.paper_scenario("torque-rate").d(t), d_bar, rtol=1e-14)
-    exo = sc.exogenous(t)
+    # Default torque-rate reading: d = d̄; voltage reading: d = -K2 d̄ (eq. 11).
+    assert sc.d_reading == "torque-rate"
+    np.testing.assert_allclose(sc.d(t), d_bar, rtol=1e-14)
+    np.testing.assert_allclose(ib.paper_scenario("voltage").d(t), -85.95 * d_bar, rtol=1e-14)
+    exo = ib.paper_scenario("voltage").exogenous(t)
     assert exo.shape == (2, 6)
     np.testing.assert_allclose(exo[:, 4:], -85.95 * d_bar, rtol=1e-14)
 

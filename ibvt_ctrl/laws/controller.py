@@ -71,15 +71,18 @@ class ControllerOptions:
     motor_zoh_compensation : bool
         Sampled controller only: scale the torque-rate command by
         κ = RTs/(1 - exp(-RTs)) (:func:`~ibvt_ctrl.laws.backstepping.motor_zoh_rate_gain`)
-        so that the held voltage yields the intended torque increment despite the motor's
-        electrical pole being faster than the sampling. Off in the paper's design.
+        so that the held voltage yields the intended torque increment although the
+        motor's electrical pole (R = 135 /s) is faster than a 100 Hz sampling. κ → 1 as
+        Ts → 0, so this is eq. 41 discretized for a held voltage rather than a new law;
+        without it the paper's design diverges at 10 ms (``ibvt-ctrl report paper``).
+        Default on; no effect in continuous time.
     """
 
     period: float | None = None
     derivative: str | None = None
     eso_form: str = "current"
     voltage_limit: float | None = None
-    motor_zoh_compensation: bool = False
+    motor_zoh_compensation: bool = True
 
     def __post_init__(self):
         o = "ControllerOptions"

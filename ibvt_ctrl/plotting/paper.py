@@ -12,7 +12,7 @@ from matplotlib.patches import Rectangle
 from ..sim.result import SimulationResult
 
 __all__ = ["image_plane_figure", "tracking_error_figure", "voltage_figure",
-           "period_sweep_figure"]
+           "period_sweep_figure", "summary_figure"]
 
 
 def _label(res: SimulationResult) -> str:
@@ -145,4 +145,40 @@ def period_sweep_figure(rows, title: str) -> Figure:
         axes[col].grid(True, which="both", alpha=0.3)
     axes[0].legend(fontsize=8, title="× = diverged / target lost")
     fig.suptitle(title)
+    return fig
+
+
+def summary_figure(res: SimulationResult) -> Figure:
+    """One run at a glance: image-plane trajectory, e1 [px] and motor voltages [V]."""
+    fig = Figure(figsize=(12, 4.2), layout="constrained")
+    ax_img, ax_e, ax_u = fig.subplots(1, 3)
+    s = res.s_px
+    cam = res.scenario.params.camera
+    w, h = cam.resolution
+    ax_img.add_patch(Rectangle((-w / 2, -h / 2), w, h, fill=False, ls="--", color="0.5"))
+    ax_img.plot(s[:, 0], s[:, 1], lw=0.9)
+    ax_img.plot(*s[0], "ko", label="s(0)")
+    ax_img.plot(*res.scenario.sd_px, "r*", ms=10, label="s_d")
+    ax_img.invert_yaxis()
+    ax_img.set_aspect("equal", adjustable="datalim")
+    ax_img.set_xlabel("x [px]")
+    ax_img.set_ylabel("y [px]")
+    ax_img.legend(fontsize=8)
+    ax_img.set_title("image plane")
+    e = res.e1_px
+    ax_e.plot(res.t, e[:, 0], label="e1 x")
+    ax_e.plot(res.t, e[:, 1], label="e1 y")
+    ax_e.set_xlabel("t [s]")
+    ax_e.set_ylabel("tracking error [px]")
+    ax_e.legend(fontsize=8)
+    ax_e.grid(True, alpha=0.3)
+    ax_e.set_title("tracking error e1 = s - s_d")
+    ax_u.plot(res.t, res["u1"], lw=0.8, label="u1 (left)")
+    ax_u.plot(res.t, res["u2"], lw=0.8, label="u2 (right)")
+    ax_u.set_xlabel("t [s]")
+    ax_u.set_ylabel("voltage [V]")
+    ax_u.legend(fontsize=8)
+    ax_u.grid(True, alpha=0.3)
+    ax_u.set_title("motor voltages")
+    fig.suptitle(f"{res.controller} on {res.scenario.name!r} ({res.engine} engine)")
     return fig

@@ -1,0 +1,222 @@
+"""Study ``paper``: the reproduction of §IV (Figs. 3–5 and the error table)."""
+from __future__ import annotations
+
+import numpy as np
+
+from ..analysis.paper import (PAPER_MAX_ERROR_PX, TARGET_MAX_ERROR_PX, Variant,
+                              reproduction_variants, run_period_sweep, run_variant)
+from ..plotting.paper import (image_plane_figure, period_sweep_figure, tracking_error_figure,
+                              voltage_figure)
+from ..scenario import paper_scenario
+from .framework import StudyOutput, register_study
+
+__all__ = ["run_paper_study"]
+
+
+def _fmt(v, nd=2):
+    return "—" if v is None else f"{v:.{nd}f}"
+
+
+def _table(rows) -> str:
+    head = ("| run | max \\|e_x\\| [px] | max \\|e_y\\| [px] | RMS e_x [px] | max \\|u\\| t≥5 s [V] "
+            "| max \\|u\\| [V] | TV(u) t≥5 s [V] | wall [s] |\n|---|---|---|---|---|---|---|---|")
+    lines = [head]
+    for r in rows:
+        if r["ok"]:
+            lines.append(f"| {r['label']} | {_fmt(r['max_x_px'])} | {_fmt(r['max_y_px'], 3)} | "
+                         f"{_fmt(r['rms_x_px'])} | {_fmt(r['max_u_ss_V'], 1)} | {_fmt(r['max_u_V'], 0)} | "
+                         f"{r['tv_u_V']:.0f} | {r['wall_time_s']:.1f} |")
+        else:
+            lines.append(f"| {r['label']} | **{r['error_type']}** at t = {_fmt(r['error_time_s'], 3)} s "
+                         f"| | | | | | {r['wall_time_s']:.1f} |")
+    return "\n".join(lines)
+
+
+def _verdicts(rows) -> list:
+    tx, ty = TARGET_MAX_ERROR_PX["adaptive-eso"]
+    out = []
+    base = {r["engine"] + str(r["period_ms"]): r for r in rows
+            if r["controller"] == "backstepping" and r["ok"]}
+    for r in rows:
+        if r["controller"] != "adaptive-eso":
+            continue
+        if not r["ok"]:
+            out.append(f"- {r['label']}: **fails** ({r['error_type']} at t = "
+                       f"{_fmt(r['error_time_s'], 3)} s): {r['error']}")
+            continue
+        meets = r["max_x_px"] <= tx and r["max_y_px"] <= ty
+        ref = base.get(r["engine"] + str(r["period_ms"])) or base.get("sampled10.0")
+        ratio = f"; baseline/proposed x ratio {ref['max_x_px'] / r['max_x_px']:.1f}" if ref else ""
+        why = ""
+        if not meets:
+            why = (" — misses the target: the boundary layer that keeps this loop chatter-free "
+                   "at this rate (or with a 10 ms command filter) acts as a finite gain, and the "
+                   "error it leaves is set by that gain" if r["max_u_ss_V"] < 50 else
+                   " — misses the target: the loop chatters (steady-state voltage "
+                   f"{r['max_u_ss_V']:.0f} V), so the error is set by the chattering")
+        out.append(f"- {r['label']}: {r['max_x_px']:.2f} px x, {r['max_y_px']:.3f} px y → "
+                   f"{'**meets**' if meets else '**does not meet**'} the target "
+                   f"(≤ {tx} px x, ≤ {ty} px y){ratio}{why}.")
+    return out
+
+
+@register_study("paper", "§IV reproduction: proposed adaptive-ESO controller vs standard backstepping")
+def run_paper_study(quick: bool = False) -> StudyOutput:
+    base = paper_scenario(t_final=10.0) if quick else paper_scenario()
+    recs = [run_variant(v, base) for v in reproduction_variants(quick)]
+    rows = [r.row() for r in recs]
+    by_label = {r.variant.label: r for r in recs}
+
+    # How d̄ enters eq. 14: both readings, sampled 10 ms.
+    reading = []
+    for dr in ("torque-rate", "voltage"):
+        for ctrl in ("backstepping", "adaptive-eso"):
+            rec = run_variant(Variant(f"{ctrl} · d̄ read as {dr}", ctrl, "sampled",
+                                      scenario=dict(d_reading=dr)), base)
+            reading.append(rec.row() | {"d_reading": dr})
+
+    # The 512 × 512 field of view, which the paper's simulation does not limit.
+    fov = [run_variant(Variant(f"{ctrl} · sampled 10 ms · field-of-view check on", ctrl,
+                               "sampled", scenario=dict(fov_check=True)), base).row()
+           for ctrl in ("backstepping", "adaptive-eso")]
+
+    sweep = [r.row() | {"variant": r.variant.label}
+             for r in run_period_sweep(base, (2, 10) if quick else (1, 2, 5, 10, 20))]
+
+    # Engine agreement on the same controller settings.
+    agree = []
+    for ctrl, pc_label, s_label in (
+            ("backstepping", "standard backstepping · python-control (continuous)",
+             "standard backstepping · sampled 10 ms"),
+            ("adaptive-eso", "proposed, boundary layer 3e-6 m · python-control (continuous)",
+             "proposed, boundary layer 3e-6 m · sampled 10 ms")):
+        a, b = by_label.get(pc_label), by_label.get(s_label)
+        if a is None or b is None or not (a.ok and b.ok):
+            continue
+        n = min(len(a.result.t), len(b.result.t))
+        d = np.abs(a.result.e1_px[:n] - b.result.e1_px[:n])
+        mask = a.result.t[:n] >= base.steady_state_from
+        agree.append({"controller": ctrl, "max_diff_px_all": d.max(0).tolist(),
+                      "max_diff_px_ss": d[mask].max(0).tolist()})
+
+    figures = {}
+    pc_b = by_label["standard backstepping · python-control (continuous)"]
+    s_b = by_label["standard backstepping · sampled 10 ms"]
+    prop_pc = by_label.get("proposed, boundary layer 3e-6 m · python-control (continuous)")
+    prop_s = by_label["proposed, boundary layer 3e-6 m · sampled 10 ms"]
+    prop_fast = by_label["proposed, boundary layer 2e-7 m · sampled 2 ms"]
+    proposed = [r.result for r in (prop_pc, prop_s, prop_fast) if r is not None and r.ok]
+    baseline = [r.result for r in (pc_b, s_b) if r.ok]
+    figures["fig3_image_plane_proposed"] = image_plane_figure(
+        proposed, "Fig. 3: projection on the image plane, proposed controller")
+    figures["fig4_image_plane_backstepping"] = image_plane_figure(
+        baseline, "Fig. 4: projection on the image plane, standard backstepping")
+    figures["fig5_tracking_errors"] = tracking_error_figure(
+        baseline[:1] + proposed, "Fig. 5: tracking errors of both methods",
+        paper_max={"proposed": PAPER_MAX_ERROR_PX["adaptive-eso"],
+                   "backstepping": PAPER_MAX_ERROR_PX["backstepping"]})
+    figures["voltages"] = voltage_figure(baseline[:1] + proposed[:2],
+                                         "Motor voltages (no limit, as in the paper)")
+    figures["period_sweep"] = period_sweep_figure(
+        sweep, "Steady-state error against camera period (sampled engine)")
+
+    px, py = PAPER_MAX_ERROR_PX["backstepping"]
+    qx, qy = PAPER_MAX_ERROR_PX["adaptive-eso"]
+    sweep_lines = ["| variant | period [ms] | max \\|e_x\\| [px] | max \\|e_y\\| [px] | max \\|u\\| t≥5 s [V] | outcome |",
+                   "|---|---|---|---|---|---|"]
+    for r in sweep:
+        if r["ok"]:
+            sweep_lines.append(f"| {r['variant']} | {r['period_ms']:g} | {r['max_x_px']:.2f} | "
+                               f"{r['max_y_px']:.3f} | {r['max_u_ss_V']:.1f} | ok |")
+        else:
+            sweep_lines.append(f"| {r['variant']} | {r['period_ms']:g} | | | | "
+                               f"**{r['error_type']}** at t = {_fmt(r['error_time_s'], 2)} s |")
+    reading_lines = ["| controller | d̄ read as | max \\|e_x\\| [px] | max \\|e_y\\| [px] |", "|---|---|---|---|"]
+    for r in reading:
+        reading_lines.append(f"| {r['controller']} | {r['d_reading']} | "
+                             + (f"{r['max_x_px']:.2f} | {r['max_y_px']:.3f} |" if r["ok"]
+                                else f"**{r['error_type']}** | |"))
+    fov_lines = [f"- {r['label']}: " + ("stays in the image." if r["ok"] else
+                 f"**{r['error_type']}** — {r['error']}") for r in fov]
+    agree_lines = [f"- {a['controller']}: python-control vs sampled 10 ms differ by at most "
+                   f"{a['max_diff_px_all'][0]:.2f} / {a['max_diff_px_all'][1]:.2f} px (x / y) over "
+                   f"the run, {a['max_diff_px_ss'][0]:.2f} / {a['max_diff_px_ss'][1]:.2f} px for "
+                   f"t ≥ {base.steady_state_from:g} s." for a in agree]
+    wall = {r["label"]: r["wall_time_s"] for r in rows}
+
+    md = f"""
+Scenario: the paper's §IV ({base.t_final:g} s{' — quick mode, shortened' if quick else ''};
+steady state t ≥ {base.steady_state_from:g} s), parameters of DESIGN.md §3, d̄ read as a
+torque-rate disturbance (d = d̄, see below), adaptation gain W = 3e-5·I, command-filter time
+constant 10 ms (continuous engine), backward differences (sampled engine), current-form ESOs.
+Numbers produced by `ibvt-ctrl report paper{' --quick' if quick else ''}` on this run.
+
+Paper (§IV): standard backstepping **{px} px** (x), **{py} px** (y); proposed **{qx} px** (x),
+**{qy} px** (y). Target here: proposed ≤ {TARGET_MAX_ERROR_PX['adaptive-eso'][0]} px x and
+≤ {TARGET_MAX_ERROR_PX['adaptive-eso'][1]} px y, baseline at least 10 times worse in x.
+
+## Maximum steady-state errors
+
+{_table(rows)}
+
+{chr(10).join(_verdicts(rows))}
+
+![Fig. 3](fig3_image_plane_proposed.png)
+![Fig. 4](fig4_image_plane_backstepping.png)
+![Fig. 5](fig5_tracking_errors.png)
+![voltages](voltages.png)
+
+## Engines
+
+{chr(10).join(agree_lines) if agree_lines else '- (not compared in quick mode)'}
+
+Wall time of each run is in the table (python-control: `ct.input_output_response` on the
+interconnected continuous loop; sampled: the controller at the camera period with a ZOH and
+RK4 plant steps of at most 1 ms).
+
+## How d̄ enters eq. 14
+
+{chr(10).join(reading_lines)}
+
+Read as the torque-rate disturbance d itself, the standard backstepping error matches the
+paper's 49 px; read as a voltage disturbance (d = −K2·d̄, 86 times larger) it does not. Neither
+reading gives the paper's 2.32 px in y for the baseline: with this model the y error caused by
+θ is about 1/200 of the x error whatever h is (both scale with 1/Z), while the paper's ratio
+is 1/21.
+
+## Field of view
+
+The paper's simulation has no image boundary. With the 512 × 512 image enforced:
+
+{chr(10).join(fov_lines)}
+
+The reproduction runs above therefore use an unbounded image plane, as the paper does.
+
+## Camera period
+
+{chr(10).join(sweep_lines)}
+
+![period sweep](period_sweep.png)
+
+With the paper's design as printed (voltage law 41 with the motor's R τ cancellation computed
+for continuous time) the sampled loop fails at the coarser periods: the motor's electrical
+pole (R = 135 /s) is faster than a 100 Hz camera, so a held voltage produces only
+(1 − e^(−RTs))/(RTs) of the commanded torque change and the torque ESO turns the shortfall
+into a growing disturbance estimate. Scaling the torque-rate command by
+κ = RTs/(1 − e^(−RTs)) (1.82 at 10 ms; `ControllerOptions(motor_zoh_compensation=True)`, the
+default, κ → 1 as Ts → 0) removes that. What remains is the boundary layer: near s_d it acts as a
+gain of about (λ/Z)²δ̂/ϵ on e_x, which a sampled loop must keep below roughly 1/Ts, so the
+smallest chatter-free layer, and with it the steady-state error, grows in proportion to the
+period.
+"""
+    metrics = {
+        "scenario": {"t_final_s": base.t_final, "steady_state_from_s": base.steady_state_from,
+                     "d_reading": base.d_reading, "quick": quick},
+        "paper_max_error_px": {k: {"x": v[0], "y": v[1]} for k, v in PAPER_MAX_ERROR_PX.items()},
+        "target_max_error_px": {"adaptive-eso": {"x": TARGET_MAX_ERROR_PX["adaptive-eso"][0],
+                                                 "y": TARGET_MAX_ERROR_PX["adaptive-eso"][1]}},
+        "runs": rows, "d_reading": reading, "field_of_view": fov, "period_sweep": sweep,
+        "engine_agreement": agree, "wall_time_s": wall,
+    }
+    return StudyOutput(title="§IV reproduction: proposed adaptive-ESO controller vs standard "
+                             "backstepping", markdown=md, metrics=metrics, figures=figures)
