@@ -142,7 +142,8 @@ class Scenario:
         Initial wheel speeds [rad/s] and torques [N·m].
     steady_state_from : float or None
         Start of the steady-state window of the metrics [s]. None: a quarter of the
-        horizon (5 s of the paper's 20 s, DESIGN.md §3).
+        horizon (5 s of the paper's 20 s, DESIGN.md §3), resolved by
+        :attr:`steady_state_start` so that ``replace(t_final=...)`` moves it along.
     target : WorldTarget or None
         Drive the scenario from a world-frame target trajectory instead of θ(t).
     pose0 : (float, float, float)
@@ -187,12 +188,12 @@ class Scenario:
             object.__setattr__(self, name, v)
         if self.dt > self.t_final:
             raise ValueError(f"{o}.dt = {self.dt!r} must be <= t_final = {self.t_final!r}")
-        ss = (0.25 * self.t_final if self.steady_state_from is None
-              else float(self.steady_state_from))
-        if not (0.0 <= ss < self.t_final):
-            raise ValueError(f"{o}.steady_state_from = {ss!r} must be in "
-                             f"[0, t_final = {self.t_final!r})")
-        object.__setattr__(self, "steady_state_from", ss)
+        if self.steady_state_from is not None:
+            ss = float(self.steady_state_from)
+            if not (0.0 <= ss < self.t_final):
+                raise ValueError(f"{o}.steady_state_from = {ss!r} must be in "
+                                 f"[0, t_final = {self.t_final!r})")
+            object.__setattr__(self, "steady_state_from", ss)
         if self.d_reading not in D_READINGS:
             raise ValueError(f"{o}.d_reading = {self.d_reading!r} must be one of {D_READINGS}")
         for name in ("eps", "d_bar"):
@@ -243,6 +244,12 @@ class Scenario:
     def sd(self) -> np.ndarray:
         """Desired image point s_d [m] (eq. 15)."""
         return self.params.camera.from_px(self.sd_px)
+
+    @property
+    def steady_state_start(self) -> float:
+        """Start of the steady-state window [s]: ``steady_state_from``, or a quarter of
+        the horizon when that is None."""
+        return 0.25 * self.t_final if self.steady_state_from is None else self.steady_state_from
 
     @property
     def controller_params(self) -> Parameters:
@@ -312,10 +319,10 @@ def paper_scenario(d_reading: str = "torque-rate", **changes) -> Scenario:
 def still_scenario(**changes) -> Scenario:
     """The paper's initial and desired image points with a still target and no
     disturbances (θ = ε = d = 0): the nominal case."""
-    base = dict(name="still", fov_check=True)
+    base = dict(name="still", fov_check=True, theta=VectorSignal.zeros(2),
+                eps=VectorSignal.zeros(2), d_bar=VectorSignal.zeros(2))
     base.update(changes)
-    return paper_scenario(theta=VectorSignal.zeros(2), eps=VectorSignal.zeros(2),
-                          d_bar=VectorSignal.zeros(2), **base)
+    return paper_scenario(**base)
 
 
 def world_line_scenario(**changes) -> Scenario:

@@ -34,7 +34,8 @@ def test_paper_scenario_signals():
 
 def test_paper_scenario_setup():
     sc = ib.paper_scenario()
-    assert (sc.t_final, sc.dt, sc.steady_state_from) == (20.0, 0.01, 5.0)
+    assert (sc.t_final, sc.dt, sc.steady_state_start) == (20.0, 0.01, 5.0)
+    assert sc.replace(t_final=2.0).steady_state_start == 0.5  # moves with the horizon
     np.testing.assert_allclose(sc.s0, np.array([-200.0, 200.0]) * 70.3125e-6, rtol=1e-15)
     np.testing.assert_allclose(sc.sd, np.array([0.0, 10.0]) * 70.3125e-6, rtol=1e-15)
     np.testing.assert_allclose(sc.initial_plant_state()[2:], 0.0)

@@ -21,7 +21,7 @@ def steady_state_metrics(res: SimulationResult, t_from: float | None = None) -> 
     ----------
     res : SimulationResult
     t_from : float, optional
-        Start of the steady-state window [s]; default ``res.scenario.steady_state_from``
+        Start of the steady-state window [s]; default ``res.scenario.steady_state_start``
         (5 s of the paper's 20 s, DESIGN.md §3).
 
     Returns
@@ -32,7 +32,7 @@ def steady_state_metrics(res: SimulationResult, t_from: float | None = None) -> 
         ``voltage_total_variation_V`` (sum over both motors) over the window, and
         ``steady_state_from_s``.
     """
-    t0 = res.scenario.steady_state_from if t_from is None else float(t_from)
+    t0 = res.scenario.steady_state_start if t_from is None else float(t_from)
     mask = res.t >= t0 - 1e-12
     if not mask.any():
         raise ValueError(f"t_from = {t0!r} s is after the end of the run ({res.t[-1]} s)")

@@ -236,8 +236,11 @@ class ControllerCore:
         damping2 = e2 / (4.0 * g.sigma) if adaptive else 0.0
         damping3 = e3 / (4.0 * g.sigma) if adaptive else 0.0
         known1 = (-_mv(g.matrix("Gamma2"), e2) - _mtv(J, e1) + _mv(B, e3) - x2 - damping2)
+        # Under the motor-ZOH compensation a held voltage moves τ by Ts/κ per unit rate, so
+        # the saturation shortfall enters the ESO's model divided by κ (and the ESO's ẑ2
+        # estimates d/κ; the law applies κẑ2 = d̂, see outputs()).
         known2 = (-_mv(g.matrix("Gamma3"), e3) - _mtv(B, e2) - z2 - damping3
-                  + np.asarray(p.motor.K2) * (u - u_cmd))
+                  + p.motor.diagonals[2] * (u - u_cmd) / self._rate_gain)
         return LawTerms(e1, Phi, J, w_d, w_d_dot, e2, x2, x1, tau_d, tau_d_dot, e3, z2, z1,
                         u_cmd, u, known1, known2)
 
@@ -300,14 +303,19 @@ class ControllerCore:
 
     # ----------------------------------------------------------------- outputs
     def outputs(self, state, terms: LawTerms) -> np.ndarray:
-        """The output vector of ``CONTROLLER_OUTPUTS``."""
+        """The output vector of ``CONTROLLER_OUTPUTS``.
+
+        ``d_hat`` is the estimate of d in N·m/s: the ESO state ẑ2 times κ for a sampled
+        controller with the motor-ZOH compensation (κ = 1 otherwise).
+        """
         delta = self._split(state)[0]
         cam = self.params.camera
         e1_px = cam.to_px(terms.e1)
         dt = None if self.delta_bound is None or not self.adaptive else self.delta_bound - delta
         V = lyapunov(terms.e1, terms.e2, terms.e3, dt, self._W)
+        d_hat = self._rate_gain * terms.d_hat
         return np.concatenate([terms.u, e1_px, terms.e2, terms.e3, delta, terms.eps_hat,
-                               terms.d_hat, V[..., None], terms.u_cmd], axis=-1)
+                               d_hat, V[..., None], terms.u_cmd], axis=-1)
 
     def measurement_is_valid(self, meas) -> bool:
         """False for a measurement the law cannot use (y <= 0 or non-finite)."""

@@ -71,7 +71,7 @@ def tracking_error_figure(results, title: str, t_from: float | None = None,
         for col in range(2):
             for row in range(2):
                 axes[row, col].plot(res.t, e[:, col], lw=0.9, label=_label(res))
-    t_ss = results[0].scenario.steady_state_from if t_from is None else t_from
+    t_ss = results[0].scenario.steady_state_start if t_from is None else t_from
     for col, name in enumerate(("x", "y")):
         axes[0, col].set_title(f"e1 {name} (whole run)")
         axes[1, col].set_title(f"e1 {name}, steady state (t ≥ {t_ss:g} s), zoomed")

@@ -95,7 +95,7 @@ def run_paper_study(quick: bool = False) -> StudyOutput:
             continue
         n = min(len(a.result.t), len(b.result.t))
         d = np.abs(a.result.e1_px[:n] - b.result.e1_px[:n])
-        mask = a.result.t[:n] >= base.steady_state_from
+        mask = a.result.t[:n] >= base.steady_state_start
         agree.append({"controller": ctrl, "max_diff_px_all": d.max(0).tolist(),
                       "max_diff_px_ss": d[mask].max(0).tolist()})
 
@@ -141,12 +141,12 @@ def run_paper_study(quick: bool = False) -> StudyOutput:
     agree_lines = [f"- {a['controller']}: python-control vs sampled 10 ms differ by at most "
                    f"{a['max_diff_px_all'][0]:.2f} / {a['max_diff_px_all'][1]:.2f} px (x / y) over "
                    f"the run, {a['max_diff_px_ss'][0]:.2f} / {a['max_diff_px_ss'][1]:.2f} px for "
-                   f"t ≥ {base.steady_state_from:g} s." for a in agree]
+                   f"t ≥ {base.steady_state_start:g} s." for a in agree]
     wall = {r["label"]: r["wall_time_s"] for r in rows}
 
     md = f"""
 Scenario: the paper's §IV ({base.t_final:g} s{' — quick mode, shortened' if quick else ''};
-steady state t ≥ {base.steady_state_from:g} s), parameters of DESIGN.md §3, d̄ read as a
+steady state t ≥ {base.steady_state_start:g} s), parameters of DESIGN.md §3, d̄ read as a
 torque-rate disturbance (d = d̄, see below), adaptation gain W = 3e-5·I, command-filter time
 constant 10 ms (continuous engine), backward differences (sampled engine), current-form ESOs.
 Numbers produced by `ibvt-ctrl report paper{' --quick' if quick else ''}` on this run.
@@ -210,7 +210,7 @@ smallest chatter-free layer, and with it the steady-state error, grows in propor
 period.
 """
     metrics = {
-        "scenario": {"t_final_s": base.t_final, "steady_state_from_s": base.steady_state_from,
+        "scenario": {"t_final_s": base.t_final, "steady_state_from_s": base.steady_state_start,
                      "d_reading": base.d_reading, "quick": quick},
         "paper_max_error_px": {k: {"x": v[0], "y": v[1]} for k, v in PAPER_MAX_ERROR_PX.items()},
         "target_max_error_px": {"adaptive-eso": {"x": TARGET_MAX_ERROR_PX["adaptive-eso"][0],

@@ -225,14 +225,15 @@ def _simulate_sampled(scenario: Scenario, controller: str, options: ControllerOp
         u = terms.u
         base = 2 * k * n_sub
         try:
-            for j in range(n_sub):
-                i = base + 2 * j
-                t0 = tk + j * h
-                k1 = rhs(t0, x, u, exo_half[i])
-                k2 = rhs(t0 + h / 2, x + (h / 2) * k1, u, exo_half[i + 1])
-                k3 = rhs(t0 + h / 2, x + (h / 2) * k2, u, exo_half[i + 1])
-                k4 = rhs(t0 + h, x + h * k3, u, exo_half[i + 2])
-                x = x + (h / 6) * (k1 + 2 * k2 + 2 * k3 + k4)
+            with np.errstate(over="ignore", invalid="ignore"):  # non-finite is caught below
+                for j in range(n_sub):
+                    i = base + 2 * j
+                    t0 = tk + j * h
+                    k1 = rhs(t0, x, u, exo_half[i])
+                    k2 = rhs(t0 + h / 2, x + (h / 2) * k1, u, exo_half[i + 1])
+                    k3 = rhs(t0 + h / 2, x + (h / 2) * k2, u, exo_half[i + 1])
+                    k4 = rhs(t0 + h, x + h * k3, u, exo_half[i + 2])
+                    x = x + (h / 6) * (k1 + 2 * k2 + 2 * k3 + k4)
         except SimulationError as exc:  # a stage left the model's domain between samples
             raise type(exc)(exc.condition + " (between samples)", t=t0, state=x,
                             signal=exc.signal) from None

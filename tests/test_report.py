@@ -1,0 +1,116 @@
+"""Report framework, scenario files and the simulate/report CLI."""
+import json
+
+import numpy as np
+import pytest
+from matplotlib.figure import Figure
+
+import ibvt_ctrl as ib
+from ibvt_ctrl.cli import main
+from ibvt_ctrl.config import scenario_from_mapping
+from ibvt_ctrl.report import framework
+from ibvt_ctrl.report.framework import StudyOutput, write_reports
+
+
+@pytest.fixture
+def fake_study(monkeypatch):
+    calls = {"fail": False}
+
+    def run(quick):
+        if calls["fail"]:
+            raise RuntimeError("study crashed half-way")
+        fig = Figure(figsize=(3, 2))
+        ax = fig.subplots()
+        ax.plot([0, 1], [0, 1])
+        ax.set_xlabel("t [s]")
+        return StudyOutput(title="Fake study", markdown="Body with ![f](line.png)",
+                           metrics={"value": np.float64(1.5), "quick": quick},
+                           figures={"line": fig})
+
+    monkeypatch.setattr(framework, "STUDIES", {})
+    framework.register_study("fake", "Fake study")(run)
+    return calls
+
+
+def test_write_reports_files(tmp_path, fake_study):
+    walls = write_reports(tmp_path, quick=True)
+    assert set(walls) == {"fake"}
+    folder = tmp_path / "fake"
+    assert (folder / "line.png").stat().st_size > 1000
+    metrics = json.loads((folder / "metrics.json").read_text())
+    assert metrics["value"] == 1.5 and metrics["quick"] is True and "study_wall_time_s" in metrics
+    assert (folder / "report.md").read_text().startswith("# Fake study")
+    index = (tmp_path / "index.html").read_text()
+    assert 'href="fake/report.md"' in index and 'src="fake/line.png"' in index
+
+
+def test_interrupted_study_keeps_previous_report(tmp_path, fake_study):
+    write_reports(tmp_path)
+    before = (tmp_path / "fake" / "metrics.json").read_text()
+    fake_study["fail"] = True
+    with pytest.raises(RuntimeError, match="study crashed half-way"):
+        write_reports(tmp_path)
+    assert (tmp_path / "fake" / "metrics.json").read_text() == before
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".fake-")]
+
+
+def test_unknown_study(tmp_path, fake_study):
+    with pytest.raises(ValueError, match=r"unknown study 'nope'; available: \['fake'\]"):
+        write_reports(tmp_path, ["nope"])
+
+
+def test_scenario_from_mapping():
+    sc = scenario_from_mapping({"base": "paper", "t_final": 3, "sd_px": [5, 12],
+                                "gains": {"rho1": 30.0}, "camera": {"height": 0.2}})
+    assert sc.t_final == 3.0 and sc.sd_px == (5.0, 12.0)
+    assert sc.params.gains.rho1 == 30.0 and sc.params.camera.height == 0.2
+    assert sc.params.gains.rho2 == 45.0  # untouched fields keep the paper values
+
+
+@pytest.mark.parametrize("data, match", [
+    ({"t_finall": 3}, r"unknown key 't_finall'; allowed: \["),
+    ({"gains": {"rho3": 1.0}}, r"unknown key gains\.rho3; allowed: \["),
+    ({"t_final": "20"}, r"t_final = '20' has type str; expected int or float"),
+    ({"fov_check": 1}, r"fov_check = 1 has type int; expected bool"),
+    ({"base": "mars"}, r"base = 'mars' is not one of"),
+    ({"gains": {"sigma": -1.0}}, r"GainParams\.sigma = -1\.0 must be > 0"),
+    ({"gains": 3}, r"\[gains\] must be a table"),
+])
+def test_scenario_file_errors(data, match):
+    with pytest.raises(ValueError, match=match):
+        scenario_from_mapping(data, source="x.toml")
+
+
+def test_cli_simulate_json_keys(tmp_path, capsys):
+    toml = tmp_path / "short.toml"
+    toml.write_text('base = "paper"\nname = "short"\nt_final = 2.0\nsteady_state_from = 1.0\n')
+    out = tmp_path / "r.json"
+    png = tmp_path / "r.png"
+    assert main(["simulate", "--controller", "backstepping", "--scenario", str(toml),
+                 "--json", str(out), "--plot", str(png)]) == 0
+    data = json.loads(out.read_text())
+    # DESIGN.md §5, exactly these keys.
+    assert set(data) == {"controller", "scenario", "engine", "metrics", "wall_time_s"}
+    assert set(data["metrics"]) == {"max_abs_error_px", "rms_error_px", "max_abs_voltage_V",
+                                    "steady_state_from_s"}
+    assert set(data["metrics"]["max_abs_error_px"]) == {"x", "y"}
+    assert (data["controller"], data["scenario"], data["engine"]) == ("backstepping", "short", "sampled")
+    assert data["metrics"]["steady_state_from_s"] == 1.0
+    assert png.stat().st_size > 10000
+    assert "max |e1| for t >= 1 s" in capsys.readouterr().out
+
+
+def test_cli_simulate_bad_file_one_line(tmp_path, capsys):
+    toml = tmp_path / "bad.toml"
+    toml.write_text("t_final = -2.0\n")
+    assert main(["simulate", "--controller", "backstepping", "--scenario", str(toml)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "t_final = -2.0 must be finite and > 0" in err[0]
+    assert main(["simulate", "--controller", "backstepping", "--scenario", str(tmp_path / "none.toml")]) == 2
+    assert "cannot read scenario file" in capsys.readouterr().err
+
+
+def test_cli_report_runs_a_registered_study(tmp_path, fake_study, capsys):
+    assert main(["report", "--out", str(tmp_path), "--quick", "fake"]) == 0
+    assert (tmp_path / "fake" / "report.md").exists()
+    assert "study fake: done" in capsys.readouterr().out
