@@ -201,3 +201,10 @@ def test_simulate_argument_errors():
         ib.simulate(sc, "backstepping", "python-control", options=ib.ControllerOptions(period=0.01))
     with pytest.raises(ValueError, match=r"options\.period = 0\.005 differs from the scenario's camera period"):
         ib.simulate(sc, "backstepping", "sampled", options=ib.ControllerOptions(period=0.005))
+
+
+def test_result_labels_name_engine_period_and_boundary_layer(sampled_runs, continuous_runs):
+    # Legends of the report's figures tell runs apart by these labels.
+    assert sampled_runs["adaptive-eso"].label == "adaptive-eso (sampled, 10 ms, ϵ = 3e-06 m)"
+    assert sampled_runs["backstepping"].label == "backstepping (sampled, 10 ms)"
+    assert continuous_runs["backstepping"].label == "backstepping (python-control)"

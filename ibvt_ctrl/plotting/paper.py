@@ -15,10 +15,6 @@ __all__ = ["image_plane_figure", "tracking_error_figure", "voltage_figure",
            "period_sweep_figure", "summary_figure"]
 
 
-def _label(res: SimulationResult) -> str:
-    return f"{res.controller} ({res.engine})"
-
-
 def image_plane_figure(results, title: str) -> Figure:
     """Trajectory of the target's projection on the image plane (paper Figs. 3, 4).
 
@@ -37,7 +33,7 @@ def image_plane_figure(results, title: str) -> Figure:
                            label=f"{w}×{h} px image"))
     for res in results:
         s = res.s_px
-        ax.plot(s[:, 0], s[:, 1], lw=1.0, label=_label(res))
+        ax.plot(s[:, 0], s[:, 1], lw=1.0, label=res.label)
     ax.plot(*res0.s_px[0], "o", color="k", ms=6, label=f"s(0) = {np.round(res0.s_px[0]).tolist()} px")
     ax.plot(*res0.scenario.sd_px, "*", color="r", ms=12, label=f"s_d = {list(res0.scenario.sd_px)} px")
     ax.set_xlabel("x [px] (right)")
@@ -70,7 +66,7 @@ def tracking_error_figure(results, title: str, t_from: float | None = None,
         e = res.e1_px
         for col in range(2):
             for row in range(2):
-                axes[row, col].plot(res.t, e[:, col], lw=0.9, label=_label(res))
+                axes[row, col].plot(res.t, e[:, col], lw=0.9, label=res.label)
     t_ss = results[0].scenario.steady_state_start if t_from is None else t_from
     for col, name in enumerate(("x", "y")):
         axes[0, col].set_title(f"e1 {name} (whole run)")
@@ -102,7 +98,7 @@ def voltage_figure(results, title: str) -> Figure:
     axes = fig.subplots(1, 2, sharey=True)
     for res in results:
         for k in range(2):
-            axes[k].plot(res.t, res[f"u{k + 1}"], lw=0.8, label=_label(res))
+            axes[k].plot(res.t, res[f"u{k + 1}"], lw=0.8, label=res.label)
     for k in range(2):
         axes[k].set_title(f"u{k + 1} ({'left' if k == 0 else 'right'} motor)")
         axes[k].set_xlabel("t [s]")

@@ -45,6 +45,19 @@ class SimulationResult:
                            f"{', '.join(sorted(self.signals))}") from None
 
     @property
+    def label(self) -> str:
+        """A short description for legends: controller, engine, period and, for the
+        adaptive controller, the sgn boundary layer ϵ."""
+        parts = [self.engine]
+        period = self.info.get("period")
+        if period is not None:
+            parts.append(f"{1e3 * period:g} ms")
+        if self.controller == "adaptive-eso":
+            eps = self.scenario.controller_params.gains.sgn_boundary_layer
+            parts.append(f"ϵ = {eps:g} m" if eps > 0 else "exact sgn")
+        return f"{self.controller} ({', '.join(parts)})"
+
+    @property
     def names(self) -> tuple:
         """Names of the recorded signals."""
         return tuple(self.signals)
