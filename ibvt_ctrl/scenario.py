@@ -16,7 +16,8 @@ from .model.camera import check_image_point, in_field_of_view
 from .model.motor import torque_rate_disturbance
 from .model.world import project, target_velocity_in_camera, world_to_camera
 from .params import Parameters, paper_parameters
-from .signals import Constant, Exponential, Harmonic, Ramp, Signal, VectorSignal
+from .sensing import CameraConditions
+from .signals import Constant, Exponential, Harmonic, Ramp, Signal, Step, VectorSignal
 
 __all__ = [
     "D_READINGS",
@@ -24,6 +25,8 @@ __all__ = [
     "WorldTarget",
     "Scenario",
     "paper_scenario",
+    "maneuver_scenario",
+    "maneuver_theta",
     "paper_theta",
     "paper_eps",
     "paper_d_bar",
@@ -154,6 +157,9 @@ class Scenario:
         Stop with :class:`~ibvt_ctrl.errors.TargetLostError` when the target leaves the
         image. False models an unbounded image plane (as the paper's simulation does);
         ``y <= 0`` always stops.
+    camera_conditions : CameraConditions
+        Noise, quantization, latency, jitter and lost frames of the controller's camera
+        (sampled engine; default the ideal camera of the paper).
     """
 
     name: str = "custom"
@@ -173,11 +179,15 @@ class Scenario:
     pose0: tuple = (0.0, 0.0, 0.0)
     model_params: Parameters | None = None
     fov_check: bool = True
+    camera_conditions: CameraConditions = field(default_factory=CameraConditions)
 
     def __post_init__(self):
         o = "Scenario"
         if not isinstance(self.params, Parameters):
             raise ValueError(f"{o}.params = {self.params!r} must be a Parameters")
+        if not isinstance(self.camera_conditions, CameraConditions):
+            raise ValueError(f"{o}.camera_conditions = {self.camera_conditions!r} must be a "
+                             f"CameraConditions")
         if self.model_params is not None and not isinstance(self.model_params, Parameters):
             raise ValueError(f"{o}.model_params = {self.model_params!r} must be a "
                              f"Parameters or None")
@@ -337,8 +347,26 @@ def world_line_scenario(**changes) -> Scenario:
 
 
 #: Named scenarios for the CLI and the reports.
+def maneuver_theta() -> VectorSignal:
+    """A manoeuvring target: θ piecewise constant with steps [m/s]:
+    θ1 = 0.5 (t < 6), -0.5 (6 ≤ t < 12), 0.5 after; θ2 = 1.5 (t < 8), 3.0 (8 ≤ t < 14),
+    1.0 after."""
+    return VectorSignal((
+        Signal((Constant(0.5), Step(-1.0, 6.0), Step(1.0, 12.0))),
+        Signal((Constant(1.5), Step(1.5, 8.0), Step(-2.0, 14.0))),
+    ))
+
+
+def maneuver_scenario(**changes) -> Scenario:
+    """The paper's scenario with a manoeuvring target: θ of :func:`maneuver_theta` (steps)
+    in place of the smooth θ(t); ε, d̄, gains and image points as in §IV."""
+    base = dict(name="maneuver", theta=maneuver_theta())
+    base.update(changes)
+    return paper_scenario(**base)
+
+
 SCENARIOS = {"paper": paper_scenario, "still": still_scenario,
-             "world-line": world_line_scenario}
+             "world-line": world_line_scenario, "maneuver": maneuver_scenario}
 
 
 def get_scenario(name: str, **changes) -> Scenario:

@@ -48,7 +48,7 @@ def make_controller(name: str, p: Parameters, options: ControllerOptions | None 
     raises for such a state.
     """
     core = ControllerCore(name, p, options, delta_bound=delta_bound)
-    n_out = len(CONTROLLER_OUTPUTS)
+    n_out = len(core.output_names)
 
     def outfcn(t, xc, meas, params):
         if not core.measurement_is_valid(meas):
@@ -65,7 +65,7 @@ def make_controller(name: str, p: Parameters, options: ControllerOptions | None 
         dt = 0
 
     sys = ct.nlsys(updfcn, outfcn, name=block_name, states=list(core.state_names),
-                   inputs=list(CONTROLLER_INPUTS), outputs=list(CONTROLLER_OUTPUTS), dt=dt)
+                   inputs=list(CONTROLLER_INPUTS), outputs=list(core.output_names), dt=dt)
     sys.core = core
     return sys
 

@@ -56,10 +56,12 @@ def bound_rate(Phi, e1, W_inv):
 
 
 def virtual_wheel_speed(s, sd, delta_hat, camera: CameraParams, robot: RobotParams,
-                        gains: GainParams, *, adaptive: bool = True, Z=None):
+                        gains: GainParams, *, adaptive: bool = True, Z=None, theta_hat=None):
     """Step 1: the virtual wheel-speed command (eqs. 15, 17, 18, 39).
 
-    ``ϖ_d = -J⁻¹(Γ1 e1 + Φ sgn(Φᵀe1) ⊙ δ̂)``; without ``adaptive``, ``ϖ_d = -J⁻¹Γ1 e1``.
+    ``ϖ_d = -J⁻¹(Γ1 e1 + Φ sgn(Φᵀe1) ⊙ δ̂)``; without ``adaptive``, ``ϖ_d = -J⁻¹Γ1 e1``;
+    with an estimate ``theta_hat`` of θ (the Kalman VSE), the certainty-equivalence
+    feed-forward ``ϖ_d = -J⁻¹(Γ1 e1 + Φθ̂)`` in place of the sgn·δ̂ term.
 
     Parameters
     ----------
@@ -73,6 +75,9 @@ def virtual_wheel_speed(s, sd, delta_hat, camera: CameraParams, robot: RobotPara
         Include the target-motion compensation g1 (eq. 18).
     Z : array_like, optional
         Measured depth [m]; default ``λh/y``.
+    theta_hat : array_like (..., 2), optional
+        Estimate of θ [m/s]; replaces the sgn·δ̂ term (``delta_hat`` and ``adaptive`` are
+        then ignored).
 
     Returns
     -------
@@ -87,7 +92,9 @@ def virtual_wheel_speed(s, sd, delta_hat, camera: CameraParams, robot: RobotPara
     e1 = s - np.asarray(sd, dtype=float)
     Phi, J = image_jacobian(s, camera, robot, Z)
     demand = _mv(gains.matrix("Gamma1"), e1)
-    if adaptive:
+    if theta_hat is not None:
+        demand = demand + _mv(Phi, np.asarray(theta_hat, dtype=float))
+    elif adaptive:
         sgn = smooth_sign(_mtv(Phi, e1), gains.sgn_boundary_layer)
         demand = demand + _mv(Phi, sgn * np.asarray(delta_hat, dtype=float))
     w_d = -np.linalg.solve(J, demand[..., None])[..., 0]

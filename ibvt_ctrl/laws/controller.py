@@ -11,6 +11,11 @@ Controllers (``CONTROLLERS``):
     eqs. 39–41 with the update law (19) and the ESOs (25), (34) — the paper's design.
 ``"backstepping"``
     the standard backstepping of §IV: same gains, no δ̂, no ESOs, no σ terms.
+``"kalman-vse"``
+    the competing baseline of the paper's ref. [9]: a discrete Kalman visual state
+    estimator of ŝ and θ̂ (:mod:`.kalman`) and eqs. 39–41 with the certainty-equivalence
+    feed-forward −Φθ̂ in place of the sgn·δ̂ term; ε and d by the ESOs or by Kalman
+    disturbance observers (``KalmanVSEParams.disturbance_observer``). Sampled only.
 
 Derivatives ϖ̇_d, τ̇_d (not specified by the paper; DESIGN.md §3), ``derivative=``:
 
@@ -22,7 +27,7 @@ Derivatives ϖ̇_d, τ̇_d (not specified by the paper; DESIGN.md §3), ``deriva
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
@@ -31,25 +36,56 @@ from ..params import Parameters
 from .backstepping import (bound_rate, lyapunov, motor_zoh_rate_gain, virtual_torque,
                            virtual_wheel_speed, voltage_law, _mtv, _mv)
 from .eso import ESO_FORMS, DiscreteESO, eso_rhs
+from .kalman import (KalmanDisturbanceObserver, KalmanVSEParams, vse_dim, vse_initial,
+                     vse_predict, vse_update)
 
 __all__ = [
     "CONTROLLERS",
     "CONTROLLER_INPUTS",
     "CONTROLLER_OUTPUTS",
+    "VSE_OUTPUTS",
     "DERIVATIVES",
+    "ControllerKind",
     "ControllerOptions",
     "ControllerCore",
     "LawTerms",
 ]
 
-#: name -> whether the controller has the bound estimator, the ESOs and the σ terms.
-CONTROLLERS = {"adaptive-eso": True, "backstepping": False}
+
+
+@dataclass(frozen=True)
+class ControllerKind:
+    """What a controller is made of.
+
+    Attributes
+    ----------
+    bound_estimator : bool
+        δ̂ of eq. 19 and the sgn·δ̂ term of eq. 18.
+    disturbance_observers : bool
+        Estimates of ε and d (ESOs 25, 34 or Kalman observers) and the σ damping terms.
+    visual_kalman : bool
+        The Kalman visual state estimator of ŝ, θ̂ and the −Φθ̂ feed-forward.
+    """
+
+    bound_estimator: bool
+    disturbance_observers: bool
+    visual_kalman: bool
+
+
+#: name -> what the controller is made of.
+CONTROLLERS = {
+    "adaptive-eso": ControllerKind(True, True, False),
+    "backstepping": ControllerKind(False, False, False),
+    "kalman-vse": ControllerKind(False, True, True),
+}
 DERIVATIVES = ("filter", "backward")
 
 CONTROLLER_INPUTS = ("x", "y", "Z", "w1", "w2", "tau1", "tau2", "x_d", "y_d")
 CONTROLLER_OUTPUTS = ("u1", "u2", "e1_x_px", "e1_y_px", "e2_1", "e2_2", "e3_1", "e3_2",
                       "delta_hat1", "delta_hat2", "eps_hat1", "eps_hat2", "d_hat1", "d_hat2",
                       "V", "u_cmd1", "u_cmd2")
+#: Extra outputs of ``"kalman-vse"``: θ̂ [m/s] and the filtered image point ŝ [px].
+VSE_OUTPUTS = ("theta_hat1", "theta_hat2", "x_hat_px", "y_hat_px")
 
 
 @dataclass(frozen=True)
@@ -76,6 +112,8 @@ class ControllerOptions:
         Ts → 0, so this is eq. 41 discretized for a held voltage rather than a new law;
         without it the paper's design diverges at 10 ms (``ibvt-ctrl report paper``).
         Default on; no effect in continuous time.
+    kalman : KalmanVSEParams
+        Tuning of the ``"kalman-vse"`` controller's filters (ignored by the others).
     """
 
     period: float | None = None
@@ -83,6 +121,7 @@ class ControllerOptions:
     eso_form: str = "current"
     voltage_limit: float | None = None
     motor_zoh_compensation: bool = True
+    kalman: KalmanVSEParams = field(default_factory=KalmanVSEParams)
 
     def __post_init__(self):
         o = "ControllerOptions"
@@ -101,6 +140,8 @@ class ControllerOptions:
                 raise ValueError(f"{o}.voltage_limit = {self.voltage_limit!r} must be None or "
                                  f"finite and > 0 [V]")
             object.__setattr__(self, "voltage_limit", v)
+        if not isinstance(self.kalman, KalmanVSEParams):
+            raise ValueError(f"{o}.kalman = {self.kalman!r} must be a KalmanVSEParams")
 
 
 class LawTerms(NamedTuple):
@@ -123,6 +164,10 @@ class LawTerms(NamedTuple):
     u: np.ndarray            # after the voltage limit
     known1: np.ndarray       # f1 + g2 (eq. 24)
     known2: np.ndarray       # f2 + g3 (eq. 33), plus K2(u - u_cmd) under saturation
+    vse_x: np.ndarray | None = None     # Kalman VSE posterior [s, θ(, θ̇)]
+    vse_P: np.ndarray | None = None
+    cov1: tuple | None = None           # Kalman disturbance observers' posterior covariances
+    cov2: tuple | None = None
 
 
 class ControllerCore:
@@ -130,7 +175,7 @@ class ControllerCore:
 
     Parameters
     ----------
-    name : {"adaptive-eso", "backstepping"}
+    name : {"adaptive-eso", "backstepping", "kalman-vse"}
     params : Parameters
         The controller's model of the plant and its gains.
     options : ControllerOptions
@@ -141,8 +186,17 @@ class ControllerCore:
     -----
     State vectors (``state_names``): ``adaptive-eso`` has δ̂ (2), the ESO of eq. 25
     (x̂1, x̂2 = ε̂), the ESO of eq. 34 (ẑ1, ẑ2 = d̂), and the memories of the two
-    derivative estimates; ``backstepping`` has only the memories. Measurements are the
-    vector of ``CONTROLLER_INPUTS`` with a leading batch axis allowed.
+    derivative estimates; ``backstepping`` has only the memories; ``kalman-vse`` has the
+    VSE prior (n = 4 or 6) and its covariance (n²), the two observers (and, for Kalman
+    disturbance observers, their covariances p11, p12, p22 per channel), and the
+    memories. Measurements are the vector of ``CONTROLLER_INPUTS`` with a leading batch
+    axis allowed (not for ``kalman-vse``, whose filter is filterpy's, one run at a time).
+
+    A sampled controller normally steps by its period; :meth:`evaluate` and
+    :meth:`next_state` take the actual frame interval (``elapsed``, ``dt``) for cameras
+    with jittered frame times, and ``image=False`` for a frame without a usable image
+    (dropped or occluded): the Kalman VSE then predicts only, and the other controllers
+    use the measurement they are given (the sampled engine holds the last image).
     """
 
     def __init__(self, name: str, params: Parameters, options: ControllerOptions | None = None,
@@ -154,53 +208,98 @@ class ControllerCore:
         self.name = name
         self.params = params
         self.options = options if options is not None else ControllerOptions()
+        kind = CONTROLLERS[name]
+        self.kind = kind
+        self.bound = kind.bound_estimator
+        self.adaptive = kind.disturbance_observers     # ESOs and σ terms
+        self.vse = kind.visual_kalman
+        Ts = self.options.period
+        self.sampled = Ts is not None
+        if self.vse and not self.sampled:
+            raise ValueError(f"controller = {name!r} is a discrete Kalman filter at the camera "
+                             f"period: give ControllerOptions(period=...) (e.g. 0.01 s) and "
+                             f"use engine='sampled'")
         self.derivative_estimate = self.options.derivative or (
-            "filter" if self.options.period is None else "backward")
-        if self.derivative_estimate == "backward" and self.options.period is None:
+            "filter" if not self.sampled else "backward")
+        if self.derivative_estimate == "backward" and not self.sampled:
             raise ValueError("derivative = 'backward' needs a sampled controller "
                              "(options.period = None is continuous); use 'filter'")
-        self.adaptive = CONTROLLERS[name]
         self.delta_bound = None if delta_bound is None else np.asarray(delta_bound, dtype=float)
         g = params.gains
         self._W = g.matrix("W")
         self._W_inv = np.linalg.inv(self._W)
-        Ts = self.options.period
-        self.sampled = Ts is not None
-        if self.derivative_estimate == "filter":
-            self._deriv_gain = 1.0 / g.derivative_filter_tc
-            self._mem_keep = np.exp(-Ts / g.derivative_filter_tc) if self.sampled else None
-        else:
-            self._deriv_gain = 1.0 / Ts
-            self._mem_keep = 0.0
+        self._tc = g.derivative_filter_tc
         self._rate_gain = (motor_zoh_rate_gain(params.motor, Ts)
                            if self.sampled and self.options.motor_zoh_compensation else 1.0)
+        self._kdo = self.vse and self.options.kalman.disturbance_observer == "kalman"
         if self.sampled and self.adaptive:
-            self._eso1 = DiscreteESO(g.rho1, Ts, self.options.eso_form)
-            self._eso2 = DiscreteESO(g.rho2, Ts, self.options.eso_form)
+            if self._kdo:
+                r_w, r_tau = self.options.kalman.do_noise
+                self._eso1 = KalmanDisturbanceObserver(g.rho1, r_w, Ts)
+                self._eso2 = KalmanDisturbanceObserver(g.rho2, r_tau, Ts)
+            else:
+                self._eso1 = DiscreteESO(g.rho1, Ts, self.options.eso_form)
+                self._eso2 = DiscreteESO(g.rho2, Ts, self.options.eso_form)
         names = []
+        if self.bound:
+            names += ["delta_hat1", "delta_hat2"]
+        if self.vse:
+            self._n_vse = vse_dim(self.options.kalman.model)
+            labels = ["x", "y", "theta1", "theta2", "theta_dot1", "theta_dot2"][:self._n_vse]
+            names += [f"vse_{a}" for a in labels]
+            names += [f"vse_P{i}{j}" for i in range(self._n_vse) for j in range(self._n_vse)]
         if self.adaptive:
-            names += ["delta_hat1", "delta_hat2", "x1_hat1", "x1_hat2", "eps_hat1", "eps_hat2",
+            names += ["x1_hat1", "x1_hat2", "eps_hat1", "eps_hat2",
                       "z1_hat1", "z1_hat2", "d_hat1", "d_hat2"]
+        if self._kdo:
+            names += [f"{o}_{c}{k}" for o in ("eso1", "eso2") for c in ("p11", "p12", "p22")
+                      for k in (1, 2)]
         names += ["w_mem1", "w_mem2", "tau_mem1", "tau_mem2"]
         self.state_names = tuple(names)
+        self.output_names = CONTROLLER_OUTPUTS + (VSE_OUTPUTS if self.vse else ())
         self._cache_key = None
         self._cache_val = None
 
     # ----------------------------------------------------------------- state layout
     def _split(self, state):
+        """``(delta, x1, x2, z1, z2, w_mem, tau_mem)`` and a dict of the extras
+        (``vse_x``, ``vse_P``, ``cov1``, ``cov2``)."""
         state = np.asarray(state, dtype=float)
         if state.shape[-1] != len(self.state_names):
             raise ValueError(f"controller state has {state.shape[-1]} entries; "
                              f"{self.name} has {len(self.state_names)}: {self.state_names}")
-        if self.adaptive:
-            return (state[..., 0:2], state[..., 2:4], state[..., 4:6], state[..., 6:8],
-                    state[..., 8:10], state[..., 10:12], state[..., 12:14])
         zeros = np.zeros(state.shape[:-1] + (2,))
-        return (zeros, zeros, zeros, zeros, zeros, state[..., 0:2], state[..., 2:4])
+        i = 0
+        delta = zeros
+        if self.bound:
+            delta, i = state[..., 0:2], 2
+        extras = {}
+        if self.vse:
+            n = self._n_vse
+            extras["vse_x"] = state[..., i:i + n]
+            extras["vse_P"] = state[..., i + n:i + n + n * n].reshape(state.shape[:-1] + (n, n))
+            i += n + n * n
+        x1 = x2 = z1 = z2 = zeros
+        if self.adaptive:
+            x1, x2, z1, z2 = (state[..., i:i + 2], state[..., i + 2:i + 4],
+                              state[..., i + 4:i + 6], state[..., i + 6:i + 8])
+            i += 8
+        if self._kdo:
+            c = [state[..., i + 2 * k:i + 2 * k + 2] for k in range(6)]
+            extras["cov1"], extras["cov2"] = tuple(c[0:3]), tuple(c[3:6])
+            i += 12
+        return (delta, x1, x2, z1, z2, state[..., i:i + 2], state[..., i + 2:i + 4]), extras
 
-    def _join(self, delta, x1, x2, z1, z2, w_mem, tau_mem):
-        parts = ([delta, x1, x2, z1, z2] if self.adaptive else []) + [w_mem, tau_mem]
-        return np.concatenate(parts, axis=-1)
+    def _join(self, delta, x1, x2, z1, z2, w_mem, tau_mem, vse_x=None, vse_P=None,
+              cov1=None, cov2=None):
+        parts = [delta] if self.bound else []
+        if self.vse:
+            parts += [vse_x, np.reshape(vse_P, np.shape(vse_P)[:-2] + (-1,))]
+        if self.adaptive:
+            parts += [x1, x2, z1, z2]
+        if self._kdo:
+            parts += list(cov1) + list(cov2)
+        return np.concatenate(parts + [w_mem, tau_mem], axis=-1)
 
     @staticmethod
     def _unpack(meas):
@@ -210,24 +309,55 @@ class ControllerCore:
                              f"{len(CONTROLLER_INPUTS)}: {CONTROLLER_INPUTS}")
         return (meas[..., 0:2], meas[..., 2], meas[..., 3:5], meas[..., 5:7], meas[..., 7:9])
 
+    def _deriv_gain(self, elapsed):
+        """Gain on ``(command - memory)`` giving the derivative estimate."""
+        if self.derivative_estimate == "filter":
+            return 1.0 / self._tc
+        return 1.0 / (self.options.period if elapsed is None else elapsed)
+
     # ----------------------------------------------------------------- evaluation
-    def evaluate(self, state, meas) -> LawTerms:
+    def evaluate(self, state, meas, *, elapsed: float | None = None,
+                 image: bool = True) -> LawTerms:
         """All terms of the law at one instant (eqs. 39–41), from the controller state and
-        the measurement vector (``CONTROLLER_INPUTS``)."""
+        the measurement vector (``CONTROLLER_INPUTS``).
+
+        Parameters
+        ----------
+        elapsed : float, optional
+            Time since the previous frame [s] (backward differences); default the period.
+        image : bool
+            False: this frame has no usable image (the Kalman VSE predicts only).
+        """
         p, g, adaptive = self.params, self.params.gains, self.adaptive
-        delta, x1, x2, z1, z2, w_mem, tau_mem = self._split(state)
+        (delta, x1, x2, z1, z2, w_mem, tau_mem), ex = self._split(state)
         s, Z, w, tau, sd = self._unpack(meas)
+        vse_x = vse_P = theta_hat = None
+        if self.vse:
+            if np.ndim(s) != 1:
+                raise ValueError("kalman-vse runs one filter at a time (no batch axis)")
+            vp = self.options.kalman
+            vse_x, vse_P = vse_update(ex["vse_x"], ex["vse_P"], s if image else None,
+                                      p.camera, vp)
+            s, Z, theta_hat = vse_x[0:2], None, vse_x[2:4]
         e1, Phi, J, w_d = virtual_wheel_speed(s, sd, delta, p.camera, p.robot, g,
-                                              adaptive=adaptive, Z=Z)
+                                              adaptive=self.bound, Z=Z, theta_hat=theta_hat)
+        gain = self._deriv_gain(elapsed)
         e2 = w - w_d
-        w_d_dot = (w_d - w_mem) * self._deriv_gain
+        w_d_dot = (w_d - w_mem) * gain
+        cov1 = cov2 = None
         if adaptive and self.sampled:
-            x1, x2 = self._eso1.correct(x1, x2, e2)
+            if self._kdo:
+                x1, x2, cov1 = self._eso1.correct(x1, x2, e2, ex["cov1"])
+            else:
+                x1, x2 = self._eso1.correct(x1, x2, e2)
         tau_d = virtual_torque(w, e1, J, e2, w_d_dot, x2, p.robot, g, adaptive=adaptive)
         e3 = tau - tau_d
-        tau_d_dot = (tau_d - tau_mem) * self._deriv_gain
+        tau_d_dot = (tau_d - tau_mem) * gain
         if adaptive and self.sampled:
-            z1, z2 = self._eso2.correct(z1, z2, e3)
+            if self._kdo:
+                z1, z2, cov2 = self._eso2.correct(z1, z2, e3, ex["cov2"])
+            else:
+                z1, z2 = self._eso2.correct(z1, z2, e3)
         u_cmd = voltage_law(tau, w, e2, e3, tau_d_dot, z2, p.robot, p.motor, g,
                             adaptive=adaptive, rate_gain=self._rate_gain)
         lim = self.options.voltage_limit
@@ -242,7 +372,7 @@ class ControllerCore:
         known2 = (-_mv(g.matrix("Gamma3"), e3) - _mtv(B, e2) - z2 - damping3
                   + p.motor.diagonals[2] * (u - u_cmd) / self._rate_gain)
         return LawTerms(e1, Phi, J, w_d, w_d_dot, e2, x2, x1, tau_d, tau_d_dot, e3, z2, z1,
-                        u_cmd, u, known1, known2)
+                        u_cmd, u, known1, known2, vse_x, vse_P, cov1, cov2)
 
     def evaluate_cached(self, state, meas) -> LawTerms:
         """:meth:`evaluate` with a one-entry cache (python-control evaluates a block's
@@ -255,16 +385,25 @@ class ControllerCore:
 
     def initial_state(self, meas) -> np.ndarray:
         """Controller state at t = 0: δ̂ = 0, the ESOs at the measured errors with zero
-        disturbance estimates, derivative memories at the first commands (zero ϖ̇_d, τ̇_d)."""
+        disturbance estimates, derivative memories at the first commands (zero ϖ̇_d, τ̇_d);
+        the Kalman VSE at the first measurement with θ̂ = 0, the Kalman disturbance
+        observers at their steady-state covariance."""
         meas = np.asarray(meas, dtype=float)
         batch = meas.shape[:-1]
         zeros = np.zeros(batch + (2,))
-        state = self._join(zeros, zeros, zeros, zeros, zeros, zeros, zeros)
+        ex = {}
+        if self.vse:
+            ex["vse_x"], ex["vse_P"] = vse_initial(meas[0:2], self.params.camera,
+                                                   self.options.kalman)
+        if self._kdo:
+            ex["cov1"] = self._eso1.initial_covariance(batch + (2,))
+            ex["cov2"] = self._eso2.initial_covariance(batch + (2,))
+        state = self._join(zeros, zeros, zeros, zeros, zeros, zeros, zeros, **ex)
         # Two passes: the first finds ϖ_d (independent of the memories), the second τ_d.
         t1 = self.evaluate(state, meas)
-        state = self._join(zeros, t1.e2, zeros, zeros, zeros, t1.w_d, zeros)
+        state = self._join(zeros, t1.e2, zeros, zeros, zeros, t1.w_d, zeros, **ex)
         t2 = self.evaluate(state, meas)
-        return self._join(zeros, t2.e2, zeros, t2.e3, zeros, t2.w_d, t2.tau_d)
+        return self._join(zeros, t2.e2, zeros, t2.e3, zeros, t2.w_d, t2.tau_d, **ex)
 
     # ----------------------------------------------------------------- time update
     def derivative(self, state, meas, terms: LawTerms | None = None) -> np.ndarray:
@@ -273,9 +412,10 @@ class ControllerCore:
             raise ValueError(f"{self.name} is sampled (period {self.options.period} s); "
                              f"use next_state")
         t = self.evaluate(state, meas) if terms is None else terms
-        _, _, _, _, _, w_mem, tau_mem = self._split(state)
-        w_mem_dot = (t.w_d - w_mem) * self._deriv_gain
-        tau_mem_dot = (t.tau_d - tau_mem) * self._deriv_gain
+        (_, _, _, _, _, w_mem, tau_mem), _ = self._split(state)
+        gain = self._deriv_gain(None)
+        w_mem_dot = (t.w_d - w_mem) * gain
+        tau_mem_dot = (t.tau_d - tau_mem) * gain
         if not self.adaptive:
             return self._join(None, None, None, None, None, w_mem_dot, tau_mem_dot)
         g = self.params.gains
@@ -284,38 +424,57 @@ class ControllerCore:
         z1_dot, z2_dot = eso_rhs(t.z1_hat, t.d_hat, t.e3, t.known2, g.rho2)
         return self._join(delta_dot, x1_dot, x2_dot, z1_dot, z2_dot, w_mem_dot, tau_mem_dot)
 
-    def next_state(self, state, meas, terms: LawTerms | None = None) -> np.ndarray:
-        """Sampled-time state update, from sample k to k+1."""
+    def next_state(self, state, meas, terms: LawTerms | None = None, *,
+                   dt: float | None = None) -> np.ndarray:
+        """Sampled-time state update to the next frame, ``dt`` [s] later (default: the
+        period). ``terms`` must come from :meth:`evaluate` at this frame."""
         if not self.sampled:
             raise ValueError(f"{self.name} is continuous; use derivative")
+        Ts = self.options.period
+        dt = Ts if dt is None else float(dt)
         t = self.evaluate(state, meas) if terms is None else terms
-        delta, _, _, _, _, w_mem, tau_mem = self._split(state)
-        keep = self._mem_keep
-        w_mem = keep * w_mem + (1.0 - keep) * t.w_d
-        tau_mem = keep * tau_mem + (1.0 - keep) * t.tau_d
+        (delta, _, _, _, _, w_mem, tau_mem), _ = self._split(state)
+        if self.derivative_estimate == "filter":
+            keep = np.exp(-dt / self._tc)
+            w_mem = keep * w_mem + (1.0 - keep) * t.w_d
+            tau_mem = keep * tau_mem + (1.0 - keep) * t.tau_d
+        else:
+            w_mem, tau_mem = t.w_d, t.tau_d
         if not self.adaptive:
             return self._join(None, None, None, None, None, w_mem, tau_mem)
-        Ts = self.options.period
-        delta = delta + Ts * bound_rate(t.Phi, t.e1, self._W_inv)
-        x1, x2 = self._eso1.predict(t.x1_hat, t.eps_hat, t.e2, t.known1)
-        z1, z2 = self._eso2.predict(t.z1_hat, t.d_hat, t.e3, t.known2)
-        return self._join(delta, x1, x2, z1, z2, w_mem, tau_mem)
+        if self.bound:
+            delta = delta + dt * bound_rate(t.Phi, t.e1, self._W_inv)
+        ex = {}
+        if self.vse:
+            w = np.asarray(meas, dtype=float)[3:5]
+            ex["vse_x"], ex["vse_P"] = vse_predict(t.vse_x, t.vse_P, w, dt, self.params.camera,
+                                                   self.params.robot, self.options.kalman)
+        if self._kdo:
+            x1, x2, ex["cov1"] = self._eso1.predict(t.x1_hat, t.eps_hat, t.known1, t.cov1, dt)
+            z1, z2, ex["cov2"] = self._eso2.predict(t.z1_hat, t.d_hat, t.known2, t.cov2, dt)
+        else:
+            x1, x2 = self._eso1.predict(t.x1_hat, t.eps_hat, t.e2, t.known1, dt=dt)
+            z1, z2 = self._eso2.predict(t.z1_hat, t.d_hat, t.e3, t.known2, dt=dt)
+        return self._join(delta, x1, x2, z1, z2, w_mem, tau_mem, **ex)
 
     # ----------------------------------------------------------------- outputs
     def outputs(self, state, terms: LawTerms) -> np.ndarray:
-        """The output vector of ``CONTROLLER_OUTPUTS``.
+        """The output vector of :attr:`output_names`.
 
         ``d_hat`` is the estimate of d in N·m/s: the ESO state ẑ2 times κ for a sampled
         controller with the motor-ZOH compensation (κ = 1 otherwise).
         """
-        delta = self._split(state)[0]
+        delta = self._split(state)[0][0]
         cam = self.params.camera
         e1_px = cam.to_px(terms.e1)
-        dt = None if self.delta_bound is None or not self.adaptive else self.delta_bound - delta
+        dt = None if self.delta_bound is None or not self.bound else self.delta_bound - delta
         V = lyapunov(terms.e1, terms.e2, terms.e3, dt, self._W)
         d_hat = self._rate_gain * terms.d_hat
-        return np.concatenate([terms.u, e1_px, terms.e2, terms.e3, delta, terms.eps_hat,
-                               d_hat, V[..., None], terms.u_cmd], axis=-1)
+        parts = [terms.u, e1_px, terms.e2, terms.e3, delta, terms.eps_hat, d_hat,
+                 V[..., None], terms.u_cmd]
+        if self.vse:
+            parts += [terms.vse_x[2:4], cam.to_px(terms.vse_x[0:2])]
+        return np.concatenate(parts, axis=-1)
 
     def measurement_is_valid(self, meas) -> bool:
         """False for a measurement the law cannot use (y <= 0 or non-finite)."""

@@ -122,10 +122,16 @@ class DiscreteESO:
         innov = np.asarray(y, dtype=float) - x1_prior
         return x1_prior + self.l1 * innov, x2_prior + (self.l2 / self.period) * innov
 
-    def predict(self, x1, x2, y, known):
-        """Estimate at the next sample from this sample's (corrected) estimate."""
+    def predict(self, x1, x2, y, known, dt: float | None = None):
+        """Estimate at the next sample from this sample's (corrected) estimate.
+
+        ``dt`` [s] is the actual interval to the next frame (jittered frame times); the
+        ``"current"`` form's prediction uses it, the ``"zoh"`` / ``"euler"`` forms are
+        built for the nominal period and ignore it.
+        """
         if self.form == "current":
-            return x1 + self.period * (np.asarray(known, dtype=float) + x2), x2
+            step = self.period if dt is None else dt
+            return x1 + step * (np.asarray(known, dtype=float) + x2), x2
         Ad, Bd = self.Ad, self.Bd
         known = np.asarray(known, dtype=float)
         y = np.asarray(y, dtype=float)

@@ -25,12 +25,13 @@ from ..blocks.controllers import make_closed_loop, make_controller
 from ..blocks.plant import PLANT_STATES, make_plant
 from ..blocks.world import WORLD_STATES, make_world_plant
 from ..errors import DivergenceError, SimulationError, TargetLostError
-from ..laws.controller import CONTROLLER_OUTPUTS, ControllerCore, ControllerOptions
+from ..laws.controller import ControllerCore, ControllerOptions
 from ..model.camera import in_field_of_view
 from ..model.plant import plant_rhs
 from ..model.robot import wheel_to_body
 from ..model.world import pose_rhs, target_velocity_in_camera
 from ..scenario import EXOGENOUS_SIGNALS, Scenario
+from ..sensing import frame_schedule, measured_image_px
 from .checks import check_trajectory
 from .result import SimulationResult
 
@@ -183,50 +184,106 @@ def _check_sample(t, x, names, camera, fov):
                               signal="x, y")
 
 
+def _frame_grids(t_frames, max_substep, substeps):
+    """Per frame interval: the number of RK4 substeps, and the offsets into one
+    concatenated half-step time grid (so the exogenous signals are evaluated in one call)."""
+    dts = np.diff(t_frames)
+    if substeps is not None:
+        n_sub = np.full(dts.size, int(substeps))
+    else:
+        n_sub = np.maximum(1, np.ceil(dts / max_substep - 1e-9).astype(int))
+    offsets = np.concatenate([[0], np.cumsum(2 * n_sub + 1)])
+    grid = np.empty(offsets[-1])
+    for k, (t0, dt, m) in enumerate(zip(t_frames[:-1], dts, n_sub)):
+        grid[offsets[k]:offsets[k + 1]] = t0 + np.arange(2 * m + 1) * (dt / (2 * m))
+    return n_sub, offsets, grid
+
+
 def _simulate_sampled(scenario: Scenario, controller: str, options: ControllerOptions, *,
                       substeps: int | None = None, max_substep: float = 1e-3):
     Ts = scenario.dt
     if options.period is not None and abs(options.period - Ts) > 1e-12 * Ts:
         raise ValueError(f"options.period = {options.period!r} differs from the scenario's "
                          f"camera period dt = {Ts!r}; change scenario.dt")
+    if substeps is not None and int(substeps) < 1:
+        raise ValueError(f"substeps = {substeps!r} must be >= 1")
     opts = dataclasses.replace(options, period=Ts)
     core = ControllerCore(controller, scenario.controller_params, opts,
                           delta_bound=_delta_bound(scenario))
-    n_sub = int(substeps) if substeps is not None else max(1, int(math.ceil(Ts / max_substep - 1e-9)))
-    if n_sub < 1:
-        raise ValueError(f"substeps = {substeps!r} must be >= 1")
-    h = Ts / n_sub
     world = scenario.target is not None
     rhs = _sampled_rhs(scenario, world)
     names = PLANT_STATES + (WORLD_STATES if world else ())
     n = int(round(scenario.t_final / Ts))
-    t_half = np.arange(2 * n * n_sub + 1) * (h / 2)
-    exo_half = scenario.exogenous(t_half)
     cam = scenario.params.camera
+    cond = scenario.camera_conditions
+    ideal = cond.ideal
+    if ideal:                      # the paper's camera: uniform frames, exact points
+        n_sub1 = int(substeps) if substeps is not None else max(1, int(math.ceil(Ts / max_substep - 1e-9)))
+        t_frames = np.arange(n + 1) * Ts
+        n_sub = np.full(n, n_sub1)
+        offsets = 2 * n_sub1 * np.arange(n + 1)
+        exo_half = scenario.exogenous(np.arange(2 * n * n_sub1 + 1) * (Ts / n_sub1 / 2))
+        delivered = np.ones(n + 1, dtype=bool)
+        source = np.arange(n + 1)
+    else:
+        rng = np.random.default_rng(cond.seed)
+        sched = frame_schedule(cond, Ts, scenario.t_final, rng)
+        t_frames, delivered, source = sched.t, sched.delivered, sched.source
+        n_sub, offsets, grid = _frame_grids(t_frames, max_substep, substeps)
+        exo_half = scenario.exogenous(grid)
     x = np.concatenate([scenario.initial_plant_state(), scenario.pose0 if world else []])
-    xc = core.initial_state(measurement(x[:6], scenario))
+    meas0 = measurement(x[:6], scenario)
     states = np.empty((n + 1, x.size))
-    outs = np.empty((n + 1, len(CONTROLLER_OUTPUTS)))
+    image_px = np.empty((n + 1, 2))          # the image point the controller was given
+    image_ok = np.zeros(n + 1, dtype=bool)   # ... and whether it was a fresh, usable one
+    outs = None
+    lam_h = cam.focal_length * cam.height
+    held = meas0[0:3].copy()                 # last usable image point and depth
+    n_rejected = 0
+    xc = None
     start = time.perf_counter()
     for k in range(n + 1):
-        tk = k * Ts
+        tk = t_frames[k]
         _check_sample(tk, x, names, cam, scenario.fov_check)
-        meas = measurement(x[:6], scenario)
-        terms = core.evaluate(xc, meas)
         states[k] = x
-        outs[k] = core.outputs(xc, terms)
+        meas = measurement(x[:6], scenario)
+        fresh = True
+        if not ideal:
+            fresh = bool(delivered[k])
+            if fresh:
+                s_px = measured_image_px(cam.to_px(states[source[k], 0:2]), cond, rng)
+                s_m = cam.from_px(s_px)
+                if s_m[1] > 0.0 and np.all(np.isfinite(s_m)):
+                    held = np.array([s_m[0], s_m[1], lam_h / s_m[1]])
+                else:                        # noise pushed y to or above the horizon
+                    fresh = False
+                    n_rejected += 1
+            meas[0:3] = held                 # a lost frame: the last usable image
+        image_px[k] = cam.to_px(meas[0:2])
+        image_ok[k] = fresh
+        if xc is None:
+            xc = core.initial_state(meas)
+        elapsed = None if (ideal or k == 0) else tk - t_frames[k - 1]
+        terms = core.evaluate(xc, meas, elapsed=elapsed, image=fresh)
+        out = core.outputs(xc, terms)
+        if outs is None:
+            outs = np.empty((n + 1, out.size))
+        outs[k] = out
         if k == n:
             break
         if not np.all(np.isfinite(xc)):
             col = int(np.argmin(np.isfinite(xc)))
             raise DivergenceError("controller state is not finite", t=tk, state=xc,
                                   signal=core.state_names[col])
-        xc = core.next_state(xc, meas, terms)
+        dt_k = t_frames[k + 1] - tk
+        xc = core.next_state(xc, meas, terms, dt=None if ideal else dt_k)
         u = terms.u
-        base = 2 * k * n_sub
+        m = int(n_sub[k])
+        h = dt_k / m
+        base = offsets[k]
         try:
             with np.errstate(over="ignore", invalid="ignore"):  # non-finite is caught below
-                for j in range(n_sub):
+                for j in range(m):
                     i = base + 2 * j
                     t0 = tk + j * h
                     k1 = rhs(t0, x, u, exo_half[i])
@@ -238,21 +295,25 @@ def _simulate_sampled(scenario: Scenario, controller: str, options: ControllerOp
             raise type(exc)(exc.condition + " (between samples)", t=t0, state=x,
                             signal=exc.signal) from None
     wall = time.perf_counter() - start
-    t = np.arange(n + 1) * Ts
+    t = t_frames
     signals = {name: states[:, k] for k, name in enumerate(names)}
     signals["Z"] = cam.focal_length * cam.height / signals["y"]
     eta = wheel_to_body(states[:, 2:4], scenario.params.robot)
     signals["v"], signals["omega"] = eta[:, 0], eta[:, 1]
-    signals.update({name: outs[:, k] for k, name in enumerate(CONTROLLER_OUTPUTS)})
+    signals.update({name: outs[:, k] for k, name in enumerate(core.output_names)})
+    signals["x_meas_px"], signals["y_meas_px"] = image_px[:, 0], image_px[:, 1]
+    signals["image_ok"] = image_ok.astype(float)
     exo_out = scenario.exogenous(t)
     if world:
         theta = target_velocity_in_camera(scenario.target.velocity(t), states[:, 8])
         exo_out[:, 0:2] = theta
     signals.update({name: exo_out[:, k] for k, name in enumerate(EXOGENOUS_SIGNALS)})
+    info = dict(period=Ts, substeps=int(n_sub.max()) if n else 0,
+                derivative=core.derivative_estimate, eso_form=opts.eso_form,
+                camera_ideal=ideal, frames=n + 1,
+                frames_lost=int(np.count_nonzero(~delivered)), frames_rejected=n_rejected)
     return SimulationResult(t=t, signals=signals, scenario=scenario, controller=controller,
-                            engine="sampled", wall_time_s=wall,
-                            info=dict(period=Ts, substeps=n_sub, derivative=core.derivative_estimate,
-                                      eso_form=opts.eso_form))
+                            engine="sampled", wall_time_s=wall, info=info)
 
 
 register_engine("python-control", _simulate_python_control)

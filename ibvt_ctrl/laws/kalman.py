@@ -1,0 +1,298 @@
+"""Kalman filters: the visual state estimator (VSE) and the Kalman disturbance observer.
+
+The visual state estimator of the paper's ref. [9] (Tsai et al. 2009), as the competing
+baseline to the adaptive bound law (19): a discrete Kalman filter at the camera period on
+the image dynamics of eq. 7 discretized by forward Euler over the frame interval ``Δt``,
+
+    s(k+1) = s(k) + Δt·(Φ(s)θ(k) + J(s)ϖ(k)),
+
+with the target-motion term θ a random walk (``"random-walk"``) or a constant-velocity
+process (``"constant-velocity"``, state ``[s, θ, θ̇]``), measuring the (noisy) image point
+``s``. Φ and J are evaluated at the posterior estimate ŝ and held over the interval, so the
+filter is linear time-varying (an extended Kalman filter in effect). The prediction and the
+Joseph-form update are filterpy's (``filterpy.kalman.predict`` / ``update``).
+
+The Kalman disturbance observer replaces an ESO (eqs. 25, 34) by a Kalman filter on the
+same model ``ẋ1 = F + x2``, ``ẋ2 = w`` (x2 = ε or d a random walk), measuring ``x1``. With
+process noise intensities ``q1 = 2ρ²r``, ``q2 = ρ⁴r`` and measurement noise ``r`` its
+continuous steady-state gain (the CARE) is exactly the ESO's ``(2ρ, ρ²)``
+(:func:`continuous_do_gain`); :func:`discrete_do_gain` gives the sampled counterpart.
+
+Units: SI; image coordinates in metres on the sensor.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from filterpy.kalman import predict as kf_predict
+from filterpy.kalman import update as kf_update
+from scipy.linalg import solve_continuous_are, solve_discrete_are
+
+from ..model.camera import image_jacobian
+from ..params import CameraParams, RobotParams
+
+__all__ = [
+    "VSE_MODELS",
+    "KalmanVSEParams",
+    "vse_dim",
+    "vse_transition",
+    "vse_initial",
+    "vse_predict",
+    "vse_update",
+    "do_process_noise_for_eso",
+    "continuous_do_gain",
+    "discrete_do_gain",
+    "do_transition",
+    "KalmanDisturbanceObserver",
+]
+
+VSE_MODELS = ("random-walk", "constant-velocity")
+
+
+@dataclass(frozen=True)
+class KalmanVSEParams:
+    """Tuning of the Kalman visual state estimator.
+
+    Parameters
+    ----------
+    model : {"random-walk", "constant-velocity"}
+        Process model of θ.
+    q_theta : float
+        Intensity of the white noise driving θ̇ (random walk) or θ̈ (constant velocity)
+        [(m/s)²/s or (m/s²)²/s].
+    pixel_noise_px : float
+        Standard deviation of the image measurement noise the filter assumes [px].
+    s0_std_px : float
+        Initial standard deviation of ŝ [px].
+    theta0_std : float
+        Initial standard deviation of θ̂ [m/s] (and of the rate θ̇ [m/s²] in the
+        constant-velocity model).
+    disturbance_observer : {"eso", "kalman"}
+        Estimate ε and d with the ESOs (25), (34) or with Kalman disturbance observers
+        tuned to the same ρ (:func:`do_process_noise_for_eso`).
+    do_noise : tuple of float
+        Measurement noise variances ``(r_w, r_tau)`` the Kalman disturbance observers
+        assume on the wheel speeds [(rad/s)²] and torques [(N·m)²]; with the ESO-equivalent
+        process noise only their scale of P, not the gains, depends on them.
+    """
+
+    model: str = "random-walk"
+    q_theta: float = 10.0
+    pixel_noise_px: float = 0.5
+    s0_std_px: float = 1.0
+    theta0_std: float = 3.0
+    disturbance_observer: str = "eso"
+    do_noise: tuple = (1e-4, 1e-4)
+
+    def __post_init__(self):
+        o = "KalmanVSEParams"
+        if self.model not in VSE_MODELS:
+            raise ValueError(f"{o}.model = {self.model!r} must be one of {VSE_MODELS}")
+        if self.disturbance_observer not in ("eso", "kalman"):
+            raise ValueError(f"{o}.disturbance_observer = {self.disturbance_observer!r} must "
+                             f"be 'eso' or 'kalman'")
+        for name in ("q_theta", "pixel_noise_px", "s0_std_px", "theta0_std"):
+            v = float(getattr(self, name))
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f"{o}.{name} = {getattr(self, name)!r} must be finite and > 0")
+            object.__setattr__(self, name, v)
+        noise = tuple(float(v) for v in self.do_noise)
+        if len(noise) != 2 or not all(np.isfinite(v) and v > 0 for v in noise):
+            raise ValueError(f"{o}.do_noise = {self.do_noise!r} must be two finite values > 0")
+        object.__setattr__(self, "do_noise", noise)
+
+
+def vse_dim(model: str) -> int:
+    """Dimension of the VSE state: 4 (``[x, y, θ1, θ2]``) or 6 (``+ [θ̇1, θ̇2]``)."""
+    if model not in VSE_MODELS:
+        raise ValueError(f"model = {model!r} must be one of {VSE_MODELS}")
+    return 4 if model == "random-walk" else 6
+
+
+def vse_transition(s_hat, w, dt: float, camera: CameraParams, robot: RobotParams,
+                   vp: KalmanVSEParams):
+    """``F``, ``B·u`` and ``Q`` of the VSE over one frame interval ``dt`` [s].
+
+    Forward Euler of eq. 7 with Φ, J at ``s_hat`` and the measured wheel speeds ``w``
+    held: ``s⁺ = s + dt·Φθ (+ dt²/2·Φθ̇) + dt·Jϖ``. ``Q`` is the exact covariance of the
+    continuous white noise of intensity ``q_theta`` integrated through this chain
+    (random walk: ``q[[dt³/3 ΦΦᵀ, dt²/2 Φ], [dt²/2 Φᵀ, dt I]]``).
+
+    Returns
+    -------
+    F : ndarray (n, n)
+    Bu : ndarray (n,)
+    Q : ndarray (n, n)
+    """
+    Phi, J = image_jacobian(np.asarray(s_hat, dtype=float), camera, robot)
+    n = vse_dim(vp.model)
+    q, I2 = vp.q_theta, np.eye(2)
+    F = np.eye(n)
+    F[0:2, 2:4] = dt * Phi
+    Bu = np.zeros(n)
+    Bu[0:2] = dt * (J @ np.asarray(w, dtype=float))
+    Q = np.empty((n, n))
+    if n == 4:
+        Q[0:2, 0:2] = dt**3 / 3.0 * (Phi @ Phi.T)
+        Q[0:2, 2:4] = dt**2 / 2.0 * Phi
+        Q[2:4, 0:2] = Q[0:2, 2:4].T
+        Q[2:4, 2:4] = dt * I2
+    else:
+        F[0:2, 4:6] = dt**2 / 2.0 * Phi
+        F[2:4, 4:6] = dt * I2
+        Q[0:2, 0:2] = dt**5 / 20.0 * (Phi @ Phi.T)
+        Q[0:2, 2:4] = dt**4 / 8.0 * Phi
+        Q[0:2, 4:6] = dt**3 / 6.0 * Phi
+        Q[2:4, 2:4] = dt**3 / 3.0 * I2
+        Q[2:4, 4:6] = dt**2 / 2.0 * I2
+        Q[4:6, 4:6] = dt * I2
+        Q[2:4, 0:2] = Q[0:2, 2:4].T
+        Q[4:6, 0:2] = Q[0:2, 4:6].T
+        Q[4:6, 2:4] = Q[2:4, 4:6].T
+    return F, Bu, q * Q
+
+
+def vse_initial(s_meas, camera: CameraParams, vp: KalmanVSEParams):
+    """Prior at the first frame: ŝ at the measurement, θ̂ = 0, diagonal covariance."""
+    n = vse_dim(vp.model)
+    x = np.zeros(n)
+    x[0:2] = s_meas
+    sd_s = vp.s0_std_px * camera.pixel_pitch
+    P = np.diag([sd_s**2] * 2 + [vp.theta0_std**2] * (n - 2))
+    return x, P
+
+
+def vse_update(x, P, s_meas, camera: CameraParams, vp: KalmanVSEParams):
+    """Correct the prior with the measured image point ``s_meas`` [m] (filterpy
+    ``update``, Joseph form); ``s_meas=None`` (a dropped frame) leaves it unchanged."""
+    if s_meas is None:
+        return np.array(x, dtype=float), np.array(P, dtype=float)
+    n = len(x)
+    H = np.zeros((2, n))
+    H[0, 0] = H[1, 1] = 1.0
+    R = np.eye(2) * (vp.pixel_noise_px * camera.pixel_pitch) ** 2
+    x_post, P_post = kf_update(np.asarray(x, dtype=float), np.asarray(P, dtype=float),
+                               np.asarray(s_meas, dtype=float), R, H)
+    return x_post, 0.5 * (P_post + P_post.T)
+
+
+def vse_predict(x, P, w, dt: float, camera: CameraParams, robot: RobotParams,
+                vp: KalmanVSEParams):
+    """Propagate the posterior over the next frame interval ``dt`` [s] (filterpy
+    ``predict``) with the wheel speeds ``w`` [rad/s] held."""
+    F, Bu, Q = vse_transition(x[0:2], w, dt, camera, robot, vp)
+    x_prior, P_prior = kf_predict(np.asarray(x, dtype=float), np.asarray(P, dtype=float),
+                                  F=F, Q=Q, u=Bu, B=np.eye(len(x)))
+    return x_prior, 0.5 * (P_prior + P_prior.T)
+
+
+# --------------------------------------------------------------------------- disturbance observer
+def do_process_noise_for_eso(rho: float, r: float) -> tuple[float, float]:
+    """Process-noise intensities ``(q1, q2) = (2ρ²r, ρ⁴r)`` that make the continuous Kalman
+    disturbance observer's steady-state gain equal the ESO gains ``(2ρ, ρ²)``."""
+    if not (np.isfinite(rho) and rho > 0):
+        raise ValueError(f"rho = {rho!r} must be finite and > 0 [rad/s]")
+    if not (np.isfinite(r) and r > 0):
+        raise ValueError(f"r = {r!r} must be finite and > 0")
+    return 2.0 * rho**2 * r, rho**4 * r
+
+
+_A_DO = np.array([[0.0, 1.0], [0.0, 0.0]])
+_C_DO = np.array([[1.0, 0.0]])
+
+
+def continuous_do_gain(q1: float, q2: float, r: float):
+    """Steady-state Kalman–Bucy gain ``L = P Cᵀ/r`` of ``ẋ1 = x2 + w1``, ``ẋ2 = w2``,
+    ``y = x1 + v`` (CARE ``AP + PAᵀ - PCᵀr⁻¹CP + Q = 0``).
+
+    Returns
+    -------
+    L : ndarray (2,)
+    P : ndarray (2, 2)
+    """
+    P = solve_continuous_are(_A_DO.T, _C_DO.T, np.diag([q1, q2]), np.array([[r]]))
+    return (P @ _C_DO.T)[:, 0] / r, P
+
+
+def do_transition(dt: float, q1: float, q2: float):
+    """``F`` and the exact discrete process covariance ``Q_d`` of the disturbance model
+    over ``dt`` [s] (continuous white noise of intensities ``q1``, ``q2``)."""
+    F = np.array([[1.0, dt], [0.0, 1.0]])
+    Qd = np.array([[q1 * dt + q2 * dt**3 / 3.0, q2 * dt**2 / 2.0],
+                   [q2 * dt**2 / 2.0, q2 * dt]])
+    return F, Qd
+
+
+def discrete_do_gain(q1: float, q2: float, r: float, dt: float):
+    """Steady-state gain ``K`` of the sampled Kalman disturbance observer (current form:
+    ``x⁺ = x⁻ + K(y - x1⁻)``) with measurement variance ``r/dt`` (white noise of intensity
+    ``r`` averaged over a sample), and the double-pole-equivalent error poles.
+
+    Returns
+    -------
+    K : ndarray (2,)
+    poles : ndarray (2,) complex
+        Eigenvalues of ``(I - KC)F``; compare the discrete ESO's double pole ``exp(-ρdt)``.
+    """
+    F, Qd = do_transition(dt, q1, q2)
+    Rd = np.array([[r / dt]])
+    P = solve_discrete_are(F.T, _C_DO.T, Qd, Rd)   # prior covariance
+    K = (P @ _C_DO.T)[:, 0] / (P[0, 0] + Rd[0, 0])
+    poles = np.linalg.eigvals((np.eye(2) - np.outer(K, _C_DO[0])) @ F)
+    return K, poles
+
+
+@dataclass(frozen=True)
+class KalmanDisturbanceObserver:
+    """A Kalman filter with the interface of :class:`~ibvt_ctrl.laws.eso.DiscreteESO`
+    (current form), per channel, carrying its covariance ``(p11, p12, p22)`` as state.
+
+    Parameters
+    ----------
+    rho : float
+        ESO pole the process noise is matched to [rad/s] (:func:`do_process_noise_for_eso`).
+    r : float
+        Measurement noise intensity of x1.
+    period : float
+        Nominal frame interval [s]; :meth:`predict` takes the actual one.
+    """
+
+    rho: float
+    r: float
+    period: float
+
+    def __post_init__(self):
+        for name in ("rho", "r", "period"):
+            v = float(getattr(self, name))
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f"KalmanDisturbanceObserver.{name} = {v!r} must be finite and > 0")
+        q1, q2 = do_process_noise_for_eso(self.rho, self.r)
+        object.__setattr__(self, "q", (q1, q2))
+
+    def initial_covariance(self, shape=(2,)):
+        """Steady-state prior covariance at the nominal period, as ``(p11, p12, p22)``."""
+        F, Qd = do_transition(self.period, *self.q)
+        P = solve_discrete_are(F.T, _C_DO.T, Qd, np.array([[self.r / self.period]]))
+        return tuple(np.full(shape, v) for v in (P[0, 0], P[0, 1], P[1, 1]))
+
+    def correct(self, x1, x2, y, cov):
+        """Posterior estimate and covariance from the prior and the measurement ``y``."""
+        p11, p12, p22 = cov
+        rd = self.r / self.period
+        s = p11 + rd
+        k1, k2 = p11 / s, p12 / s
+        innov = np.asarray(y, dtype=float) - x1
+        return (x1 + k1 * innov, x2 + k2 * innov,
+                ((1 - k1) * p11, (1 - k1) * p12, p22 - k2 * p12))
+
+    def predict(self, x1, x2, known, cov, dt: float | None = None):
+        """Prior at the next frame, ``dt`` [s] later (default: the nominal period)."""
+        dt = self.period if dt is None else dt
+        q1, q2 = self.q
+        p11, p12, p22 = cov
+        x1n = x1 + dt * (np.asarray(known, dtype=float) + x2)
+        n11 = p11 + 2 * dt * p12 + dt**2 * p22 + q1 * dt + q2 * dt**3 / 3.0
+        n12 = p12 + dt * p22 + q2 * dt**2 / 2.0
+        n22 = p22 + q2 * dt
+        return x1n, x2, (n11, n12, n22)

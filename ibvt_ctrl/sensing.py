@@ -1,0 +1,181 @@
+"""Camera realism: what the controller's camera delivers, frame by frame.
+
+The paper's simulation has an ideal camera: the exact image point every 10 ms. A
+:class:`CameraConditions` (a scenario option, seeded) describes a real one: pixel noise
+(Gaussian or heavy-tailed Student-t) and outliers, pixel quantization, a latency of whole
+frames, jittered frame times, randomly dropped frames and occlusion intervals. The pure
+functions here draw the frame schedule and corrupt the image points; the sampled engine
+applies them. Pixels are the natural unit of a camera, so they are used here, at the edge.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["NOISE_KINDS", "CameraConditions", "FrameSchedule", "frame_schedule",
+           "measured_image_px"]
+
+NOISE_KINDS = ("gaussian", "student-t")
+
+
+@dataclass(frozen=True)
+class CameraConditions:
+    """A non-ideal camera (defaults: the ideal camera of the paper).
+
+    Parameters
+    ----------
+    noise_px : float
+        Scale of the pixel noise on each coordinate [px]: the standard deviation
+        (Gaussian) or the scale of a Student-t with ``noise_dof`` degrees of freedom.
+    noise : {"gaussian", "student-t"}
+    noise_dof : float
+        Degrees of freedom of the Student-t noise (> 2 for a finite variance).
+    outlier_prob : float
+        Probability that a frame's point is an outlier, offset uniformly in
+        ``±outlier_px`` on each coordinate, in [0, 1).
+    outlier_px : float
+        Half-range of an outlier's offset [px].
+    quantize : bool
+        Round the measured point to whole pixels (what a blob detector without sub-pixel
+        refinement reports).
+    latency_frames : int
+        The image delivered at frame k was captured at frame k − latency (≥ 0); before
+        that the camera delivers the first image.
+    jitter : float
+        Frame times ``t_k = k·Ts + jitter·Ts·U(−1, 1)`` (first and last frame exact), as a
+        fraction of the period, in [0, 0.45].
+    drop_prob : float
+        Probability that a frame is lost, in [0, 1).
+    occlusions : tuple of (float, float)
+        Intervals ``[t_start, t_end)`` [s] during which no image is delivered.
+    seed : int
+        Seed of this camera's random draws (frame schedule, noise, outliers).
+    """
+
+    noise_px: float = 0.0
+    noise: str = "gaussian"
+    noise_dof: float = 3.0
+    outlier_prob: float = 0.0
+    outlier_px: float = 20.0
+    quantize: bool = False
+    latency_frames: int = 0
+    jitter: float = 0.0
+    drop_prob: float = 0.0
+    occlusions: tuple = ()
+    seed: int = 0
+
+    def __post_init__(self):
+        o = "CameraConditions"
+
+        def real(name, lo, hi, lo_open=False, hi_open=False):
+            v = getattr(self, name)
+            try:
+                v = float(v)
+            except (TypeError, ValueError):
+                raise ValueError(f"{o}.{name} = {getattr(self, name)!r} must be a number") from None
+            ok = math.isfinite(v) and (v > lo if lo_open else v >= lo) and \
+                (v < hi if hi_open else v <= hi)
+            if not ok:
+                lb, rb = ("(" if lo_open else "["), (")" if hi_open else "]")
+                raise ValueError(f"{o}.{name} = {getattr(self, name)!r} must be in {lb}{lo}, {hi}{rb}")
+            object.__setattr__(self, name, v)
+
+        real("noise_px", 0.0, math.inf, hi_open=True)
+        if self.noise not in NOISE_KINDS:
+            raise ValueError(f"{o}.noise = {self.noise!r} must be one of {NOISE_KINDS}")
+        real("noise_dof", 0.0, math.inf, lo_open=True, hi_open=True)
+        real("outlier_prob", 0.0, 1.0, hi_open=True)
+        real("outlier_px", 0.0, math.inf, hi_open=True)
+        real("jitter", 0.0, 0.45)
+        real("drop_prob", 0.0, 1.0, hi_open=True)
+        if not isinstance(self.quantize, bool):
+            raise ValueError(f"{o}.quantize = {self.quantize!r} must be True or False")
+        if not isinstance(self.latency_frames, (int, np.integer)) or isinstance(
+                self.latency_frames, bool) or self.latency_frames < 0:
+            raise ValueError(f"{o}.latency_frames = {self.latency_frames!r} must be an "
+                             f"integer >= 0")
+        if not isinstance(self.seed, (int, np.integer)) or isinstance(self.seed, bool):
+            raise ValueError(f"{o}.seed = {self.seed!r} must be an integer")
+        occ = []
+        for iv in self.occlusions:
+            try:
+                a, b = (float(v) for v in iv)
+            except (TypeError, ValueError):
+                raise ValueError(f"{o}.occlusions entry {iv!r} must be a pair "
+                                 f"(t_start, t_end) [s]") from None
+            if not (math.isfinite(a) and math.isfinite(b) and 0.0 <= a < b):
+                raise ValueError(f"{o}.occlusions entry {iv!r} must have 0 <= t_start < t_end")
+            occ.append((a, b))
+        object.__setattr__(self, "occlusions", tuple(occ))
+
+    @property
+    def ideal(self) -> bool:
+        """True for the paper's ideal camera (exact points, uniform frames, none lost)."""
+        return (self.noise_px == 0.0 and self.outlier_prob == 0.0 and not self.quantize
+                and self.latency_frames == 0 and self.jitter == 0.0 and self.drop_prob == 0.0
+                and not self.occlusions)
+
+    def replace(self, **changes) -> "CameraConditions":
+        from dataclasses import replace
+        return replace(self, **changes)
+
+
+@dataclass(frozen=True)
+class FrameSchedule:
+    """When frames arrive and which of them carry a usable image.
+
+    Attributes
+    ----------
+    t : ndarray (n + 1,)
+        Frame times [s], increasing, from 0 to t_final.
+    delivered : ndarray of bool (n + 1,)
+        False for a dropped or occluded frame.
+    source : ndarray of int (n + 1,)
+        Index of the frame whose image is delivered (``k − latency``, at least 0).
+    """
+
+    t: np.ndarray
+    delivered: np.ndarray
+    source: np.ndarray
+
+    @property
+    def n_lost(self) -> int:
+        """Frames without an image (dropped or occluded)."""
+        return int(np.count_nonzero(~self.delivered))
+
+
+def frame_schedule(cond: CameraConditions, period: float, t_final: float,
+                   rng: np.random.Generator) -> FrameSchedule:
+    """Draw the frame times and losses of one run (the first draws of ``rng``)."""
+    n = int(round(t_final / period))
+    t = np.arange(n + 1) * period
+    jit = rng.uniform(-1.0, 1.0, n + 1)
+    drop = rng.uniform(0.0, 1.0, n + 1) < cond.drop_prob
+    if cond.jitter > 0.0 and n > 1:
+        t[1:-1] += cond.jitter * period * jit[1:-1]
+    drop[0] = False                      # the controller starts from a first image
+    for a, b in cond.occlusions:
+        drop |= (t >= a) & (t < b)
+    drop[0] = False
+    source = np.maximum(np.arange(n + 1) - cond.latency_frames, 0)
+    return FrameSchedule(t=t, delivered=~drop, source=source)
+
+
+def measured_image_px(s_px, cond: CameraConditions, rng: np.random.Generator) -> np.ndarray:
+    """The image points ``s_px`` (…, 2) [px] as this camera reports them: plus noise and
+    outliers, then quantized. Draws a fixed number of variates per point, so a seed gives
+    the same noise whatever the options."""
+    s_px = np.asarray(s_px, dtype=float)
+    shape = s_px.shape
+    if cond.noise == "gaussian":
+        base = rng.standard_normal(shape)
+    else:
+        base = rng.standard_t(cond.noise_dof, shape)
+    is_out = rng.uniform(0.0, 1.0, shape[:-1]) < cond.outlier_prob
+    offset = rng.uniform(-1.0, 1.0, shape) * cond.outlier_px
+    out = s_px + cond.noise_px * base + np.where(is_out[..., None], offset, 0.0)
+    if cond.quantize:
+        out = np.round(out)
+    return out
