@@ -27,6 +27,7 @@ __all__ = [
     "paper_scenario",
     "maneuver_scenario",
     "maneuver_theta",
+    "MANEUVER_STEP_TIMES",
     "paper_theta",
     "paper_eps",
     "paper_d_bar",
@@ -347,20 +348,28 @@ def world_line_scenario(**changes) -> Scenario:
 
 
 #: Named scenarios for the CLI and the reports.
-def maneuver_theta() -> VectorSignal:
-    """A manoeuvring target: θ piecewise constant with steps [m/s]:
-    θ1 = 0.5 (t < 6), -0.5 (6 ≤ t < 12), 0.5 after; θ2 = 1.5 (t < 8), 3.0 (8 ≤ t < 14),
-    1.0 after."""
+#: Step times of :func:`maneuver_theta` [s]: θ1 flips at the first and third, θ2 at the
+#: second and fourth.
+MANEUVER_STEP_TIMES = (6.0, 8.0, 12.0, 14.0)
+
+
+def maneuver_theta(step_times=MANEUVER_STEP_TIMES) -> VectorSignal:
+    """A manoeuvring target: θ piecewise constant with steps [m/s]. With the default
+    times: θ1 = 0.5 (t < 6), -0.5 (6 ≤ t < 12), 0.5 after; θ2 = 1.5 (t < 8),
+    3.0 (8 ≤ t < 14), 1.0 after."""
+    t1, t2, t3, t4 = (float(v) for v in step_times)
+    if not 0.0 <= t1 <= t2 <= t3 <= t4:
+        raise ValueError(f"step_times = {step_times!r} must be four increasing times >= 0 [s]")
     return VectorSignal((
-        Signal((Constant(0.5), Step(-1.0, 6.0), Step(1.0, 12.0))),
-        Signal((Constant(1.5), Step(1.5, 8.0), Step(-2.0, 14.0))),
+        Signal((Constant(0.5), Step(-1.0, t1), Step(1.0, t3))),
+        Signal((Constant(1.5), Step(1.5, t2), Step(-2.0, t4))),
     ))
 
 
-def maneuver_scenario(**changes) -> Scenario:
-    """The paper's scenario with a manoeuvring target: θ of :func:`maneuver_theta` (steps)
-    in place of the smooth θ(t); ε, d̄, gains and image points as in §IV."""
-    base = dict(name="maneuver", theta=maneuver_theta())
+def maneuver_scenario(step_times=MANEUVER_STEP_TIMES, **changes) -> Scenario:
+    """The paper's scenario with a manoeuvring target: θ of :func:`maneuver_theta` (steps
+    at ``step_times``) in place of the smooth θ(t); ε, d̄, gains and image points as in §IV."""
+    base = dict(name="maneuver", theta=maneuver_theta(step_times))
     base.update(changes)
     return paper_scenario(**base)
 

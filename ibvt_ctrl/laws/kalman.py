@@ -78,7 +78,7 @@ class KalmanVSEParams:
     """
 
     model: str = "random-walk"
-    q_theta: float = 10.0
+    q_theta: float = 100.0
     pixel_noise_px: float = 0.5
     s0_std_px: float = 1.0
     theta0_std: float = 3.0

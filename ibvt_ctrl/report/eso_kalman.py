@@ -1,0 +1,184 @@
+"""Study ``eso-vs-kalman``: the adaptive law and ESOs against the Kalman VSE baseline
+across realistic camera conditions, and the ESO–Kalman gain equivalence."""
+from __future__ import annotations
+
+import numpy as np
+
+from ..analysis.comparison import (COMPARED_CONTROLLERS, camera_cases, run_cases, summarize,
+                                   winners)
+from ..errors import IbvtError
+from ..laws.eso import DiscreteESO
+from ..laws.kalman import (KalmanVSEParams, continuous_do_gain, discrete_do_gain,
+                           do_process_noise_for_eso)
+from ..params import paper_parameters
+from ..plotting.comparison import (condition_bars_figure, condition_traces_figure,
+                                   estimator_figure)
+from ..sim.engines import simulate
+from .framework import StudyOutput, register_study
+
+__all__ = ["run_eso_kalman_study"]
+
+
+def _f(v, nd=2):
+    return "—" if v is None else f"{v:.{nd}f}"
+
+
+def _gain_section(rho: float, Ts: float, r: float = 1e-4):
+    q1, q2 = do_process_noise_for_eso(rho, r)
+    L, _ = continuous_do_gain(q1, q2, r)
+    K, poles = discrete_do_gain(q1, q2, r, Ts)
+    eso = DiscreteESO(rho, Ts)
+    data = {"rho": rho, "period_s": Ts, "r": r, "q1": q1, "q2": q2,
+            "continuous_gain": L.tolist(), "eso_gain": [2 * rho, rho**2],
+            "continuous_gain_rel_error": float(np.max(np.abs(L / [2 * rho, rho**2] - 1))),
+            "discrete_gain": K.tolist(), "eso_current_form_gain": [eso.l1, eso.l2 / Ts],
+            "discrete_poles": [[float(p.real), float(p.imag)] for p in poles],
+            "eso_pole": float(np.exp(-rho * Ts))}
+    md = (f"| ρ = {rho:g} /s | continuous (CARE) | ESO (eq. 25) | sampled {1e3 * Ts:g} ms (DARE) | "
+          f"ESO current form |\n|---|---|---|---|---|\n"
+          f"| gain on x̂1 | {L[0]:.6g} | {2 * rho:.6g} | {K[0]:.6g} | {eso.l1:.6g} |\n"
+          f"| gain on x̂2 | {L[1]:.6g} | {rho**2:.6g} | {K[1]:.6g} /s | {eso.l2 / Ts:.6g} /s |\n"
+          f"| error poles | −ρ (double) | −ρ (double) | {abs(poles[0]):.4f}·e^(±{abs(np.angle(poles[0])):.4f}j) "
+          f"| {np.exp(-rho * Ts):.4f} (double) |")
+    return data, md
+
+
+@register_study("eso-vs-kalman", "ESO versus Kalman visual state estimator under realistic "
+                                 "camera conditions")
+def run_eso_kalman_study(quick: bool = False) -> StudyOutput:
+    """Run the study (quick: one seed, 6 s horizon)."""
+    t_final = 6.0 if quick else 20.0
+    seeds = [0] if quick else [0, 1, 2]
+    cases = camera_cases(t_final)
+    records = run_cases(cases, seeds, t_final=t_final)
+    summary = summarize(records)
+    win = winners(summary)
+    names = [c.name for c in cases]
+    ctrls = list(COMPARED_CONTROLLERS)
+
+    # Traces of a few conditions (seed 0), for the figures.
+    trace_cases = [c for c in cases if c.name.startswith((
+        "Gaussian noise 2 px", "latency 1 frame", "occlusion", "manoeuvring target"))]
+    traces = {}
+    for case in trace_cases:
+        traces[case.name] = {}
+        for ctrl in ctrls:
+            try:
+                traces[case.name][ctrl] = simulate(case.scenario(0, t_final), ctrl, "sampled")
+            except IbvtError:
+                traces[case.name][ctrl] = None
+    man = traces.get("manoeuvring target (steps in θ)", {})
+    figures = {
+        "conditions": condition_bars_figure(summary, names, ctrls,
+                                            "Worst steady-state error and voltage chatter per "
+                                            "camera condition"),
+        "traces": condition_traces_figure(traces, "Tracking error e_x under selected "
+                                                  "conditions (seed 0)"),
+        "estimators": estimator_figure(man.get("kalman-vse"), man.get("adaptive-eso"),
+                                       "Estimates on the manoeuvring target"),
+    }
+
+    head = ("| condition | controller | runs | failed | worst max \\|e_x\\| [px] | worst max "
+            "\\|e_y\\| [px] | mean RMS e_x [px] | RMS u [V] | TV(u) [V] | ε̂ err RMS [rad/s²] | "
+            "d̂ err RMS [N·m/s] | θ̂ err RMS [m/s] |\n|---|---|---|---|---|---|---|---|---|---|---|---|")
+    lines = [head]
+    for case in names:
+        for ctrl in ctrls:
+            s = summary[case][ctrl]
+            if "worst_max_error_px" in s:
+                lines.append(
+                    f"| {case} | {ctrl} | {s['runs']} | {s['failures']} | "
+                    f"{_f(s['worst_max_error_px']['x'])} | {_f(s['worst_max_error_px']['y'], 3)} | "
+                    f"{_f(s['mean_rms_error_px']['x'])} | {_f(s['mean_rms_voltage_V'], 2)} | "
+                    f"{s['mean_voltage_tv_V']:.0f} | {_f(s.get('mean_eps_err_rms'), 2)} | "
+                    f"{_f(s.get('mean_d_err_rms'), 2)} | {_f(s.get('mean_theta_err_rms'), 3)} |")
+            else:
+                lines.append(f"| {case} | {ctrl} | {s['runs']} | {s['failures']} | **all failed** "
+                             f"| | | | | | | |")
+    failures = [f"- {case} · {ctrl}: " + "; ".join(summary[case][ctrl]["failures_detail"])
+                for case in names for ctrl in ctrls if summary[case][ctrl]["failures"]]
+
+    wins = {"adaptive-eso": [], "kalman-vse": []}
+    verdict_lines = []
+    for case in names:
+        w, ratio, why = win[case]
+        if w is None:
+            verdict_lines.append(f"- {case}: neither ({why}).")
+        else:
+            wins[w].append(case)
+            verdict_lines.append(f"- {case}: **{w}**" + (f", {ratio:.1f}× lower worst max |e_x|"
+                                                          if ratio is not None else f" ({why})") + ".")
+
+    gains, gain_md = _gain_section(45.0, 0.01)
+    g = paper_parameters().gains
+    vp = KalmanVSEParams()
+    md = f"""# ESO versus Kalman visual state estimator
+
+The paper argues (§I) that a Kalman-filter visual state estimator (its ref. [9]) needs
+Gaussian noise, smooth motion and uniform sampling, while its adaptive law and ESOs do not.
+Here the three controllers run on the paper's scenario ({t_final:g} s{", quick mode" if quick else ""};
+steady state from {0.25 * t_final:g} s; sampled engine, 10 ms camera) under each camera condition, with
+{len(seeds)} seed(s) for the random conditions:
+
+- **adaptive-eso**: the paper's controller (eqs. 39–41, update law 19, ESOs 25 and 34 with
+  ρ1 = ρ2 = {g.rho1:g}), boundary layer ϵ = {g.sgn_boundary_layer:g} m, motor-ZOH compensation.
+- **kalman-vse**: a Kalman filter (filterpy) on s(k+1) = s(k) + Δt(Φθ + Jϖ) with θ a random
+  walk (q_θ = {vp.q_theta:g} (m/s)²/s, assumed pixel noise {vp.pixel_noise_px:g} px), eqs. 39–41 with
+  the feed-forward −Φθ̂ in place of the sgn·δ̂ term, the same ESOs for ε and d.
+- **backstepping**: the paper's standard backstepping baseline.
+
+Lost frames: the ESO controllers hold the last image; the Kalman VSE predicts only. Jittered
+frames: every controller knows the frame timestamps. Nobody compensates latency. The
+Kalman filter is tuned once (defaults of `KalmanVSEParams`), not per condition.
+Numbers from `ibvt-ctrl report{" --quick" if quick else ""} eso-vs-kalman` on this run.
+
+## Results
+
+{chr(10).join(lines)}
+
+![conditions](conditions.png)
+
+Failures (diverged or target lost; the time is when the simulation stopped):
+
+{chr(10).join(failures) if failures else "- none"}
+
+## Where each one wins
+
+Comparing adaptive-eso and kalman-vse by worst-case maximum steady-state |e_x| (a
+controller that fails in any run loses):
+
+{chr(10).join(verdict_lines)}
+
+adaptive-eso wins {len(wins["adaptive-eso"])} of {len(names)} conditions, kalman-vse
+{len(wins["kalman-vse"])}. The paper's claim holds only where the table says so; in
+particular heavy-tailed noise, outliers and frame-time jitter are conditions the paper names
+as the Kalman filter's weakness, and the table shows how each controller fares there.
+
+![traces](traces.png)
+
+![estimators](estimators.png)
+
+## The Kalman disturbance observer is the ESO
+
+A Kalman filter on ϖ̇ = −Cϖ + Bτ + ε with ε a random walk (likewise τ̇ with d), process
+noise q1 = 2ρ²r on the measured state and q2 = ρ⁴r on the disturbance and measurement noise
+r, has the steady-state gain (2ρ, ρ²) of the ESO (eq. 25) exactly: the CARE gives
+p12 = ρ²r, p11 = 2ρr, p22 = 2ρ³r (`tests/test_kalman.py`, to 1e-9). Sampled at Ts with the exact
+discrete process noise and measurement variance r/Ts, its DARE gain is close to, but not the
+same as, the ESO's current form (whose double pole is exactly e^(−ρTs)):
+
+{gain_md}
+
+`KalmanVSEParams(disturbance_observer="kalman")` runs kalman-vse with these observers in
+place of the ESOs (same ρ); the estimates agree with the ESOs' to within the gain mismatch
+above (`tests/test_kalman.py::test_kalman_do_option_gives_the_eso_estimates`).
+"""
+    metrics = {"t_final_s": t_final, "seeds": seeds, "quick": quick,
+               "controllers": ctrls, "conditions": names, "summary": summary,
+               "winners": {c: {"winner": w, "ratio": r, "why": why}
+                           for c, (w, r, why) in win.items()},
+               "gain_equivalence": gains,
+               "runs": [{k: v for k, v in rec.__dict__.items() if k != "wall_time_s"}
+                        for rec in records]}
+    return StudyOutput(title="ESO versus Kalman visual state estimator", markdown=md,
+                       metrics=metrics, figures=figures)

@@ -1,0 +1,66 @@
+"""The ESO-versus-Kalman study's computation (the full study runs in the report)."""
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+import pytest
+
+from ibvt_ctrl.analysis.comparison import (CameraCase, CaseRecord, camera_cases, run_case,
+                                           run_cases, summarize, winners)
+from ibvt_ctrl.sensing import CameraConditions
+
+
+def test_camera_cases_place_events_in_the_steady_state_window():
+    for t_final in (6.0, 20.0):
+        cases = {c.name: c for c in camera_cases(t_final)}
+        occ = next(c for n, c in cases.items() if n.startswith("occlusion"))
+        (a, b), = occ.conditions.occlusions
+        assert 0.25 * t_final <= a < b <= t_final
+        man = next(c for c in cases.values() if c.maneuver)
+        assert 0.25 * t_final <= man.maneuver_times[0] and man.maneuver_times[-1] < t_final
+    assert not cases["ideal camera"].random and cases["Gaussian noise 2 px"].random
+
+
+def test_run_cases_seeds_only_random_cases_and_matches_run_case():
+    cases = [CameraCase("ideal"), CameraCase("noisy", CameraConditions(noise_px=1.0))]
+    recs = run_cases(cases, seeds=[0, 1], t_final=1.0, controllers=("adaptive-eso", "kalman-vse"),
+                     executor=ThreadPoolExecutor(2))
+    assert [(r.case, r.controller, r.seed) for r in recs] == [
+        ("ideal", "adaptive-eso", 0), ("ideal", "kalman-vse", 0),
+        ("noisy", "adaptive-eso", 0), ("noisy", "adaptive-eso", 1),
+        ("noisy", "kalman-vse", 0), ("noisy", "kalman-vse", 1)]
+    assert all(r.ok for r in recs)
+    again = run_case(cases[1], "kalman-vse", 1, t_final=1.0)
+    assert again.max_error_px == recs[-1].max_error_px        # seeded: bit for bit
+    assert recs[-1].theta_err_rms is not None and recs[0].theta_err_rms is None
+    assert recs[2].max_error_px != recs[3].max_error_px         # the seeds differ
+
+
+def test_run_case_reports_a_failure_instead_of_raising():
+    # The Kalman VSE, not told of a one-frame latency, diverges in the transient (at
+    # t = 0.40 s, measured 2026-12-13; the eso-vs-kalman report shows it).
+    case = CameraCase("late", CameraConditions(latency_frames=1))
+    rec = run_case(case, "kalman-vse", 0, t_final=1.0)
+    assert not rec.ok and rec.failure.startswith("DivergenceError")
+    assert 0.2 <= rec.failure_time_s <= 0.6
+
+
+def _rec(case, ctrl, seed, ok=True, ex=1.0):
+    return CaseRecord(case, ctrl, seed, ok, None if ok else "DivergenceError: x",
+                      None if ok else 1.0, (ex, 0.1) if ok else None, (ex / 2, 0.05) if ok else None,
+                      1.0 if ok else None, 10.0 if ok else None, 5.0 if ok else None)
+
+
+def test_summarize_and_winners_by_hand():
+    recs = [_rec("A", "adaptive-eso", 0, ex=2.0), _rec("A", "adaptive-eso", 1, ex=4.0),
+            _rec("A", "kalman-vse", 0, ex=1.0), _rec("A", "kalman-vse", 1, ex=8.0),
+            _rec("B", "adaptive-eso", 0, ex=3.0), _rec("B", "kalman-vse", 0, ok=False),
+            _rec("C", "adaptive-eso", 0, ok=False), _rec("C", "kalman-vse", 0, ok=False)]
+    s = summarize(recs)
+    assert s["A"]["adaptive-eso"]["worst_max_error_px"]["x"] == 4.0
+    assert s["A"]["kalman-vse"]["median_max_error_px"]["x"] == 4.5
+    assert s["B"]["kalman-vse"]["failure_rate"] == 1.0
+    assert s["B"]["kalman-vse"]["failures_detail"] == ["seed 0: DivergenceError: x at t = 1 s"]
+    w = winners(s)
+    assert w["A"] == ("adaptive-eso", pytest.approx(2.0), "lower worst-case max |e_x|")
+    assert w["B"][0] == "adaptive-eso" and "kalman-vse fails in 1 of 1" in w["B"][2]
+    assert w["C"] == (None, None, "both fail in some runs")
