@@ -10,6 +10,7 @@ from dataclasses import fields, replace
 
 from .params import CameraParams, GainParams, MotorParams, RobotParams
 from .scenario import SCENARIOS, get_scenario
+from .sensing import CameraConditions
 
 __all__ = ["SCENARIO_KEYS", "scenario_from_mapping"]
 
@@ -27,12 +28,14 @@ def scenario_from_mapping(data: dict, source: str = "scenario file"):
     """A Scenario from a mapping such as ``tomllib.load(f)``.
 
     Keys: ``base`` (a named scenario, default ``"paper"``), the scalars of
-    :data:`SCENARIO_KEYS`, and the tables ``[camera]``, ``[robot]``, ``[motor]``, ``[gains]``
-    whose keys are the fields of the matching parameter dataclass.
+    :data:`SCENARIO_KEYS`, the tables ``[camera]``, ``[robot]``, ``[motor]``, ``[gains]``
+    whose keys are the fields of the matching parameter dataclass, and
+    ``[camera_conditions]`` with the fields of
+    :class:`~ibvt_ctrl.sensing.CameraConditions` (``occlusions = [[t0, t1], ...]``).
     """
     if not isinstance(data, dict):
         raise ValueError(f"{source}: expected a table of keys, got {type(data).__name__}")
-    allowed = {"base", *SCENARIO_KEYS, *_SECTIONS}
+    allowed = {"base", *SCENARIO_KEYS, *_SECTIONS, "camera_conditions"}
     for key in data:
         if key not in allowed:
             raise ValueError(f"{source}: unknown key {key!r}; allowed: {sorted(allowed)}")
@@ -66,4 +69,24 @@ def scenario_from_mapping(data: dict, source: str = "scenario file"):
             if key not in names:
                 raise ValueError(f"{source}: unknown key {section}.{key}; allowed: {sorted(names)}")
         params = params.replace(**{section: replace(getattr(params, section), **table)})
+    if "camera_conditions" in data:
+        table = data["camera_conditions"]
+        if not isinstance(table, dict):
+            raise ValueError(f"{source}: [camera_conditions] must be a table, got {table!r}")
+        names = {f.name for f in fields(CameraConditions)}
+        for key in table:
+            if key not in names:
+                raise ValueError(f"{source}: unknown key camera_conditions.{key}; allowed: "
+                                 f"{sorted(names)}")
+        table = dict(table)
+        if "occlusions" in table:
+            occ = table["occlusions"]
+            if not isinstance(occ, list):
+                raise ValueError(f"{source}: camera_conditions.occlusions = {occ!r} must be a "
+                                 f"list of [t_start, t_end] pairs")
+            table["occlusions"] = tuple(tuple(iv) if isinstance(iv, list) else iv for iv in occ)
+        try:
+            changes["camera_conditions"] = replace(sc.camera_conditions, **table)
+        except ValueError as exc:
+            raise ValueError(f"{source}: {exc}") from None
     return sc.replace(params=params, **changes)

@@ -65,6 +65,10 @@ def test_scenario_from_mapping():
     assert sc.t_final == 3.0 and sc.sd_px == (5.0, 12.0)
     assert sc.params.gains.rho1 == 30.0 and sc.params.camera.height == 0.2
     assert sc.params.gains.rho2 == 45.0  # untouched fields keep the paper values
+    noisy = scenario_from_mapping({"base": "maneuver", "camera_conditions": {
+        "noise_px": 0.5, "noise": "student-t", "occlusions": [[8.0, 8.3]], "seed": 4}})
+    assert noisy.name == "maneuver" and noisy.camera_conditions.occlusions == ((8.0, 8.3),)
+    assert noisy.camera_conditions.noise == "student-t" and noisy.camera_conditions.seed == 4
 
 
 @pytest.mark.parametrize("data, match", [
@@ -75,6 +79,9 @@ def test_scenario_from_mapping():
     ({"base": "mars"}, r"base = 'mars' is not one of"),
     ({"gains": {"sigma": -1.0}}, r"GainParams\.sigma = -1\.0 must be > 0"),
     ({"gains": 3}, r"\[gains\] must be a table"),
+    ({"camera_conditions": {"blur": 1}}, r"unknown key camera_conditions\.blur; allowed: \["),
+    ({"camera_conditions": {"drop_prob": 2.0}},
+     r"x\.toml: CameraConditions\.drop_prob = 2\.0 must be in \[0\.0, 1\.0\)"),
 ])
 def test_scenario_file_errors(data, match):
     with pytest.raises(ValueError, match=match):
