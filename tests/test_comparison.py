@@ -64,3 +64,20 @@ def test_summarize_and_winners_by_hand():
     assert w["A"] == ("adaptive-eso", pytest.approx(2.0), "lower worst-case max |e_x|")
     assert w["B"][0] == "adaptive-eso" and "kalman-vse fails in 1 of 1" in w["B"][2]
     assert w["C"] == (None, None, "both fail in some runs")
+    # Within 10 % is a tie, not a win.
+    s["A"]["kalman-vse"]["worst_max_error_px"]["x"] = 4.2
+    assert winners(s)["A"][0] is None and "a tie" in winners(s)["A"][2]
+
+
+def test_eso_vs_kalman_study_builds_its_report(monkeypatch):
+    # The study itself on two conditions (the full list runs in `ibvt-ctrl report`).
+    from ibvt_ctrl.report import eso_kalman
+    monkeypatch.setattr(eso_kalman, "camera_cases",
+                        lambda t_final: camera_cases(t_final)[:1] + [
+                            CameraCase("Gaussian noise 2 px", CameraConditions(noise_px=2.0))])
+    out = eso_kalman.run_eso_kalman_study(quick=True)
+    assert set(out.figures) == {"conditions", "traces", "estimators"}
+    assert "| ideal camera | kalman-vse | 1 | 0 |" in out.markdown
+    assert out.metrics["gain_equivalence"]["continuous_gain_rel_error"] < 1e-9
+    assert set(out.metrics["summary"]) == {"ideal camera", "Gaussian noise 2 px"}
+    assert "## Where each one wins" in out.markdown and "non-Gaussian noise" in out.markdown

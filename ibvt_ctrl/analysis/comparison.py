@@ -22,7 +22,7 @@ from ..sim.engines import simulate
 from .metrics import steady_state_metrics
 
 __all__ = ["COMPARED_CONTROLLERS", "CameraCase", "CaseRecord", "camera_cases",
-           "run_case", "run_cases", "summarize", "winners"]
+           "run_case", "run_cases", "summarize", "winners", "TIE_RATIO"]
 
 COMPARED_CONTROLLERS = ("adaptive-eso", "kalman-vse", "backstepping")
 
@@ -192,10 +192,15 @@ def summarize(records) -> dict:
     return summary
 
 
+#: Errors within this ratio of each other count as a tie.
+TIE_RATIO = 1.1
+
+
 def winners(summary, contenders=("adaptive-eso", "kalman-vse")) -> dict:
     """Per case: which contender has the lower worst-case maximum x error (a controller
     that failed in any run loses to one that did not), and the ratio of the other's error
-    to the winner's. ``{case: (winner or None, ratio or None, reason)}``."""
+    to the winner's. ``{case: (winner or None, ratio or None, reason)}``; errors within
+    :data:`TIE_RATIO` of each other are a tie (winner None)."""
     out = {}
     for case, by_ctrl in summary.items():
         a, b = (by_ctrl.get(c) for c in contenders)
@@ -211,5 +216,8 @@ def winners(summary, contenders=("adaptive-eso", "kalman-vse")) -> dict:
         else:
             ea, eb = a["worst_max_error_px"]["x"], b["worst_max_error_px"]["x"]
             w, ratio = (contenders[0], eb / ea) if ea <= eb else (contenders[1], ea / eb)
-            out[case] = (w, ratio, "lower worst-case max |e_x|")
+            if ratio < TIE_RATIO:
+                out[case] = (None, ratio, f"a tie: worst max |e_x| within {TIE_RATIO:g}×")
+            else:
+                out[case] = (w, ratio, "lower worst-case max |e_x|")
     return out

@@ -88,7 +88,7 @@ def estimator_figure(res_kalman, res_eso, title: str) -> Figure:
             ax.plot(res_kalman.t, res_kalman[f"theta_hat{k + 1}"], color=_COLORS["kalman-vse"],
                     lw=0.8, label=f"θ̂{k + 1} (Kalman VSE)")
         ax.set_ylabel(f"θ{k + 1} [m/s]")
-        ax.legend(fontsize=8)
+        _legend_or_note(ax)
         ax.grid(True, alpha=0.3)
         ax = axes[1, k]
         ref = res_kalman if res_kalman is not None else res_eso
@@ -102,7 +102,14 @@ def estimator_figure(res_kalman, res_eso, title: str) -> Figure:
                         label=f"ε̂{k + 1} ({ctrl})")
         ax.set_ylabel(f"ε{k + 1} [rad/s²]")
         ax.set_xlabel("t [s]")
-        ax.legend(fontsize=8)
+        _legend_or_note(ax)
         ax.grid(True, alpha=0.3)
     fig.suptitle(title)
     return fig
+
+
+def _legend_or_note(ax):
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=8)
+    else:
+        ax.text(0.5, 0.5, "no completed run", transform=ax.transAxes, ha="center")

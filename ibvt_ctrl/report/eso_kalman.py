@@ -104,11 +104,40 @@ def run_eso_kalman_study(quick: bool = False) -> StudyOutput:
         w, ratio, why = win[case]
         if w is None:
             verdict_lines.append(f"- {case}: neither ({why}).")
+            continue
         else:
             wins[w].append(case)
             verdict_lines.append(f"- {case}: **{w}**" + (f", {ratio:.1f}× lower worst max |e_x|"
                                                           if ratio is not None else f" ({why})") + ".")
 
+    def _u(case, ctrl):
+        return summary.get(case, {}).get(ctrl, {}).get("mean_rms_voltage_V")
+
+    noise_case = "Gaussian noise 0.5 px"
+    effort = ", ".join(f"{c} {_f(_u('ideal camera', c), 1)} V → {_f(_u(noise_case, c), 0)} V"
+                       for c in ctrls)
+    early = [r for r in records if not r.ok and r.failure_time_s is not None
+             and r.failure_time_s < 1.0]
+    late = [r for r in records if not r.ok and r.failure_time_s is not None
+            and r.failure_time_s >= 1.0]
+
+    def _who(recs):
+        return ", ".join(sorted({f"{r.controller} ({r.case})" for r in recs})) or "none"
+
+    timing = (f"Failures in the first second, the transient with voltages in the thousands of "
+              f"volts (no voltage limit, as in the paper): {_who(early)}. Failures later, in "
+              f"the steady state: {_who(late)}.")
+    claims = {"non-Gaussian noise": ("Student-t", "outliers"),
+              "non-smooth target motion": ("manoeuvring",),
+              "non-uniform sampling": ("frame-time jitter", "20 % dropped")}
+    claim_lines = []
+    for claim, prefixes in claims.items():
+        sel = [c for c in names if c.startswith(prefixes)]
+        got = [f"{c}: {win[c][0] or 'neither'}" for c in sel]
+        n_eso = sum(win[c][0] == "adaptive-eso" for c in sel)
+        verdict = ("supported" if n_eso == len(sel) else
+                   "not supported" if n_eso == 0 else "partly supported")
+        claim_lines.append(f"- {claim}: **{verdict}** here ({'; '.join(got)}).")
     gains, gain_md = _gain_section(45.0, 0.01)
     g = paper_parameters().gains
     vp = KalmanVSEParams()
@@ -142,6 +171,8 @@ Failures (diverged or target lost; the time is when the simulation stopped):
 
 {chr(10).join(failures) if failures else "- none"}
 
+{timing}
+
 ## Where each one wins
 
 Comparing adaptive-eso and kalman-vse by worst-case maximum steady-state |e_x| (a
@@ -150,9 +181,16 @@ controller that fails in any run loses):
 {chr(10).join(verdict_lines)}
 
 adaptive-eso wins {len(wins["adaptive-eso"])} of {len(names)} conditions, kalman-vse
-{len(wins["kalman-vse"])}. The paper's claim holds only where the table says so; in
-particular heavy-tailed noise, outliers and frame-time jitter are conditions the paper names
-as the Kalman filter's weakness, and the table shows how each controller fares there.
+{len(wins["kalman-vse"])}. Against the paper's three claims (§I: the Kalman VSE needs Gaussian
+noise, smooth motion and uniform sampling; the adaptive law and ESOs do not):
+
+{chr(10).join(claim_lines)}
+
+Control effort: from the ideal camera to 0.5 px of Gaussian noise the RMS steady-state
+voltage goes {effort}. All three laws differentiate their virtual commands ϖ_d and τ_d
+(backward differences over one frame), so pixel noise is amplified twice by 1/Ts: none of
+them is usable on a real camera without filtering (or limiting) its command derivatives
+and voltages, and the Kalman VSE's filtered ŝ helps only partly.
 
 ![traces](traces.png)
 
