@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 from pathlib import Path
 
 from .config import scenario_from_mapping
@@ -28,8 +29,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     rep = sub.add_parser(
         "report", help="run studies and write reports/ (the main job)",
-        description="Run the studies and write, per study, report.md, metrics.json and PNG "
-                    "figures under OUT/<study>/, and OUT/index.html linking them.")
+        description="Run the studies and write, per study, report.md, metrics.json "
+                    "(deterministic), timing.json and PNG/SVG figures under OUT/<study>/, and "
+                    "OUT/index.html: one self-contained page with every study. Each folder is "
+                    "written aside and moved into place, so an interrupted run keeps the "
+                    "previous report.")
     rep.add_argument("studies", nargs="*", metavar="STUDY",
                      help=f"studies to run (default: all): {', '.join(STUDIES)}")
     rep.add_argument("--out", type=Path, default=Path("reports"), metavar="DIR",
@@ -129,11 +133,30 @@ def _simulate(args) -> int:
 def _report(args) -> int:
     from .report import write_reports
 
-    walls = write_reports(args.out, args.studies, quick=args.quick,
-                          progress=lambda msg: print(msg, flush=True))
-    print(f"wrote {args.out / 'index.html'}; " +
-          ", ".join(f"{k} {v:.1f} s" for k, v in walls.items()))
+    done = write_reports(args.out, args.studies, quick=args.quick,
+                         progress=lambda msg: print(msg, flush=True),
+                         study_progress=_progress_bar if sys.stderr.isatty() else None)
+    width = max(len(n) for n in done)
+    print(f"\n{'study':<{width}}  wall [s]  headline")
+    for name, d in done.items():
+        print(f"{name:<{width}}  {d['wall_time_s']:8.1f}  {d['headline']}")
+    print(f"total {sum(d['wall_time_s'] for d in done.values()):.1f} s; "
+          f"wrote {args.out / 'index.html'}")
     return 0
+
+
+def _progress_bar(name: str):
+    """A one-line text progress bar on stderr for study ``name``."""
+    start = time.perf_counter()
+
+    def update(done: int, total: int) -> None:
+        frac = done / total if total else 1.0
+        bar = "#" * int(30 * frac)
+        end = "\n" if done >= total else ""
+        print(f"\r  {name} [{bar:<30}] {done}/{total} runs, {time.perf_counter() - start:.0f} s",
+              end=end, file=sys.stderr, flush=True)
+
+    return update
 
 
 def _open_loop(args) -> int:

@@ -16,16 +16,20 @@ from ibvt_ctrl.report.framework import StudyOutput, write_reports
 def fake_study(monkeypatch):
     calls = {"fail": False}
 
-    def run(quick):
+    def run(quick, progress=None):
         if calls["fail"]:
             raise RuntimeError("study crashed half-way")
+        for k in range(3):
+            if progress is not None:
+                progress(k + 1, 3)
         fig = Figure(figsize=(3, 2))
         ax = fig.subplots()
         ax.plot([0, 1], [0, 1])
         ax.set_xlabel("t [s]")
-        return StudyOutput(title="Fake study", markdown="Body with ![f](line.png)",
+        return StudyOutput(title="Fake study",
+                           markdown="Body with ![f](line.png)\n\n| a | b |\n|---|---|\n| 1 | 2 |\n",
                            metrics={"value": np.float64(1.5), "quick": quick},
-                           figures={"line": fig})
+                           figures={"line": fig}, timing={"run_s": 0.1}, headline="all good")
 
     monkeypatch.setattr(framework, "STUDIES", {})
     framework.register_study("fake", "Fake study")(run)
@@ -33,15 +37,32 @@ def fake_study(monkeypatch):
 
 
 def test_write_reports_files(tmp_path, fake_study):
-    walls = write_reports(tmp_path, quick=True)
-    assert set(walls) == {"fake"}
+    ticks = []
+    done = write_reports(tmp_path, quick=True,
+                         study_progress=lambda name: lambda d, n: ticks.append((name, d, n)))
+    assert set(done) == {"fake"} and done["fake"]["headline"] == "all good"
+    assert ticks == [("fake", 1, 3), ("fake", 2, 3), ("fake", 3, 3)]
     folder = tmp_path / "fake"
     assert (folder / "line.png").stat().st_size > 1000
+    assert (folder / "line.svg").read_text().lstrip().startswith("<?xml")
     metrics = json.loads((folder / "metrics.json").read_text())
-    assert metrics["value"] == 1.5 and metrics["quick"] is True and "study_wall_time_s" in metrics
+    # metrics.json holds no wall time (same seeds, same file); timing.json does.
+    assert metrics == {"value": 1.5, "quick": True}
+    timing = json.loads((folder / "timing.json").read_text())
+    assert timing["run_s"] == 0.1 and timing["study_wall_time_s"] >= 0 and timing["headline"] == "all good"
     assert (folder / "report.md").read_text().startswith("# Fake study")
     index = (tmp_path / "index.html").read_text()
-    assert 'href="fake/report.md"' in index and 'src="fake/line.png"' in index
+    # One self-contained page: the study's text, its table and its figure inlined.
+    assert 'href="fake/report.md"' in index and "<td>all good</td>" in index
+    assert 'src="data:image/png;base64,' in index and 'src="line.png"' not in index
+    assert "<table>" in index and "<td>2</td>" in index
+
+
+def test_same_study_output_gives_identical_metrics_file(tmp_path, fake_study):
+    write_reports(tmp_path / "a")
+    write_reports(tmp_path / "b")
+    assert (tmp_path / "a" / "fake" / "metrics.json").read_bytes() == \
+        (tmp_path / "b" / "fake" / "metrics.json").read_bytes()
 
 
 def test_interrupted_study_keeps_previous_report(tmp_path, fake_study):
@@ -51,7 +72,7 @@ def test_interrupted_study_keeps_previous_report(tmp_path, fake_study):
     with pytest.raises(RuntimeError, match="study crashed half-way"):
         write_reports(tmp_path)
     assert (tmp_path / "fake" / "metrics.json").read_text() == before
-    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".fake-")]
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]   # no leftovers
 
 
 def test_unknown_study(tmp_path, fake_study):
@@ -120,4 +141,7 @@ def test_cli_simulate_bad_file_one_line(tmp_path, capsys):
 def test_cli_report_runs_a_registered_study(tmp_path, fake_study, capsys):
     assert main(["report", "--out", str(tmp_path), "--quick", "fake"]) == 0
     assert (tmp_path / "fake" / "report.md").exists()
-    assert "study fake: done" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "study fake: done" in out
+    # The summary table at the end: one row per study with its wall time and headline.
+    assert out.splitlines()[-2].split()[0] == "fake" and out.splitlines()[-2].endswith("all good")

@@ -9,7 +9,7 @@ summarises each run. Pure computation: the report layer writes the files.
 from __future__ import annotations
 
 import os
-from concurrent.futures import Executor, ProcessPoolExecutor
+from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -138,21 +138,37 @@ def _run_tuple(args):
 
 
 def run_cases(cases, seeds, t_final: float = 20.0, controllers=COMPARED_CONTROLLERS,
-              executor: Executor | None = None) -> list:
+              executor: Executor | None = None, progress=None) -> list:
     """Run every (case, controller, seed): random cases with each seed, the others once.
 
     Parameters
     ----------
     executor : concurrent.futures.Executor, optional
         Default: a process pool with one worker per core.
+    progress : callable, optional
+        ``progress(done, total)`` after each completed run.
+
+    Returns
+    -------
+    list of CaseRecord
+        In the order (case, controller, seed), whatever order the runs finish in.
     """
     jobs = [(case, ctrl, seed, t_final)
             for case in cases for ctrl in controllers
             for seed in (seeds if case.random else seeds[:1])]
-    if executor is None:
-        with ProcessPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
-            return list(pool.map(_run_tuple, jobs, chunksize=1))
-    return list(executor.map(_run_tuple, jobs))
+    own = executor is None
+    pool = ProcessPoolExecutor(max_workers=os.cpu_count() or 1) if own else executor
+    try:
+        futures = {pool.submit(_run_tuple, job): i for i, job in enumerate(jobs)}
+        out = [None] * len(jobs)
+        for n, fut in enumerate(as_completed(futures), 1):
+            out[futures[fut]] = fut.result()
+            if progress is not None:
+                progress(n, len(jobs))
+        return out
+    finally:
+        if own:
+            pool.shutdown()
 
 
 def summarize(records) -> dict:

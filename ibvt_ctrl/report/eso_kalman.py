@@ -45,12 +45,12 @@ def _gain_section(rho: float, Ts: float, r: float = 1e-4):
 
 @register_study("eso-vs-kalman", "ESO versus Kalman visual state estimator under realistic "
                                  "camera conditions")
-def run_eso_kalman_study(quick: bool = False) -> StudyOutput:
-    """Run the study (quick: one seed, 6 s horizon)."""
+def run_eso_kalman_study(quick: bool = False, progress=None) -> StudyOutput:
+    """Run the study (quick: one seed, 6 s horizon); ``progress(done, total)`` per run."""
     t_final = 6.0 if quick else 20.0
     seeds = [0] if quick else [0, 1, 2]
     cases = camera_cases(t_final)
-    records = run_cases(cases, seeds, t_final=t_final)
+    records = run_cases(cases, seeds, t_final=t_final, progress=progress)
     summary = summarize(records)
     win = winners(summary)
     names = [c.name for c in cases]
@@ -218,5 +218,9 @@ above (`tests/test_kalman.py::test_kalman_do_option_gives_the_eso_estimates`).
                "gain_equivalence": gains,
                "runs": [{k: v for k, v in rec.__dict__.items() if k != "wall_time_s"}
                         for rec in records]}
+    headline = (f"adaptive-eso better in {len(wins['adaptive-eso'])}, kalman-vse in "
+                f"{len(wins['kalman-vse'])} of {len(names)} camera conditions")
+    timing = {"run_wall_time_s": {f"{r.case} · {r.controller} · seed {r.seed}": r.wall_time_s
+                                  for r in records}}
     return StudyOutput(title="ESO versus Kalman visual state estimator", markdown=md,
-                       metrics=metrics, figures=figures)
+                       metrics=metrics, figures=figures, timing=timing, headline=headline)

@@ -1,20 +1,30 @@
 """The report framework: studies produce content, this module writes it.
 
-A study is a function ``run(quick: bool) -> StudyOutput``. :func:`write_reports` writes,
-for each study, ``<out>/<study>/report.md``, ``metrics.json`` and the PNG figures, and an
-``<out>/index.html`` linking them all. Only this module (and the CLI) touches files.
+A study is a function ``run(quick: bool) -> StudyOutput`` (optionally taking a keyword
+``progress(done, total)`` that it calls as its runs complete). :func:`write_reports`
+writes, for each study, ``<out>/<study>/report.md``, ``metrics.json`` (deterministic: the
+same seeds give the same file), ``timing.json`` (wall times) and the figures as PNG and SVG,
+and ``<out>/index.html``: one self-contained page with every study's text, tables and
+figures (images inlined). Every file is written to a temporary folder first and moved into
+place, so an interrupted run leaves the previous report intact. Only this module (and the
+CLI) touches files.
 """
 from __future__ import annotations
 
+import base64
 import html
+import inspect
 import json
 import os
+import re
 import shutil
 import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
+
+import markdown as _markdown
 
 __all__ = ["StudyOutput", "Study", "STUDIES", "register_study", "write_reports"]
 
@@ -32,12 +42,19 @@ class StudyOutput:
         JSON-serialisable numbers, written to ``metrics.json``.
     figures : dict of str to matplotlib Figure
         File stem -> figure.
+    timing : dict
+        Wall times and other numbers that change from run to run (``timing.json``), kept
+        out of ``metrics.json`` so that the same seeds give the same metrics file.
+    headline : str
+        One line for the summary table at the end of ``ibvt-ctrl report``.
     """
 
     title: str
     markdown: str
     metrics: dict
     figures: dict = field(default_factory=dict)
+    timing: dict = field(default_factory=dict)
+    headline: str = ""
 
 
 @dataclass(frozen=True)
@@ -75,36 +92,83 @@ def _write_study(folder: Path, out: StudyOutput, wall: float) -> None:
     folder.mkdir(parents=True, exist_ok=True)
     for stem, fig in out.figures.items():
         fig.savefig(folder / f"{stem}.png", dpi=110)
-    metrics = dict(out.metrics)
-    metrics["study_wall_time_s"] = round(wall, 3)
+        fig.savefig(folder / f"{stem}.svg")
     (folder / "metrics.json").write_text(
-        json.dumps(metrics, indent=2, sort_keys=True, default=_json_default) + "\n")
+        json.dumps(out.metrics, indent=2, sort_keys=True, default=_json_default) + "\n")
+    timing = dict(out.timing)
+    timing["study_wall_time_s"] = round(wall, 3)
+    timing["headline"] = out.headline
+    (folder / "timing.json").write_text(
+        json.dumps(timing, indent=2, sort_keys=True, default=_json_default) + "\n")
     (folder / "report.md").write_text(f"# {out.title}\n\n{out.markdown.strip()}\n")
 
 
-def _index_html(entries) -> str:
-    items = "\n".join(
-        f'<li><a href="{html.escape(name)}/report.md">{html.escape(title)}</a> '
-        f'(<a href="{html.escape(name)}/metrics.json">metrics.json</a>; '
-        + ", ".join(f'<a href="{html.escape(name)}/{html.escape(f)}.png">{html.escape(f)}</a>'
-                    for f in figs)
-        + f") — {wall:.1f} s</li>"
-        for name, title, figs, wall in entries)
-    thumbs = "\n".join(
-        f'<h2>{html.escape(title)}</h2>\n' + "\n".join(
-            f'<figure><img src="{html.escape(name)}/{html.escape(f)}.png" width="640">'
-            f'<figcaption>{html.escape(f)}</figcaption></figure>' for f in figs)
-        for name, title, figs, _ in entries)
-    return ("<!doctype html>\n<html><head><meta charset=\"utf-8\"><title>ibvt-ctrl reports"
-            "</title></head>\n<body>\n<h1>ibvt-ctrl reports</h1>\n<ul>\n" + items +
-            "\n</ul>\n" + thumbs + "\n</body></html>\n")
+_IMG = re.compile(r'<img alt="([^"]*)" src="([^"/]+\.png)"\s*/?>')
 
 
-def write_reports(out_dir, names=None, quick: bool = False, progress=None) -> dict:
+def _study_html(folder: Path) -> str:
+    """A study's report.md as HTML with its PNG figures inlined (data URIs)."""
+    text = (folder / "report.md").read_text()
+    body = _markdown.markdown(text, extensions=["tables", "fenced_code"])
+
+    def inline(m):
+        path = folder / m.group(2)
+        if not path.is_file():
+            return m.group(0)
+        data = base64.b64encode(path.read_bytes()).decode("ascii")
+        return (f'<figure><img alt="{m.group(1)}" src="data:image/png;base64,{data}">'
+                f'<figcaption>{m.group(1)}</figcaption></figure>')
+
+    return _IMG.sub(inline, body)
+
+
+_CSS = """body{font-family:system-ui,sans-serif;max-width:1200px;margin:2em auto;padding:0 1em;
+line-height:1.45;color:#222}table{border-collapse:collapse;font-size:.85em;margin:1em 0}
+td,th{border:1px solid #ccc;padding:.25em .5em}th{background:#f3f3f3}
+img{max-width:100%;height:auto}figure{margin:1em 0}figcaption{color:#666;font-size:.85em}
+nav li{margin:.2em 0}section{border-top:2px solid #ddd;margin-top:2em}code{background:#f6f6f6}"""
+
+
+def _index_html(out_dir: Path, entries) -> str:
+    rows = "\n".join(
+        f'<tr><td><a href="#{html.escape(name)}">{html.escape(title)}</a></td>'
+        f'<td>{html.escape(headline)}</td><td>{wall:.1f}</td>'
+        f'<td><a href="{html.escape(name)}/report.md">report.md</a> · '
+        f'<a href="{html.escape(name)}/metrics.json">metrics.json</a></td></tr>'
+        for name, title, headline, wall in entries)
+    sections = "\n".join(
+        f'<section id="{html.escape(name)}">\n{_study_html(out_dir / name)}\n</section>'
+        for name, _, _, _ in entries)
+    return ("<!doctype html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
+            "<title>ibvt-ctrl reports</title><style>" + _CSS + "</style></head>\n<body>\n"
+            "<h1>ibvt-ctrl reports</h1>\n<table><tr><th>study</th><th>headline</th>"
+            "<th>wall [s]</th><th>files</th></tr>\n" + rows + "\n</table>\n" + sections +
+            "\n</body></html>\n")
+
+
+def _replace_dir(tmp: Path, final: Path) -> None:
+    old = None
+    if final.exists():
+        old = final.parent / f".{final.name}-old-{os.getpid()}"
+        final.rename(old)
+    tmp.rename(final)
+    if old is not None:
+        shutil.rmtree(old)
+
+
+def _run_study(study: Study, quick: bool, progress):
+    params = inspect.signature(study.run).parameters
+    if progress is not None and "progress" in params:
+        return study.run(quick, progress=progress)
+    return study.run(quick)
+
+
+def write_reports(out_dir, names=None, quick: bool = False, progress=None,
+                  study_progress=None) -> dict:
     """Run studies and write their reports under ``out_dir``.
 
-    Each study folder is written to a temporary folder first and moved into place, so an
-    interrupted run leaves the previous report of that study intact.
+    Each study folder, and ``index.html``, is written to a temporary path first and moved
+    into place, so an interrupted run leaves the previous report intact.
 
     Parameters
     ----------
@@ -115,11 +179,14 @@ def write_reports(out_dir, names=None, quick: bool = False, progress=None) -> di
         Fewer and shorter runs.
     progress : callable, optional
         ``progress(message)`` for status lines.
+    study_progress : callable, optional
+        ``study_progress(name)`` returning a ``progress(done, total)`` callable for that
+        study (a progress bar), or None.
 
     Returns
     -------
     dict
-        study name -> wall time [s].
+        study name -> ``{"wall_time_s", "headline"}``.
     """
     out_dir = Path(out_dir)
     names = list(STUDIES) if not names else list(names)
@@ -127,40 +194,40 @@ def write_reports(out_dir, names=None, quick: bool = False, progress=None) -> di
     if unknown:
         raise ValueError(f"unknown study {unknown[0]!r}; available: {sorted(STUDIES)}")
     out_dir.mkdir(parents=True, exist_ok=True)
-    walls = {}
+    done = {}
     for name in names:
         study = STUDIES[name]
         if progress:
             progress(f"study {name}: running{' (quick)' if quick else ''} ...")
         start = time.perf_counter()
-        out = study.run(quick)
+        out = _run_study(study, quick, study_progress(name) if study_progress else None)
         wall = time.perf_counter() - start
         tmp = Path(tempfile.mkdtemp(prefix=f".{name}-", dir=out_dir))
         try:
             _write_study(tmp, out, wall)
-            final = out_dir / name
-            old = None
-            if final.exists():
-                old = out_dir / f".{name}-old-{os.getpid()}"
-                final.rename(old)
-            tmp.rename(final)
-            if old is not None:
-                shutil.rmtree(old)
+            _replace_dir(tmp, out_dir / name)
         finally:
             if tmp.exists():
                 shutil.rmtree(tmp)
-        walls[name] = wall
+        done[name] = {"wall_time_s": wall, "headline": out.headline}
         if progress:
             progress(f"study {name}: done in {wall:.1f} s -> {out_dir / name}")
     entries = []
     for name in STUDIES:
         folder = out_dir / name
-        if folder.is_dir():
-            figs = sorted(p.stem for p in folder.glob("*.png"))
+        if (folder / "report.md").is_file():
             try:
-                wall = json.loads((folder / "metrics.json").read_text()).get("study_wall_time_s", 0.0)
+                timing = json.loads((folder / "timing.json").read_text())
             except (OSError, ValueError):
-                wall = 0.0
-            entries.append((name, STUDIES[name].title, figs, wall))
-    (out_dir / "index.html").write_text(_index_html(entries))
-    return walls
+                timing = {}
+            entries.append((name, STUDIES[name].title, timing.get("headline", ""),
+                            float(timing.get("study_wall_time_s", 0.0))))
+    fd, tmp_index = tempfile.mkstemp(prefix=".index-", suffix=".html", dir=out_dir)
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(_index_html(out_dir, entries))
+        os.replace(tmp_index, out_dir / "index.html")
+    finally:
+        if os.path.exists(tmp_index):
+            os.remove(tmp_index)
+    return done

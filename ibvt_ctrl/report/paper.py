@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..analysis.paper import (PAPER_MAX_ERROR_PX, TARGET_MAX_ERROR_PX, Variant,
-                              reproduction_variants, run_period_sweep, run_variant)
+                              reproduction_variants, period_sweep_variants, run_variant)
 from ..plotting.paper import (image_plane_figure, period_sweep_figure, tracking_error_figure,
                               voltage_figure)
 from ..scenario import paper_scenario
@@ -61,9 +61,21 @@ def _verdicts(rows) -> list:
 
 
 @register_study("paper", "§IV reproduction: proposed adaptive-ESO controller vs standard backstepping")
-def run_paper_study(quick: bool = False) -> StudyOutput:
+def run_paper_study(quick: bool = False, progress=None) -> StudyOutput:
     base = paper_scenario(t_final=10.0) if quick else paper_scenario()
-    recs = [run_variant(v, base) for v in reproduction_variants(quick)]
+    variants = reproduction_variants(quick)
+    periods = (2, 10) if quick else (1, 2, 5, 10, 20)
+    total = len(variants) + 4 + 2 + 4 * len(periods)
+    done = [0]
+
+    def run(v, sc):
+        rec = run_variant(v, sc)
+        done[0] += 1
+        if progress is not None:
+            progress(done[0], total)
+        return rec
+
+    recs = [run(v, base) for v in variants]
     rows = [r.row() for r in recs]
     by_label = {r.variant.label: r for r in recs}
 
@@ -71,17 +83,16 @@ def run_paper_study(quick: bool = False) -> StudyOutput:
     reading = []
     for dr in ("torque-rate", "voltage"):
         for ctrl in ("backstepping", "adaptive-eso"):
-            rec = run_variant(Variant(f"{ctrl} · d̄ read as {dr}", ctrl, "sampled",
-                                      scenario=dict(d_reading=dr)), base)
+            rec = run(Variant(f"{ctrl} · d̄ read as {dr}", ctrl, "sampled",
+                              scenario=dict(d_reading=dr)), base)
             reading.append(rec.row() | {"d_reading": dr})
 
     # The 512 × 512 field of view, which the paper's simulation does not limit.
-    fov = [run_variant(Variant(f"{ctrl} · sampled 10 ms · field-of-view check on", ctrl,
-                               "sampled", scenario=dict(fov_check=True)), base).row()
+    fov = [run(Variant(f"{ctrl} · sampled 10 ms · field-of-view check on", ctrl,
+                       "sampled", scenario=dict(fov_check=True)), base).row()
            for ctrl in ("backstepping", "adaptive-eso")]
 
-    sweep = [r.row() | {"variant": r.variant.label}
-             for r in run_period_sweep(base, (2, 10) if quick else (1, 2, 5, 10, 20))]
+    sweep = [run(v, base).row() | {"variant": v.label} for v in period_sweep_variants(periods)]
 
     # Engine agreement on the same controller settings.
     agree = []
@@ -216,7 +227,21 @@ period.
         "target_max_error_px": {"adaptive-eso": {"x": TARGET_MAX_ERROR_PX["adaptive-eso"][0],
                                                  "y": TARGET_MAX_ERROR_PX["adaptive-eso"][1]}},
         "runs": rows, "d_reading": reading, "field_of_view": fov, "period_sweep": sweep,
-        "engine_agreement": agree, "wall_time_s": wall,
+        "engine_agreement": agree,
     }
+    metrics = _without_wall_times(metrics)
+    ps, bs = by_label["proposed, boundary layer 3e-6 m · sampled 10 ms"], s_b
+    headline = (f"baseline {_fmt(bs.row().get('max_x_px'))} px x (paper 49.01); proposed at 10 ms "
+                f"{_fmt(ps.row().get('max_x_px'))} px x (paper 2.08)")
     return StudyOutput(title="§IV reproduction: proposed adaptive-ESO controller vs standard "
-                             "backstepping", markdown=md, metrics=metrics, figures=figures)
+                             "backstepping", markdown=md, metrics=metrics, figures=figures,
+                       timing={"run_wall_time_s": wall}, headline=headline)
+
+
+def _without_wall_times(obj):
+    """``obj`` with every ``wall_time_s`` entry removed (they go to timing.json)."""
+    if isinstance(obj, dict):
+        return {k: _without_wall_times(v) for k, v in obj.items() if k != "wall_time_s"}
+    if isinstance(obj, list):
+        return [_without_wall_times(v) for v in obj]
+    return obj
