@@ -289,6 +289,20 @@ class Scenario:
                  else np.zeros(np.shape(t) + (2,)))
         return np.concatenate([theta, self.eps(t), self.d(t)], axis=-1)
 
+    def loop_inputs(self, names, t) -> np.ndarray:
+        """The closed loop's external inputs ``names`` (of ``theta1, theta2, eps1, eps2,
+        d1, d2, x_d, y_d``) at times ``t``, shape ``(len(names), len(t))``, ready for
+        ``ct.input_output_response``."""
+        t = np.asarray(t, dtype=float)
+        exo = self.exogenous(t)
+        by_name = dict(zip(EXOGENOUS_SIGNALS, exo.T))
+        by_name["x_d"] = np.full(t.shape, self.sd[0])
+        by_name["y_d"] = np.full(t.shape, self.sd[1])
+        unknown = [n for n in names if n not in by_name]
+        if unknown:
+            raise ValueError(f"loop input {unknown[0]!r} is not one of {sorted(by_name)}")
+        return np.array([by_name[n] for n in names])
+
     def initial_plant_state(self) -> np.ndarray:
         """``[x, y, w1, w2, tau1, tau2]`` at t = 0 (SI)."""
         return np.concatenate([self.s0, self.w0, self.tau0])

@@ -113,10 +113,7 @@ def _simulate_python_control(scenario: Scenario, controller: str, options: Contr
     loop = make_closed_loop(plant, ctrl)
     t_out = scenario.time_grid()
     t_in = np.linspace(0.0, scenario.t_final, int(math.ceil(scenario.t_final / input_step)) + 1)
-    exo = scenario.exogenous(t_in)
-    sd = np.broadcast_to(scenario.sd, (t_in.size, 2))
-    by_name = dict(zip(EXOGENOUS_SIGNALS, exo.T)) | {"x_d": sd[:, 0], "y_d": sd[:, 1]}
-    U = np.array([by_name[n] for n in loop.input_labels])
+    U = scenario.loop_inputs(loop.input_labels, t_in)
     xp0 = scenario.initial_plant_state()
     xc0 = ctrl.core.initial_state(measurement(xp0, scenario))
     x0 = np.concatenate([xp0, scenario.pose0 if scenario.target is not None else [], xc0])
