@@ -140,15 +140,16 @@ def loop_transfer(blocks: dict, cut, consumers=None, *, latency: float = 0.0,
 
 
 def frequency_response(sys: ct.StateSpace, omega) -> np.ndarray:
-    """``C(jωI - A)⁻¹B + D`` of a state-space system by a linear solve per frequency,
-    shape ``(len(omega), noutputs, ninputs)``."""
+    """``C(jωI - A)⁻¹B + D`` of a state-space system by a (batched) linear solve per
+    frequency, shape ``(len(omega), noutputs, ninputs)``."""
     A, B, C, D = (np.asarray(m, dtype=float) for m in (sys.A, sys.B, sys.C, sys.D))
     omega = np.asarray(omega, dtype=float)
     n = A.shape[0]
-    out = np.empty((omega.size,) + D.shape, dtype=complex)
-    for k, w in enumerate(omega):
-        out[k] = D if n == 0 else C @ np.linalg.solve(1j * w * np.eye(n) - A, B) + D
-    return out
+    if n == 0:
+        return np.broadcast_to(D.astype(complex), (omega.size,) + D.shape).copy()
+    M = 1j * omega[:, None, None] * np.eye(n) - A
+    X = np.linalg.solve(M, np.broadcast_to(B.astype(complex), (omega.size,) + B.shape))
+    return C @ X + D
 
 
 def loop_frequency_response(blocks: dict, cut, consumers=None, omega=None, *,
@@ -181,18 +182,14 @@ def loop_frequency_response(blocks: dict, cut, consumers=None, omega=None, *,
                 K[r + i, out_index[(producer[inp], inp)]] = 1.0
         r += sys.ninputs
     rows = [out_index[(producer[s], s)] for s in cut]
-    blocks_fr = [frequency_response(s, omega) for s in systems]
-    L = np.empty((omega.size, m, m), dtype=complex)
-    for k in range(omega.size):
-        H = np.zeros((ny, nu), dtype=complex)
-        r = c = 0
-        for s, F in zip(systems, blocks_fr):
-            H[c:c + s.noutputs, r:r + s.ninputs] = F[k]
-            r += s.ninputs
-            c += s.noutputs
-        Y = np.linalg.solve(np.eye(ny) - H @ K, H @ E)
-        L[k] = -Y[rows, :]
-    return L
+    H = np.zeros((omega.size, ny, nu), dtype=complex)
+    r = c = 0
+    for s in systems:
+        H[:, c:c + s.noutputs, r:r + s.ninputs] = frequency_response(s, omega)
+        r += s.ninputs
+        c += s.noutputs
+    Y = np.linalg.solve(np.eye(ny) - H @ K, H @ E)
+    return -Y[:, rows, :]
 
 
 @dataclass(frozen=True)
@@ -263,14 +260,24 @@ def siso_margins(L, omega=None) -> SisoMargins:
             raise ValueError(f"frequency response has {resp.size} points; omega has "
                              f"{omega.size}")
     F = ct.frd(resp, omega)
-    gm, pm, sm, wpc, wgc, _ = ct.stability_margins(F)
-    _, pms, _, _, wgcs, _ = ct.stability_margins(F, returnall=True)
+    gms, pms, sms, wpcs, wgcs, _ = (np.atleast_1d(np.asarray(v, dtype=float)) for v in
+                                    ct.stability_margins(F, returnall=True))
+    # The minimum margins, as ct.stability_margins(returnall=False) picks them.
+    gm, wpc = (math.inf, math.nan)
+    if gms.size:
+        k = int(np.argmin(np.abs(np.log(gms))))
+        gm, wpc = gms[k], wpcs[k]
+    pm, wgc = (math.inf, math.nan)
+    if pms.size:
+        k = int(np.argmin(np.abs(pms)))
+        pm, wgc = pms[k], wgcs[k]
+    sm = float(np.min(sms)) if sms.size else float(np.min(np.abs(1.0 + resp)))
     dm = math.inf
-    for p_k, w_k in zip(np.atleast_1d(pms), np.atleast_1d(wgcs)):
+    for p_k, w_k in zip(pms, wgcs):
         if w_k > 0 and np.isfinite(p_k):
             dm = min(dm, math.radians(float(p_k) % 360.0) / float(w_k))
     return SisoMargins(_db(gm), _finite_or(pm, math.inf), _finite_or(wgc, math.nan),
-                       _finite_or(wpc, math.nan), 1e3 * dm, float(sm))
+                       _finite_or(wpc, math.nan), 1e3 * dm, sm)
 
 
 def loop_at_a_time(blocks: dict, signals, consumers=None, omega=None, **kw) -> dict:
@@ -285,7 +292,8 @@ def loop_at_a_time(blocks: dict, signals, consumers=None, omega=None, **kw) -> d
 def disk_margin(L, omega=None, skew: float = 0.0) -> dict:
     """Disk margin of a SISO or MIMO loop, as :func:`control.disk_margins` computes it
     (balanced sensitivity ``S + (skew - 1)/2·I``, slycot's ab13md μ upper bound for a
-    MIMO loop), from the frequency response.
+    MIMO loop), from the frequency response. For a MIMO loop μ is evaluated on about 300
+    points of ``omega`` and then on every point near the worst of them.
 
     Parameters
     ----------
@@ -309,16 +317,26 @@ def disk_margin(L, omega=None, skew: float = 0.0) -> dict:
     if resp.shape[1:] != (m, m):
         raise ValueError(f"loop must be square; got {resp.shape[1:]}")
     eye = np.eye(m)
-    alpha = np.empty(omega.size)
-    if m > 1:
+    ST = np.linalg.inv(eye + resp) + 0.5 * (skew - 1.0) * eye
+    if m == 1:
+        alpha = 1.0 / np.abs(ST[:, 0, 0])
+    else:
+        # μ (ab13md) is costly: a coarse pass (~300 points), then every point of the grid
+        # within two coarse steps of the coarse minimum.
         from slycot import ab13md
-    for k in range(omega.size):
-        ST = np.linalg.inv(eye + resp[k]) + 0.5 * (skew - 1.0) * eye
-        if m == 1:
-            alpha[k] = 1.0 / abs(ST[0, 0])
-        else:
-            alpha[k] = 1.0 / ab13md(np.asfortranarray(ST), np.ones(m, dtype=int),
-                                    2 * np.ones(m, dtype=int))[0]
+
+        def mu_alpha(k):
+            return 1.0 / ab13md(np.asfortranarray(ST[k]), np.ones(m, dtype=int),
+                                2 * np.ones(m, dtype=int))[0]
+
+        alpha = np.full(omega.size, np.inf)
+        step = max(1, omega.size // 300)
+        coarse = np.arange(0, omega.size, step)
+        alpha[coarse] = [mu_alpha(k) for k in coarse]
+        k0 = int(coarse[np.argmin(alpha[coarse])])
+        for k in range(max(0, k0 - 2 * step), min(omega.size, k0 + 2 * step + 1)):
+            if not np.isfinite(alpha[k]):
+                alpha[k] = mu_alpha(k)
     k = int(np.argmin(alpha))
     a = alpha[k]
     g_min = (1 - 0.5 * a * (1 - skew)) / (1 + 0.5 * a * (1 + skew))

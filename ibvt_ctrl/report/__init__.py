@@ -1,5 +1,7 @@
 """Reports: the study registry and the writer (the only layer, with the CLI, that writes files)."""
 from . import paper  # noqa: F401  (registers the "paper" study)
+from . import eso_poles  # noqa: F401  (registers "eso-poles")
+from . import margins  # noqa: F401  (registers "margins")
 from .framework import STUDIES, Study, StudyOutput, register_study, write_reports
 
 __all__ = ["STUDIES", "Study", "StudyOutput", "register_study", "write_reports"]
