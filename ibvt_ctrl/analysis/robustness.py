@@ -194,7 +194,10 @@ def transient_metrics(res, band_px: float = 20.0) -> dict:
         the sign opposite to e_x(0), 0 if none), ``settling_time_s`` (first time after
         which ‖e1‖ ≤ ``band_px`` for the rest of the run; None if never),
         ``max_abs_voltage_V``, ``saturated_fraction`` (share of samples where the limit
-        clipped at least one voltage, |u_cmd - u| > 1e-9 V).
+        clipped at least one voltage, |u_cmd - u| > 1e-9 V), ``steady_max_abs_voltage_V``
+        (over the steady-state window), ``delta_hat_final`` (δ̂ at the end [m/s]),
+        ``d_hat_max_ss`` and ``d_max_ss`` (largest ‖d̂‖ and ‖d‖ over the steady-state
+        window [N·m/s]; zero d̂ for the baseline).
     """
     e = res.e1_px
     norm = np.hypot(e[:, 0], e[:, 1])
@@ -210,9 +213,15 @@ def transient_metrics(res, band_px: float = 20.0) -> dict:
     u = res.stack(("u1", "u2"))
     uc = res.stack(("u_cmd1", "u_cmd2"))
     sat = float(np.mean(np.any(np.abs(uc - u) > 1e-9, axis=1)))
+    ss = res.t >= res.scenario.steady_state_start - 1e-12
+    dh = np.linalg.norm(res.stack(("d_hat1", "d_hat2"))[ss], axis=1)
+    d = np.linalg.norm(res.stack(("d1", "d2"))[ss], axis=1)
     return {"peak_error_px": float(norm.max()), "overshoot_x_px": over,
             "settling_time_s": ts, "max_abs_voltage_V": float(np.max(np.abs(u))),
-            "saturated_fraction": sat}
+            "saturated_fraction": sat,
+            "steady_max_abs_voltage_V": float(np.max(np.abs(u[ss]))),
+            "delta_hat_final": [float(res["delta_hat1"][-1]), float(res["delta_hat2"][-1])],
+            "d_hat_max_ss": float(dh.max()), "d_max_ss": float(d.max())}
 
 
 def actuator_limit_runs(limits=(None, 48.0, 24.0, 12.0), controllers=("backstepping", "adaptive-eso"),

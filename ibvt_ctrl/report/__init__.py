@@ -2,6 +2,7 @@
 from . import paper  # noqa: F401  (registers the "paper" study)
 from . import eso_poles  # noqa: F401  (registers "eso-poles")
 from . import margins  # noqa: F401  (registers "margins")
+from . import robustness  # noqa: F401  (registers "mismatch", "actuator-limits", "lyapunov")
 from .framework import STUDIES, Study, StudyOutput, register_study, write_reports
 
 __all__ = ["STUDIES", "Study", "StudyOutput", "register_study", "write_reports"]
