@@ -89,6 +89,7 @@ def check_lyapunov_bound(res, T_m_grid=(0.0, 0.5, 1.0, 2.0, 3.0, 5.0)) -> dict:
         rows.append(c | {"holds": bad.size == 0,
                          "first_violation_s": None if bad.size == 0 else float(t[bad[0]]),
                          "V_Tm": float(V[k0]), "mu_needed": mu_needed,
-                         "late_V_over_ultimate": float(np.max(V[k0:][late]) / c["mu_over_zeta"])})
+                         "late_V_over_ultimate": (float(np.max(V[k0:][late]) / c["mu_over_zeta"])
+                                                  if c["mu_over_zeta"] > 0 else float("inf"))})
     holds_from = next((r["T_m_s"] for r in rows if r["holds"]), None)
     return {"rows": rows, "holds_from_s": holds_from}
