@@ -1,5 +1,6 @@
 """Analyses built on the simulation engines."""
-from . import metrics
+from . import eso_poles, linear, lyapunov, margins, metrics, robustness
 from .metrics import steady_state_metrics, total_variation
 
-__all__ = ["metrics", "steady_state_metrics", "total_variation"]
+__all__ = ["eso_poles", "linear", "lyapunov", "margins", "metrics", "robustness",
+           "steady_state_metrics", "total_variation"]
