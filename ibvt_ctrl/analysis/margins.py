@@ -41,6 +41,7 @@ __all__ = [
     "disk_margin",
     "closed_loop_is_stable",
     "mimo_delay_margin",
+    "camera_latency_margin",
 ]
 
 #: Frequency grid for the margins [rad/s].
@@ -380,6 +381,32 @@ def mimo_delay_margin(blocks: dict, signals, consumers=None, *, tmax: float = 0.
     # stable -> unstable step.
     prev = 0.0
     for tau in np.geomspace(1e-4, tmax, 30):
+        if not stable(tau):
+            break
+        prev = tau
+    else:
+        return math.inf
+    lo, hi = prev, tau
+    while hi - lo > tol:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if stable(mid) else (lo, mid)
+    return 1e3 * lo
+
+
+def camera_latency_margin(blocks: dict, *, tmax: float = 0.1, pade_order: int = 3,
+                          tol: float = 1e-5) -> float:
+    """Largest camera latency [ms] (delay on ``x, y, Z`` into the controller, Padé of
+    ``pade_order``) for which the closed loop stays stable: scan then bisection on the
+    closed-loop eigenvalues. inf if stable up to ``tmax`` [s], nan if unstable at 0."""
+
+    def stable(tau):
+        return closed_loop_is_stable(loop_transfer(blocks, ["u1", "u2"], latency=tau,
+                                                   pade_order=pade_order))
+
+    if not stable(0.0):
+        return math.nan
+    prev = 0.0
+    for tau in np.geomspace(1e-4, tmax, 25):
         if not stable(tau):
             break
         prev = tau

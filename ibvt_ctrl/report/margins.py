@@ -36,6 +36,10 @@ def _f(v, nd=2):
     return f"{v:.{nd}f}"
 
 
+def _lat(v):
+    return "> 100 ms (the search limit)" if v == math.inf else f"{v:.2f} ms"
+
+
 def _damping(p):
     return -p.real / abs(p) if abs(p) > 0 else 1.0
 
@@ -105,6 +109,8 @@ def run_margins_study(quick: bool = False) -> StudyOutput:
     ct_disk = ct.disk_margins(mg.loop_transfer(blocks, VOLTAGES), omega)
     # The image channel: cut x (and y) where the controller reads them.
     image = mg.loop_at_a_time(blocks, ("x", "y"), ["controller"], omega=omega)
+    cam_margin = mg.camera_latency_margin(blocks)
+    cam_margin_bs = mg.camera_latency_margin(blocks_bs)
     rho_rows = []
     for rho in (RHOS if not quick else (10.0, 45.0, 180.0)):
         m, _ = _margin_set(_with_gains(sc, rho1=rho, rho2=rho), "adaptive-eso", omega,
@@ -208,6 +214,21 @@ def run_margins_study(quick: bool = False) -> StudyOutput:
         a = r["loop_at_a_time"]["u1"]
         l_lines.append(f"| {r['latency_ms']:g} | stable | {_f(a['gain_margin_db'])} / {_f(a['phase_margin_deg'], 1)} | "
                        f"{_f(r['disk_voltages']['gain_margin_db'])} / {_f(r['disk_voltages']['phase_margin_deg'], 1)} |")
+    stab = [r for r in rho_rows if r["stable"]]
+    rho_note = ""
+    if stab:
+        dv_r = [(r["rho"], r["disk_voltages"]["gain_margin_db"], r["disk_voltages"]["phase_margin_deg"]) for r in stab]
+        best = max(dv_r, key=lambda x: x[1])
+        worst = min(dv_r, key=lambda x: x[1])
+        rho_note = (f"ESO bandwidth against margin: the MIMO disk margin at the voltages ranges from "
+                    f"±{worst[1]:.2f} dB / ±{worst[2]:.1f}° (ρ = {worst[0]:g} /s) to ±{best[1]:.2f} dB / "
+                    f"±{best[2]:.1f}° (ρ = {best[0]:g} /s); no ρ in the sweep makes it comfortable "
+                    f"(a common target is ±6 dB / ±35°)")
+        if not quick:
+            dl = [(r["rho"], r["mimo_delay_ms_voltages"]) for r in stab]
+            rho_note += ("; the equal-delay margin at the voltages is "
+                         + ", ".join(f"{d:.1f} ms at ρ = {rr:g}" for rr, d in dl))
+        rho_note += "."
     s0 = _pole_summary(poles, gains)
     slower = [r for r in sweep_rows if r["slowest_rate"] < 0.97 * r["lambda_min"]]
     slow_note = ("But it is not guaranteed: " + "; ".join(
@@ -287,6 +308,11 @@ near 70 rad/s.
 
 {chr(10).join(r_lines)}
 
+{rho_note}
+A negative gain margin (dB) means the loop goes unstable if that channel's gain is *reduced* by that
+much (a conditionally stable loop: the phase of L lies near −180° over a wide band below crossover,
+see the Bode plot); `ct.stability_margins` reports the margin closest to 0 dB.
+
 ![ESO bandwidth against margin](margins_vs_rho.png)
 
 ## Against camera latency
@@ -295,7 +321,9 @@ A pure delay on x, y, Z as the controller reads them (Padé order 3), ρ = 45 /s
 
 {chr(10).join(l_lines)}
 
-{'The continuous loop is **unstable from ' + f'{first_unstable:g}' + ' ms** of camera latency.' if first_unstable is not None else 'The loop stays stable over the latencies tried.'}
+{'The continuous loop is **unstable from ' + f'{first_unstable:g}' + ' ms** of camera latency on this grid; ' if first_unstable is not None else 'The loop stays stable over the latencies tried; '}
+by bisection on the closed-loop eigenvalues it tolerates **{_lat(cam_margin)}** (standard backstepping:
+{_lat(cam_margin_bs)}).
 The image channel is the sensitive one: cut at x where the controller reads it (y and the
 other signals closed), the loop crosses over at {image['x'].gain_crossover:.0f} rad/s with
 {image['x'].phase_margin_deg:.1f}° of phase margin, i.e. **{image['x'].delay_margin_ms:.2f} ms** of delay margin
@@ -320,6 +348,7 @@ differences), as the paper study shows — these margins describe the continuous
         "nominal_adaptive": clean(nominal), "nominal_backstepping": clean(nominal_bs),
         "ct_disk_margins_voltages": [float(x) for x in ct_disk],
         "image_channel_loop_at_a_time": {k: v.as_dict() for k, v in image.items()},
+        "camera_latency_margin_ms": {"adaptive-eso": cam_margin, "backstepping": cam_margin_bs},
         "vs_rho": rho_rows, "vs_latency": lat_rows, "quick": quick,
     }
     return StudyOutput(title="Linearized closed loop: poles, loop margins, disk margins, delay",

@@ -133,6 +133,17 @@ def run_actuator_limits_study(quick: bool = False) -> StudyOutput:
     uss = {c: (r["transient"]["steady_max_abs_voltage_V"] if r["transient"] else None) for c, r in free.items()}
     ad = [r for r in runs if r["controller"] == "adaptive-eso" and r["limit_V"] is not None and r["transient"]]
     d_true = free["adaptive-eso"]["transient"]["d_max_ss"] if free.get("adaptive-eso", {}).get("transient") else None
+    bs = [r for r in runs if r["controller"] == "backstepping" and r["summary"].completed]
+    bs_free = next((r for r in bs if r["limit_V"] is None), None)
+    bs_note = ""
+    if bs_free is not None:
+        same = all(abs(r["summary"].max_error_px[0] - bs_free["summary"].max_error_px[0])
+                   <= 0.05 * bs_free["summary"].max_error_px[0] for r in bs)
+        bs_note = ("The standard backstepping, which integrates nothing, only loses transient "
+                   "accuracy (larger peak and overshoot) and returns to its unlimited steady-state error "
+                   "under every limit." if same else
+                   "The standard backstepping, which integrates nothing, loses steady-state accuracy "
+                   "progressively as the limit tightens (table).")
     windup = ""
     if ad and d_true is not None:
         windup = ("With a limit, the proposed controller's steady-state error is far worse than without: "
@@ -142,9 +153,7 @@ def run_actuator_limits_study(quick: bool = False) -> StudyOutput:
                   + f" (true bound [0.5, 3.6] m/s, true ‖d‖ ≤ {d_true:.2f} N·m/s). The bound estimate of "
                   "eq. 19 only grows, so the large errors of a saturated transient wind it up; the numbers are "
                   "consistent with the larger δ̂ keeping the command saturated, and the torque-rate estimate "
-                  "d̂ runs away although the ESO is told the applied voltage. The standard backstepping, "
-                  "which integrates nothing, loses accuracy progressively but stays near its unlimited "
-                  "behaviour at ±48 V. Before meeting a real voltage limit the design would need "
+                  "d̂ runs away although the ESO is told the applied voltage. " + bs_note + " Before meeting a real voltage limit the design would need "
                   "anti-windup (leakage or projection on δ̂, a bounded disturbance estimate); not tried here.")
     figures = {"actuator_limits": actuator_limits_figure(
         runs, f"Paper scenario with motor voltage limits (sampled 10 ms, {t_final:g} s)")}
