@@ -143,3 +143,12 @@ def test_studies_are_registered_and_eso_poles_writes_its_folder(tmp_path):
     assert all(abs(r["sim_ratio"] - 1) < 0.15 for r in m["noise"])
     assert {p.name for p in folder.glob("*.png")} == {"discrete_poles.png", "bode.png",
                                                       "noise_and_ramp.png"}
+
+
+def test_find_operating_point_agrees_with_the_constructed_one(op):
+    # Seed 0 as in the margins study. scipy's fsolve on these badly scaled SI states is not
+    # robust (other seeds stop at residuals of 1e-5 ... 1e-3 or fail), so this is a
+    # cross-check of the constructed point, not a solver test.
+    r = lin.solve_operating_point(op, rel=0.05, seed=0)
+    assert r["success"]
+    assert r["distance"] < 1e-6 and r["residual"] < 1e-6

@@ -40,6 +40,7 @@ __all__ = [
     "LoopOperatingPoint",
     "operating_point",
     "linearize_closed_loop",
+    "solve_operating_point",
     "linearization_accuracy",
     "closed_loop_poles",
     "slowest_pole",
@@ -177,6 +178,31 @@ def operating_point(scenario: Scenario | None = None, controller: str = "adaptiv
     u0[loop.input_labels.index("y_d")] = scenario.sd[1]
     res = float(np.max(np.abs(loop._rhs(0.0, x0, u0))))
     return LoopOperatingPoint(loop, x0, u0, res, np.asarray(delta_hat, float), controller)
+
+
+def solve_operating_point(op: LoopOperatingPoint, rel: float = 0.05, seed: int = 0) -> dict:
+    """Cross-check of the constructed equilibrium with :func:`control.find_operating_point`
+    started from a perturbed guess (each state moved by ``rel``·(|x| + 1e-4), seeded), with
+    all inputs fixed at ``op.inputs``. scipy's solver is not robust on these badly scaled SI
+    states: from some guesses it stops at residuals of 1e-5 to 1e-3, so read ``residual``.
+
+    Returns
+    -------
+    dict
+        ``success``, ``distance`` (max |x_found - op.states|) and ``residual``
+        (max |ẋ| at the point found).
+    """
+    import warnings
+
+    rng = np.random.default_rng(seed)
+    guess = op.states + rel * (np.abs(op.states) + 1e-4) * rng.standard_normal(op.states.size)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # "number of constraints does not match": all inputs fixed
+        res = ct.find_operating_point(op.loop, guess, op.inputs, iu=range(op.loop.ninputs),
+                                      return_result=True)
+    return {"success": bool(res.result.success),
+            "distance": float(np.max(np.abs(res.states - op.states))),
+            "residual": float(np.max(np.abs(op.loop._rhs(0.0, res.states, op.inputs))))}
 
 
 def linearize_closed_loop(op: LoopOperatingPoint, eps: float = LINEARIZATION_EPS,

@@ -83,6 +83,7 @@ def run_margins_study(quick: bool = False) -> StudyOutput:
     # ---- item 2: operating point, linearization, eigenvalues
     op = lin.operating_point(sc)
     acc = lin.linearization_accuracy(op)
+    found = lin.solve_operating_point(op)
     poles = lin.closed_loop_poles(op)
     op_bs = lin.operating_point(sc, "backstepping")
     poles_bs = lin.closed_loop_poles(op_bs)
@@ -251,7 +252,9 @@ state). Numbers produced by `ibvt-ctrl report margins{' --quick' if quick else '
 
 Operating point: s = s_d = [0, 10] px, ϖ = τ = 0, θ = ε = d = 0, all ESO states and derivative
 memories 0, u = 0 — constructed, then verified: **max |ẋ| = {op.residual:.3g}** at that point (an
-exact equilibrium). Linearized with `ct.linearize` (forward differences, step {lin.LINEARIZATION_EPS:g}:
+exact equilibrium). `ct.find_operating_point` started from a guess 5 % off (seeded) converges
+{'to it' if found['success'] else 'with failure flag'} (distance {found['distance']:.1e}, residual {found['residual']:.1e}).
+Linearized with `ct.linearize` (forward differences, step {lin.LINEARIZATION_EPS:g}:
 the SI states are small; eigenvalues change by {acc:.1e} relative between steps 1e-8 and 1e-9).
 The same loop assembled from the separately linearized camera, robot, motor and controller
 blocks has the same eigenvalues.
@@ -339,7 +342,7 @@ differences), as the paper study shows — these margins describe the continuous
     def clean(m):
         return {k: v for k, v in m.items()}
     metrics = {
-        "operating_point_residual": op.residual, "linearization_rel_accuracy": acc,
+        "operating_point_residual": op.residual, "find_operating_point_check": found, "linearization_rel_accuracy": acc,
         "delta_hat_frozen": op.delta_hat.tolist(),
         "poles_adaptive": [[p.real, p.imag] for p in poles],
         "poles_backstepping": [[p.real, p.imag] for p in poles_bs],

@@ -30,8 +30,8 @@ def _fmt(v, nd=2):
 
 @register_study("mismatch", "Plant/model mismatch Monte Carlo (±10 %, ±30 %)")
 def run_mismatch_study(quick: bool = False) -> StudyOutput:
-    n = 3 if quick else 12
-    t_final = 4.0 if quick else 10.0
+    n = 2 if quick else 12
+    t_final = 3.0 if quick else 10.0
     base = paper_scenario(t_final=t_final, steady_state_from=t_final / 2)
     levels = (0.1, 0.3)
     recs = {lv: rb.monte_carlo(lv, n, seed=MC_SEED + k, base=base, engine=ENGINE,
@@ -108,7 +108,7 @@ error is set by the uncompensated target motion). {ff_line}
 
 @register_study("actuator-limits", "Motor voltage limits ±12, ±24, ±48 V")
 def run_actuator_limits_study(quick: bool = False) -> StudyOutput:
-    t_final = 5.0 if quick else 20.0
+    t_final = 3.0 if quick else 20.0
     base = paper_scenario(t_final=t_final)
     band = 20.0
     runs = rb.actuator_limit_runs((None, 48.0, 24.0, 12.0), base=base, engine=ENGINE,
