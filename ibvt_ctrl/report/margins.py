@@ -239,6 +239,8 @@ def run_margins_study(quick: bool = False) -> StudyOutput:
           "and the ESO dynamics it leaves out set the slowest, lightly damped modes once Γ is "
           "raised.") if slower else "No swept value gives a pole slower than λmin(Γ)."
     u1 = nominal["loop_at_a_time"]["u1"]
+    t1 = nominal["loop_at_a_time"]["tau1"]
+    ubs = nominal_bs["loop_at_a_time"]["u1"]
     dv = nominal["disk_voltages"]
     md = f"""
 The continuous controller block (`make_controller(name, p)`, no period: first-order command
@@ -300,12 +302,15 @@ cross-check with `ct.disk_margins` on the state-space loop at the voltages: α =
 {_f(u1['gain_margin_db'])} dB and a phase margin of {_f(u1['phase_margin_deg'], 1)}° per channel, a MIMO disk margin of
 ±{_f(dv['gain_margin_db'])} dB / ±{_f(dv['phase_margin_deg'], 1)}° near {dv['omega']:.0f} rad/s, and
 {_f(nominal['mimo_delay_ms_voltages'])} ms of equal delay in both voltage channels. The voltage
-law (41) cancels Rτ and K1ϖ exactly and the torque ESO has a 45 /s double pole, so the loop gain
-stays near 1 from ~20 rad/s up to the lightly damped mode at 73 rad/s. Standard backstepping shares the
-cancellation and has a gain margin as thin at u, but a much larger delay margin, because its
-loop crosses over at about 5 rad/s instead of 21. At the torques the proposed design has larger
-gain and phase margins than at the voltages but smaller delay margins: that loop crosses over
-near 70 rad/s.
+law (41) cancels Rτ and K1ϖ exactly, and |L| at u1 stays within a few dB of 1 from
+~{u1['gain_crossover']:.0f} rad/s up to the lightly damped mode at {dv['omega']:.0f} rad/s with its phase near −180°
+(Bode plot), so small gain or phase errors in that band move the Nyquist curve across −1.
+Standard backstepping shares the cancellation and has a gain margin of {_f(ubs['gain_margin_db'])} dB at u1,
+but a delay margin of {_f(ubs['delay_margin_ms'])} ms, because its loop crosses over at
+{ubs['gain_crossover']:.1f} rad/s instead of {u1['gain_crossover']:.1f}. At the torques the proposed design has
+{_f(t1['gain_margin_db'])} dB / {_f(t1['phase_margin_deg'], 1)}° (voltages: {_f(u1['gain_margin_db'])} dB /
+{_f(u1['phase_margin_deg'], 1)}°) but a delay margin of only {_f(t1['delay_margin_ms'])} ms: that loop crosses over
+at {t1['gain_crossover']:.0f} rad/s.
 
 ## Against the ESO bandwidth
 
