@@ -70,7 +70,7 @@ def run_eso_poles_study(quick: bool = False) -> StudyOutput:
             [r["sim_analytic"] * r["sampled_10ms_ratio"] for r in noise_rows],
             [r["analytic"] for r in ramp_rows], [r["simulated"] for r in ramp_rows],
             "ESO noise and ramp errors",
-            "sampled ESO, 'current' form, 10 ms, same q = σ²Ts (exact)"),
+            "sampled ESO, 'current' form, 10 ms (exact, for the same q = σ²Ts)"),
     }
 
     lim_lines = ["| ρ [rad/s] | Euler monotone (ρTs ≤ 1) up to Ts [ms] | Euler damping ≥ 0.5 up to [ms] | Euler stable (ρTs < 2) up to [ms] |",
