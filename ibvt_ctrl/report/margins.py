@@ -235,9 +235,9 @@ def run_margins_study(quick: bool = False) -> StudyOutput:
     slow_note = ("But it is not guaranteed: " + "; ".join(
         f"with {r['parameter']} = {r['value']:g} the slowest pole decays at {r['slowest_rate']:.2f} /s, "
         f"below λmin(Γ) = {r['lambda_min']:g} /s" for r in slower)
-        + ". Eq. 46 assumes exact ϖ̇_d and τ̇_d and perfect cancellation; the 10 ms command filters "
-          "and the ESO dynamics it leaves out set the slowest, lightly damped modes once Γ is "
-          "raised.") if slower else "No swept value gives a pole slower than λmin(Γ)."
+        + ". Eq. 46 assumes exact ϖ̇_d and τ̇_d; the linearization also contains the 10 ms command "
+          "filters and the ESO dynamics the proof leaves out, and there a lightly damped pair becomes "
+          "the slowest mode.") if slower else "No swept value gives a pole slower than λmin(Γ)."
     u1 = nominal["loop_at_a_time"]["u1"]
     t1 = nominal["loop_at_a_time"]["tau1"]
     ubs = nominal_bs["loop_at_a_time"]["u1"]
@@ -336,10 +336,10 @@ The image channel is the sensitive one: cut at x where the controller reads it (
 other signals closed), the loop crosses over at {image['x'].gain_crossover:.0f} rad/s with
 {image['x'].phase_margin_deg:.1f}° of phase margin, i.e. **{image['x'].delay_margin_ms:.2f} ms** of delay margin
 (the y channel: {image['y'].delay_margin_ms:.0f} ms). A sampled controller holding u for Ts adds about Ts/2 of delay
-(5 ms at 10 ms), which this continuous design would not tolerate; the sampled implementation
-works at 10 ms because it is discretized for the held voltage (motor-ZOH compensation κ, backward
-differences), as the paper study shows — these margins describe the continuous-time design of
-§III, not the 10 ms implementation.
+(5 ms at 10 ms), which this continuous design would not tolerate. The 10 ms sampled controller
+is a different, discretized law (motor-ZOH compensation κ, backward differences) and does run
+stably in simulation, while the paper study shows it diverges at 10 ms without κ. These margins
+describe the continuous-time design of §III, not the 10 ms implementation.
 
 ![Bode](loop_bode.png)
 ![margins against latency](margins_vs_latency.png)
