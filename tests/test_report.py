@@ -28,7 +28,8 @@ def fake_study(monkeypatch):
         ax.set_xlabel("t [s]")
         return StudyOutput(title="Fake study",
                            markdown="Body with ![f](line.png)\n\n| a | b |\n|---|---|\n| 1 | 2 |\n",
-                           metrics={"value": np.float64(1.5), "quick": quick},
+                           metrics={"value": np.float64(1.5), "quick": quick,
+                                    "runs": [{"x": 1, "wall_time_s": 0.3}]},
                            figures={"line": fig}, timing={"run_s": 0.1}, headline="all good")
 
     monkeypatch.setattr(framework, "STUDIES", {})
@@ -47,7 +48,7 @@ def test_write_reports_files(tmp_path, fake_study):
     assert (folder / "line.svg").read_text().lstrip().startswith("<?xml")
     metrics = json.loads((folder / "metrics.json").read_text())
     # metrics.json holds no wall time (same seeds, same file); timing.json does.
-    assert metrics == {"value": 1.5, "quick": True}
+    assert metrics == {"value": 1.5, "quick": True, "runs": [{"x": 1}]}
     timing = json.loads((folder / "timing.json").read_text())
     assert timing["run_s"] == 0.1 and timing["study_wall_time_s"] >= 0 and timing["headline"] == "all good"
     assert (folder / "report.md").read_text().startswith("# Fake study")

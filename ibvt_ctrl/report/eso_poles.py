@@ -164,5 +164,7 @@ So ρ trades the lag on a changing disturbance (∝ 1/ρ) against noise on the e
                "euler_limits": {str(k): v for k, v in limits.items()},
                "noise": noise_rows, "ramp": ramp_rows, "ramp_slope": slope,
                "noise_sim_duration_s": duration, "quick": quick}
+    headline = (f"forward-Euler ESO at ρ = {rho_paper:g} /s unstable beyond Ts = "
+                f"{L45['stable']['Ts_ms']:.1f} ms; ε̂ noise variance ∝ ρ³ confirmed")
     return StudyOutput(title="ESO poles: discretization, transfer functions, noise and ramp errors",
-                       markdown=md, metrics=metrics, figures=figures)
+                       markdown=md, metrics=metrics, figures=figures, headline=headline)

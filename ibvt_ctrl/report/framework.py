@@ -26,7 +26,8 @@ from typing import Callable
 
 import markdown as _markdown
 
-__all__ = ["StudyOutput", "Study", "STUDIES", "register_study", "write_reports"]
+__all__ = ["StudyOutput", "Study", "STUDIES", "register_study", "write_reports", "split_timing",
+           "TIMING_KEYS"]
 
 
 @dataclass
@@ -88,13 +89,36 @@ def _json_default(obj):
     raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
 
 
+#: Keys that hold wall-clock times: never written to metrics.json (see :func:`split_timing`).
+TIMING_KEYS = ("wall_time_s",)
+
+
+def split_timing(obj):
+    """``obj`` without its :data:`TIMING_KEYS` entries, and the number of entries removed.
+    metrics.json must not change between runs with the same seeds; wall times do."""
+    if isinstance(obj, dict):
+        kept, n = {}, 0
+        for k, v in obj.items():
+            if k in TIMING_KEYS:
+                n += 1
+                continue
+            kept[k], m = split_timing(v)
+            n += m
+        return kept, n
+    if isinstance(obj, (list, tuple)):
+        parts = [split_timing(v) for v in obj]
+        return [p for p, _ in parts], sum(m for _, m in parts)
+    return obj, 0
+
+
 def _write_study(folder: Path, out: StudyOutput, wall: float) -> None:
     folder.mkdir(parents=True, exist_ok=True)
     for stem, fig in out.figures.items():
         fig.savefig(folder / f"{stem}.png", dpi=110)
         fig.savefig(folder / f"{stem}.svg")
+    metrics, _ = split_timing(out.metrics)
     (folder / "metrics.json").write_text(
-        json.dumps(out.metrics, indent=2, sort_keys=True, default=_json_default) + "\n")
+        json.dumps(metrics, indent=2, sort_keys=True, default=_json_default) + "\n")
     timing = dict(out.timing)
     timing["study_wall_time_s"] = round(wall, 3)
     timing["headline"] = out.headline

@@ -359,5 +359,7 @@ describe the continuous-time design of §III, not the 10 ms implementation.
         "camera_latency_margin_ms": {"adaptive-eso": cam_margin, "backstepping": cam_margin_bs},
         "vs_rho": rho_rows, "vs_latency": lat_rows, "quick": quick,
     }
+    headline = (f"adaptive-eso at the voltages: GM {u1['gain_margin_db']:.2f} dB, PM "
+                f"{u1['phase_margin_deg']:.1f}°; camera latency margin {_f(cam_margin)} ms")
     return StudyOutput(title="Linearized closed loop: poles, loop margins, disk margins, delay",
-                       markdown=md, metrics=metrics, figures=figures)
+                       markdown=md, metrics=metrics, figures=figures, headline=headline)

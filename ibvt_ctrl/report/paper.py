@@ -229,7 +229,6 @@ period.
         "runs": rows, "d_reading": reading, "field_of_view": fov, "period_sweep": sweep,
         "engine_agreement": agree,
     }
-    metrics = _without_wall_times(metrics)
     ps, bs = by_label["proposed, boundary layer 3e-6 m · sampled 10 ms"], s_b
     headline = (f"baseline {_fmt(bs.row().get('max_x_px'))} px x (paper 49.01); proposed at 10 ms "
                 f"{_fmt(ps.row().get('max_x_px'))} px x (paper 2.08)")
@@ -237,11 +236,3 @@ period.
                              "backstepping", markdown=md, metrics=metrics, figures=figures,
                        timing={"run_wall_time_s": wall}, headline=headline)
 
-
-def _without_wall_times(obj):
-    """``obj`` with every ``wall_time_s`` entry removed (they go to timing.json)."""
-    if isinstance(obj, dict):
-        return {k: _without_wall_times(v) for k, v in obj.items() if k != "wall_time_s"}
-    if isinstance(obj, list):
-        return [_without_wall_times(v) for v in obj]
-    return obj

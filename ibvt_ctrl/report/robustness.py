@@ -102,8 +102,11 @@ error is set by the uncompensated target motion). {ff_line}
                "runs": {f"{lv:g}": [{"sample": r["sample"], "factors": r["factors"],
                                      **r["summary"].as_dict()} for r in rs]
                         for lv, rs in recs.items()}}
+    headline = "; ".join(
+        f"±{100 * lv:g} %: " + ", ".join(f"{c} {100 * v['success_rate']:.0f} % success"
+                                         for c, v in s_.items()) for lv, s_ in summ.items())
     return StudyOutput(title="Plant/model mismatch Monte Carlo (±10 %, ±30 %)", markdown=md,
-                       metrics=metrics, figures=figures)
+                       metrics=metrics, figures=figures, headline=headline)
 
 
 @register_study("actuator-limits", "Motor voltage limits ±12, ±24, ±48 V")
@@ -177,8 +180,12 @@ Settling: the first time after which ‖e1‖ stays within {band:g} px. Numbers 
     metrics = {"t_final_s": t_final, "band_px": band, "engine": ENGINE, "quick": quick,
                "runs": [{"controller": r["controller"], "limit_V": r["limit_V"],
                          **r["summary"].as_dict(), "transient": r["transient"]} for r in runs]}
+    lim = [r for r in runs if r["controller"] == "adaptive-eso" and r["limit_V"] is not None]
+    headline = "adaptive-eso steady max |e_x| with limits: " + ", ".join(
+        f"±{r['limit_V']:g} V " + (f"{r['summary'].max_error_px[0]:.0f} px" if r["summary"].completed
+                                  else r["summary"].error_type) for r in lim)
     return StudyOutput(title="Motor voltage limits ±12, ±24, ±48 V", markdown=md,
-                       metrics=metrics, figures=figures)
+                       metrics=metrics, figures=figures, headline=headline)
 
 
 @register_study("lyapunov", "Lyapunov function V(t) (eq. 42) and the bound of eq. 47")
@@ -234,5 +241,8 @@ the paper's proof does; V is dominated by e2 and e3, so the image error is barel
     metrics = {"t_final_s": t_final, "engine": ENGINE, "quick": quick, "rows": rows,
                "holds_from_s": chk["holds_from_s"], "V_max": float(np.max(res["V"])),
                "V_final": float(res["V"][-1])}
+    headline = (f"eq. 47 holds from t = {chk['holds_from_s']:g} s with ζ = 2λmin(Γ), "
+                f"μ = {r2['mu']:.3g} (needed: {r2['mu_needed']:.3g})"
+                if chk["holds_from_s"] is not None else "eq. 47 does not hold on this run")
     return StudyOutput(title="Lyapunov function V(t) (eq. 42) and the bound of eq. 47",
-                       markdown=md, metrics=metrics, figures=figures)
+                       markdown=md, metrics=metrics, figures=figures, headline=headline)
