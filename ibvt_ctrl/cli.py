@@ -56,6 +56,11 @@ def build_parser() -> argparse.ArgumentParser:
                      help="write controller, scenario, engine, metrics and wall time as JSON")
     sim.add_argument("--plot", type=Path, default=None, metavar="FILE",
                      help="save a summary figure (image plane, errors, voltages) to FILE")
+    sim.add_argument("--gif", type=Path, default=None, metavar="FILE",
+                     help="save an animated GIF of the image-plane trajectory to FILE")
+    sim.add_argument("--top-view-gif", type=Path, default=None, metavar="FILE",
+                     help="save an animated GIF of the top view of robot and target to FILE "
+                          "(world-frame scenarios only, e.g. world-line)")
 
     ol = sub.add_parser(
         "open-loop", help="simulate the plant under constant motor voltages",
@@ -127,6 +132,21 @@ def _simulate(args) -> int:
         args.plot.parent.mkdir(parents=True, exist_ok=True)
         summary_figure(res).savefig(args.plot, dpi=110)
         print(f"  wrote {args.plot}")
+    if args.gif is not None or args.top_view_gif is not None:
+        from matplotlib.animation import PillowWriter
+
+        from .plotting.animation import image_plane_animation, top_view_animation
+        from .report.framework import GIF_DPI, GIF_FPS
+
+        jobs = []
+        if args.gif is not None:
+            jobs.append((args.gif, image_plane_animation([res], f"{sc.name}: image plane", n_frames=60)))
+        if args.top_view_gif is not None:
+            jobs.append((args.top_view_gif, top_view_animation(res, f"{sc.name}: top view", n_frames=60)))
+        for path, anim in jobs:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            anim.save(path, writer=PillowWriter(fps=GIF_FPS), dpi=GIF_DPI)
+            print(f"  wrote {path}")
     return 0
 
 

@@ -361,7 +361,6 @@ def world_line_scenario(**changes) -> Scenario:
     return Scenario(**base)
 
 
-#: Named scenarios for the CLI and the reports.
 #: Step times of :func:`maneuver_theta` [s]: θ1 flips at the first and third, θ2 at the
 #: second and fourth.
 MANEUVER_STEP_TIMES = (6.0, 8.0, 12.0, 14.0)
@@ -388,6 +387,7 @@ def maneuver_scenario(step_times=MANEUVER_STEP_TIMES, **changes) -> Scenario:
     return paper_scenario(**base)
 
 
+#: Named scenarios for the CLI and the reports.
 SCENARIOS = {"paper": paper_scenario, "still": still_scenario,
              "world-line": world_line_scenario, "maneuver": maneuver_scenario}
 

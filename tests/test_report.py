@@ -146,3 +146,33 @@ def test_cli_report_runs_a_registered_study(tmp_path, fake_study, capsys):
     assert "study fake: done" in out
     # The summary table at the end: one row per study with its wall time and headline.
     assert out.splitlines()[-2].split()[0] == "fake" and out.splitlines()[-2].endswith("all good")
+
+
+def test_cli_simulate_writes_gifs(tmp_path, capsys):
+    from PIL import Image
+
+    gif, top = tmp_path / "img.gif", tmp_path / "top.gif"
+    short = tmp_path / "walk.toml"
+    short.write_text('base = "world-line"\nt_final = 2.0\n')
+    assert main(["simulate", "--controller", "adaptive-eso", "--scenario", str(short),
+                 "--gif", str(gif), "--top-view-gif", str(top)]) == 0
+    for path in (gif, top):
+        with Image.open(path) as im:
+            assert im.format == "GIF" and im.n_frames >= 40      # an animation, not a still
+    # The top view needs a world-frame target: one clear line, exit 2.
+    assert main(["simulate", "--controller", "backstepping", "--scenario", "still",
+                 "--top-view-gif", str(tmp_path / "x.gif")]) == 2
+    assert "has no world-frame target" in capsys.readouterr().err
+
+
+def test_report_writes_animations_and_inlines_them(tmp_path, monkeypatch):
+    from ibvt_ctrl.plotting.animation import image_plane_animation
+
+    res = ib.simulate(ib.still_scenario(t_final=0.5), "backstepping", "sampled")
+    monkeypatch.setattr(framework, "STUDIES", {})
+    framework.register_study("anim", "Animated")(
+        lambda quick: StudyOutput("Animated", "![moving](traj.gif)", {},
+                                  animations={"traj": image_plane_animation([res], "t", 5)}))
+    write_reports(tmp_path)
+    assert (tmp_path / "anim" / "traj.gif").read_bytes()[:6] == b"GIF89a"
+    assert 'src="data:image/gif;base64,' in (tmp_path / "index.html").read_text()

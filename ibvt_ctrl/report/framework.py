@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Callable
 
 import markdown as _markdown
+from matplotlib.animation import PillowWriter
 
 __all__ = ["StudyOutput", "Study", "STUDIES", "register_study", "write_reports", "split_timing",
            "TIMING_KEYS"]
@@ -48,6 +49,8 @@ class StudyOutput:
         out of ``metrics.json`` so that the same seeds give the same metrics file.
     headline : str
         One line for the summary table at the end of ``ibvt-ctrl report``.
+    animations : dict of str to matplotlib FuncAnimation
+        File stem -> animation, written as an animated GIF.
     """
 
     title: str
@@ -56,6 +59,7 @@ class StudyOutput:
     figures: dict = field(default_factory=dict)
     timing: dict = field(default_factory=dict)
     headline: str = ""
+    animations: dict = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -89,6 +93,9 @@ def _json_default(obj):
     raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
 
 
+#: Frame rate [1/s] and resolution [dpi] of the animated GIFs.
+GIF_FPS, GIF_DPI = 10, 60
+
 #: Keys that hold wall-clock times: never written to metrics.json (see :func:`split_timing`).
 TIMING_KEYS = ("wall_time_s",)
 
@@ -116,6 +123,8 @@ def _write_study(folder: Path, out: StudyOutput, wall: float) -> None:
     for stem, fig in out.figures.items():
         fig.savefig(folder / f"{stem}.png", dpi=110)
         fig.savefig(folder / f"{stem}.svg")
+    for stem, anim in out.animations.items():
+        anim.save(folder / f"{stem}.gif", writer=PillowWriter(fps=GIF_FPS), dpi=GIF_DPI)
     metrics, _ = split_timing(out.metrics)
     (folder / "metrics.json").write_text(
         json.dumps(metrics, indent=2, sort_keys=True, default=_json_default) + "\n")
@@ -127,7 +136,7 @@ def _write_study(folder: Path, out: StudyOutput, wall: float) -> None:
     (folder / "report.md").write_text(f"# {out.title}\n\n{out.markdown.strip()}\n")
 
 
-_IMG = re.compile(r'<img alt="([^"]*)" src="([^"/]+\.png)"\s*/?>')
+_IMG = re.compile(r'<img alt="([^"]*)" src="([^"/]+\.(png|gif))"\s*/?>')
 
 
 def _study_html(folder: Path) -> str:
@@ -140,7 +149,7 @@ def _study_html(folder: Path) -> str:
         if not path.is_file():
             return m.group(0)
         data = base64.b64encode(path.read_bytes()).decode("ascii")
-        return (f'<figure><img alt="{m.group(1)}" src="data:image/png;base64,{data}">'
+        return (f'<figure><img alt="{m.group(1)}" src="data:image/{m.group(3)};base64,{data}">'
                 f'<figcaption>{m.group(1)}</figcaption></figure>')
 
     return _IMG.sub(inline, body)

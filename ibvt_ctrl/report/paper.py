@@ -5,6 +5,7 @@ import numpy as np
 
 from ..analysis.paper import (PAPER_MAX_ERROR_PX, TARGET_MAX_ERROR_PX, Variant,
                               reproduction_variants, period_sweep_variants, run_variant)
+from ..plotting.animation import image_plane_animation
 from ..plotting.paper import (image_plane_figure, period_sweep_figure, tracking_error_figure,
                               voltage_figure)
 from ..scenario import paper_scenario
@@ -128,6 +129,9 @@ def run_paper_study(quick: bool = False, progress=None) -> StudyOutput:
                    "backstepping": PAPER_MAX_ERROR_PX["backstepping"]})
     figures["voltages"] = voltage_figure(baseline[:1] + proposed[:2],
                                          "Motor voltages (no limit, as in the paper)")
+    animated = [r.result for r in (s_b, prop_s) if r.ok]
+    animations = ({"image_plane": image_plane_animation(
+        animated, "§IV image plane", n_frames=30 if quick else 80)} if animated else {})
     figures["period_sweep"] = period_sweep_figure(
         sweep, "Steady-state error against camera period (sampled engine)")
 
@@ -175,6 +179,7 @@ Paper (§IV): standard backstepping **{px} px** (x), **{py} px** (y); proposed *
 ![Fig. 3](fig3_image_plane_proposed.png)
 ![Fig. 4](fig4_image_plane_backstepping.png)
 ![Fig. 5](fig5_tracking_errors.png)
+![animation: image plane, baseline and proposed at 10 ms](image_plane.gif)
 ![voltages](voltages.png)
 
 ## Engines
@@ -234,5 +239,6 @@ period.
                 f"{_fmt(ps.row().get('max_x_px'))} px x (paper 2.08)")
     return StudyOutput(title="§IV reproduction: proposed adaptive-ESO controller vs standard "
                              "backstepping", markdown=md, metrics=metrics, figures=figures,
-                       timing={"run_wall_time_s": wall}, headline=headline)
+                       timing={"run_wall_time_s": wall}, headline=headline,
+                       animations=animations)
 
