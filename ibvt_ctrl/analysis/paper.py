@@ -105,7 +105,8 @@ def run_variant(variant: Variant, base: Scenario) -> RunRecord:
 
 
 def reproduction_variants(quick: bool = False) -> list:
-    """The variants of the §IV table (quick: without the slow continuous adaptive runs)."""
+    """The variants of the §IV table (quick: without the slow continuous adaptive runs and
+    the 1 ms exact-sgn run)."""
     v = [
         Variant("standard backstepping · python-control (continuous)", "backstepping",
                 "python-control"),
@@ -127,7 +128,8 @@ def reproduction_variants(quick: bool = False) -> list:
                 engine_kwargs=dict(method="RK45")),
     ]
     if quick:
-        v = [x for x in v if not (x.controller == "adaptive-eso" and x.engine == "python-control")]
+        v = [x for x in v if not (x.controller == "adaptive-eso" and x.engine == "python-control")
+             and x.period >= 0.002]
     return v
 
 

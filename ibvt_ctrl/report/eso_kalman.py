@@ -46,8 +46,8 @@ def _gain_section(rho: float, Ts: float, r: float = 1e-4):
 @register_study("eso-vs-kalman", "ESO versus Kalman visual state estimator under realistic "
                                  "camera conditions")
 def run_eso_kalman_study(quick: bool = False, progress=None) -> StudyOutput:
-    """Run the study (quick: one seed, 6 s horizon); ``progress(done, total)`` per run."""
-    t_final = 6.0 if quick else 20.0
+    """Run the study (quick: one seed, 4 s horizon); ``progress(done, total)`` per run."""
+    t_final = 4.0 if quick else 20.0
     seeds = [0] if quick else [0, 1, 2]
     cases = camera_cases(t_final)
     records = run_cases(cases, seeds, t_final=t_final, progress=progress)

@@ -162,6 +162,13 @@ img{max-width:100%;height:auto}figure{margin:1em 0}figcaption{color:#666;font-si
 nav li{margin:.2em 0}section{border-top:2px solid #ddd;margin-top:2em}code{background:#f6f6f6}"""
 
 
+#: On load the page records how many of its images decoded (body data-images-loaded="k/n"),
+#: so a headless browser can check it (.ci/check-report-page).
+_SELF_CHECK = ("<script>window.addEventListener('load',function(){var im=document.images,k=0;"
+               "for(var i=0;i<im.length;i++){if(im[i].complete&&im[i].naturalWidth>0){k++;}}"
+               "document.body.setAttribute('data-images-loaded',k+'/'+im.length);});</script>")
+
+
 def _index_html(out_dir: Path, entries) -> str:
     rows = "\n".join(
         f'<tr><td><a href="#{html.escape(name)}">{html.escape(title)}</a></td>'
@@ -176,7 +183,7 @@ def _index_html(out_dir: Path, entries) -> str:
             "<title>ibvt-ctrl reports</title><style>" + _CSS + "</style></head>\n<body>\n"
             "<h1>ibvt-ctrl reports</h1>\n<table><tr><th>study</th><th>headline</th>"
             "<th>wall [s]</th><th>files</th></tr>\n" + rows + "\n</table>\n" + sections +
-            "\n</body></html>\n")
+            "\n" + _SELF_CHECK + "\n</body></html>\n")
 
 
 def _replace_dir(tmp: Path, final: Path) -> None:

@@ -63,9 +63,9 @@ def _verdicts(rows) -> list:
 
 @register_study("paper", "§IV reproduction: proposed adaptive-ESO controller vs standard backstepping")
 def run_paper_study(quick: bool = False, progress=None) -> StudyOutput:
-    base = paper_scenario(t_final=10.0) if quick else paper_scenario()
+    base = paper_scenario(t_final=6.0) if quick else paper_scenario()
     variants = reproduction_variants(quick)
-    periods = (2, 10) if quick else (1, 2, 5, 10, 20)
+    periods = (5, 10) if quick else (1, 2, 5, 10, 20)
     total = len(variants) + 4 + 2 + 4 * len(periods)
     done = [0]
 
