@@ -145,6 +145,17 @@ def _simulate_python_control(scenario: Scenario, controller: str, options: Contr
 
 
 # --------------------------------------------------------------------------- sampled
+def _world_rhs(x, u, exo, q_dot, p):
+    """``d/dt [plant state, pose]`` of a world-frame scenario: θ from the target's world
+    velocity ``q_dot`` [m/s] seen from the robot's heading (eq. 2), then eqs. 12–14 and
+    the pose kinematics. Shared by the sampled and batch engines."""
+    xp, pose = x[..., :6], x[..., 6:9]
+    theta = target_velocity_in_camera(q_dot, pose[..., 2])
+    exo = np.concatenate([theta, exo[..., 2:]], axis=-1)
+    eta = wheel_to_body(xp[..., 2:4], p.robot)
+    return np.concatenate([plant_rhs(xp, u, exo, p), pose_rhs(pose[..., 2], eta)], -1)
+
+
 def _sampled_rhs(scenario: Scenario, world: bool):
     """Right-hand side of the plant (and pose, for a world scenario) for the sampled loop."""
     p = scenario.params
@@ -153,11 +164,7 @@ def _sampled_rhs(scenario: Scenario, world: bool):
     target = scenario.target
 
     def rhs(t, x, u, exo):
-        xp, pose = x[..., :6], x[..., 6:9]
-        theta = target_velocity_in_camera(target.velocity(t), pose[..., 2])
-        exo = np.concatenate([theta, exo[..., 2:]], axis=-1)
-        eta = wheel_to_body(xp[..., 2:4], p.robot)
-        return np.concatenate([plant_rhs(xp, u, exo, p), pose_rhs(pose[..., 2], eta)], -1)
+        return _world_rhs(x, u, exo, target.velocity(t), p)
 
     return rhs
 
@@ -183,18 +190,67 @@ def _check_sample(t, x, names, camera, fov):
                               signal="x, y")
 
 
-def _simulate_sampled(scenario: Scenario, controller: str, options: ControllerOptions, *,
-                      substeps: int | None = None, max_substep: float = 1e-3):
+def _check_controller_state(t, xc, state_names) -> None:
+    """Raise :class:`DivergenceError` if the controller state ``xc`` (n,) is not finite."""
+    if not np.all(np.isfinite(xc)):
+        col = int(np.argmin(np.isfinite(xc)))
+        raise DivergenceError("controller state is not finite", t=t, state=xc,
+                              signal=state_names[col])
+
+
+def _between_samples(exc: SimulationError, t0: float, x) -> SimulationError:
+    """The error ``exc`` that a Runge–Kutta stage raised, restated at the substep start
+    ``t0`` [s] and state ``x``."""
+    return type(exc)(exc.condition + " (between samples)", t=t0, state=x, signal=exc.signal)
+
+
+def _sampled_setup(scenario: Scenario, options: ControllerOptions, substeps, max_substep):
+    """Controller options at the camera period and the number of RK4 substeps per period.
+
+    Returns
+    -------
+    opts : ControllerOptions
+        ``options`` with ``period = scenario.dt``.
+    n_sub : int
+        Substeps per period: ``substeps``, or ``ceil(dt / max_substep)``.
+    """
     Ts = scenario.dt
     if options.period is not None and abs(options.period - Ts) > 1e-12 * Ts:
         raise ValueError(f"options.period = {options.period!r} differs from the scenario's "
                          f"camera period dt = {Ts!r}; change scenario.dt")
     opts = dataclasses.replace(options, period=Ts)
-    core = ControllerCore(controller, scenario.controller_params, opts,
-                          delta_bound=_delta_bound(scenario))
     n_sub = int(substeps) if substeps is not None else max(1, int(math.ceil(Ts / max_substep - 1e-9)))
     if n_sub < 1:
         raise ValueError(f"substeps = {substeps!r} must be >= 1")
+    return opts, n_sub
+
+
+def _sampled_signals(t, states, outs, scenario: Scenario) -> dict:
+    """Named signals of a sampled run from its sample-time plant (and pose) states
+    ``(len(t), 6 or 9)`` and controller outputs ``(len(t), len(CONTROLLER_OUTPUTS))``:
+    the states, Z, v, ω, the controller outputs and the exogenous inputs at ``t``."""
+    world = scenario.target is not None
+    names = PLANT_STATES + (WORLD_STATES if world else ())
+    cam = scenario.params.camera
+    signals = {name: states[:, k] for k, name in enumerate(names)}
+    signals["Z"] = cam.focal_length * cam.height / signals["y"]
+    eta = wheel_to_body(states[:, 2:4], scenario.params.robot)
+    signals["v"], signals["omega"] = eta[:, 0], eta[:, 1]
+    signals.update({name: outs[:, k] for k, name in enumerate(CONTROLLER_OUTPUTS)})
+    exo_out = scenario.exogenous(t)
+    if world:
+        theta = target_velocity_in_camera(scenario.target.velocity(t), states[:, 8])
+        exo_out[:, 0:2] = theta
+    signals.update({name: exo_out[:, k] for k, name in enumerate(EXOGENOUS_SIGNALS)})
+    return signals
+
+
+def _simulate_sampled(scenario: Scenario, controller: str, options: ControllerOptions, *,
+                      substeps: int | None = None, max_substep: float = 1e-3):
+    Ts = scenario.dt
+    opts, n_sub = _sampled_setup(scenario, options, substeps, max_substep)
+    core = ControllerCore(controller, scenario.controller_params, opts,
+                          delta_bound=_delta_bound(scenario))
     h = Ts / n_sub
     world = scenario.target is not None
     rhs = _sampled_rhs(scenario, world)
@@ -217,10 +273,7 @@ def _simulate_sampled(scenario: Scenario, controller: str, options: ControllerOp
         outs[k] = core.outputs(xc, terms)
         if k == n:
             break
-        if not np.all(np.isfinite(xc)):
-            col = int(np.argmin(np.isfinite(xc)))
-            raise DivergenceError("controller state is not finite", t=tk, state=xc,
-                                  signal=core.state_names[col])
+        _check_controller_state(tk, xc, core.state_names)
         xc = core.next_state(xc, meas, terms)
         u = terms.u
         base = 2 * k * n_sub
@@ -235,20 +288,10 @@ def _simulate_sampled(scenario: Scenario, controller: str, options: ControllerOp
                     k4 = rhs(t0 + h, x + h * k3, u, exo_half[i + 2])
                     x = x + (h / 6) * (k1 + 2 * k2 + 2 * k3 + k4)
         except SimulationError as exc:  # a stage left the model's domain between samples
-            raise type(exc)(exc.condition + " (between samples)", t=t0, state=x,
-                            signal=exc.signal) from None
+            raise _between_samples(exc, t0, x) from None
     wall = time.perf_counter() - start
     t = np.arange(n + 1) * Ts
-    signals = {name: states[:, k] for k, name in enumerate(names)}
-    signals["Z"] = cam.focal_length * cam.height / signals["y"]
-    eta = wheel_to_body(states[:, 2:4], scenario.params.robot)
-    signals["v"], signals["omega"] = eta[:, 0], eta[:, 1]
-    signals.update({name: outs[:, k] for k, name in enumerate(CONTROLLER_OUTPUTS)})
-    exo_out = scenario.exogenous(t)
-    if world:
-        theta = target_velocity_in_camera(scenario.target.velocity(t), states[:, 8])
-        exo_out[:, 0:2] = theta
-    signals.update({name: exo_out[:, k] for k, name in enumerate(EXOGENOUS_SIGNALS)})
+    signals = _sampled_signals(t, states, outs, scenario)
     return SimulationResult(t=t, signals=signals, scenario=scenario, controller=controller,
                             engine="sampled", wall_time_s=wall,
                             info=dict(period=Ts, substeps=n_sub, derivative=core.derivative_estimate,
