@@ -15,7 +15,8 @@ from .params import (CameraParams, GainParams, MotorParams, Parameters, RobotPar
                      paper_parameters)
 from .scenario import (SCENARIOS, Scenario, WorldTarget, get_scenario, paper_scenario,
                        still_scenario, world_line_scenario)
-from .sim import SimulationResult, simulate_open_loop
+from .sim import (BatchResult, RunFailure, SimulationResult, run_sweep, simulate_batch,
+                  simulate_open_loop)
 from .sim.engines import ENGINES, simulate
 
 __version__ = "0.1.0"
@@ -31,6 +32,7 @@ __all__ = [
     "SCENARIOS", "Scenario", "WorldTarget", "get_scenario", "paper_scenario",
     "still_scenario", "world_line_scenario",
     "SimulationResult", "simulate_open_loop", "ENGINES", "simulate",
+    "BatchResult", "RunFailure", "simulate_batch", "run_sweep",
     "steady_state_metrics", "make_closed_loop", "make_controller", "CONTROLLERS",
     "ControllerOptions",
 ]

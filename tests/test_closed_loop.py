@@ -193,8 +193,8 @@ def test_plant_coordinate_robot_eso_block():
 
 def test_simulate_argument_errors():
     sc = short_paper()
-    with pytest.raises(ValueError, match=r"engine = 'batch' is not one of \['python-control', 'sampled'\]"):
-        ib.simulate(sc, "adaptive-eso", "batch")
+    with pytest.raises(ValueError, match=r"engine = 'rk45' is not one of \['batch', 'python-control', 'sampled'\]"):
+        ib.simulate(sc, "adaptive-eso", "rk45")
     with pytest.raises(ValueError, match=r"controller = 'pid' is not one of"):
         ib.simulate(sc, "pid", "sampled")
     with pytest.raises(ValueError, match=r"python-control engine runs a continuous controller"):

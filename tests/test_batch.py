@@ -1,0 +1,178 @@
+"""The batch engine: a batch of one is the sampled engine, a batch of different runs is
+those runs one by one, failures stay in their run, memory modes, bad input.
+
+Horizons are short (1–2 s of the paper scenario) to keep the suite fast.
+"""
+import numpy as np
+import pytest
+
+import ibvt_ctrl as ib
+from ibvt_ctrl.analysis.metrics import steady_state_metrics
+from ibvt_ctrl.signals import Harmonic, Signal, VectorSignal
+from ibvt_ctrl.sim.batch import BATCH_METRICS, simulate_batch
+
+CONTROLLERS = ("backstepping", "adaptive-eso")
+# The issue's requirement: a batch equals the sampled engine to 1e-9 relative. (It is in
+# fact bit-identical for a batch of one; stacked parameters may change the last bits of
+# the small matrix products.)
+RTOL = 1e-9
+
+
+def assert_same_run(res, ref, rtol=RTOL):
+    assert set(res.signals) == set(ref.signals)
+    np.testing.assert_array_equal(res.t, ref.t)
+    for name in ref.signals:
+        a, b = ref[name], res[name]
+        np.testing.assert_allclose(b, a, rtol=rtol, atol=rtol * max(np.max(np.abs(a)), 1e-300),
+                                   err_msg=name)
+
+
+def assert_metrics_match(batch, i, ref_result):
+    """The batch's streaming metrics use the definitions of steady_state_metrics; only the
+    summation order of the RMS and total variation differs (1e-12 relative)."""
+    ref = steady_state_metrics(ref_result)
+    got = batch.run_metrics(i)
+    for key in ("max_abs_error_px", "rms_error_px"):
+        for ax in ("x", "y"):
+            assert got[key][ax] == pytest.approx(ref[key][ax], rel=1e-12)
+    for key in ("max_abs_voltage_V", "max_abs_voltage_ss_V", "voltage_total_variation_V",
+                "steady_state_from_s"):
+        assert got[key] == pytest.approx(ref[key], rel=1e-12)
+
+
+@pytest.fixture(scope="module")
+def short():
+    return ib.paper_scenario(t_final=2.0)
+
+
+@pytest.fixture(scope="module")
+def sampled(short):
+    return {c: ib.simulate(short, c, "sampled") for c in CONTROLLERS}
+
+
+@pytest.mark.parametrize("controller", CONTROLLERS)
+def test_batch_of_one_equals_sampled(short, sampled, controller):
+    res = ib.simulate(short, controller, engine="batch")
+    assert isinstance(res, ib.SimulationResult) and res.engine == "batch"
+    assert_same_run(res, sampled[controller])
+    b = simulate_batch(short, controller)
+    assert b.status.tolist() == ["ok"] and b.failures == (None,)
+    assert_metrics_match(b, 0, sampled[controller])
+
+
+def different_runs(rng):
+    """Four runs that differ in the true plant, the controller's model and gains (and its
+    sgn boundary layer, so two groups), the exogenous signals and the initial point."""
+    base = ib.paper_scenario(t_final=1.5)
+    p = base.params
+    runs = [base]
+    runs.append(base.replace(
+        s0_px=tuple(rng.uniform([-150, 120], [-50, 220])), w0=tuple(rng.normal(0, 0.5, 2)),
+        params=p.replace(motor=ib.MotorParams(R=rng.uniform(120, 150), K2=(80.0, 90.0)),
+                         robot=ib.RobotParams(coriolis_coeff=2e-3, wheel_radius=0.06)),
+        model_params=p.replace(gains=ib.GainParams(Gamma1=(3.0, 5.0), rho1=40.0, sigma=0.25,
+                                                   W=2e-5))))
+    runs.append(base.replace(
+        eps=VectorSignal((Signal((Harmonic(0.3, 2.0, rng.uniform(0, 6)),)), Signal())),
+        params=p.replace(camera=ib.CameraParams(height=0.12, pixel_pitch=7e-5)),
+        model_params=p.replace(gains=ib.GainParams(sgn_boundary_layer=6e-6, rho2=50.0))))
+    runs.append(base.replace(sd_px=(5.0, 20.0), tau0=(0.01, -0.02), d_reading="voltage",
+                             steady_state_from=1.0))
+    return runs
+
+
+@pytest.mark.parametrize("controller", CONTROLLERS)
+def test_batch_of_different_runs_equals_runs_one_by_one(rng, controller):
+    runs = different_runs(rng)
+    b = simulate_batch(runs, controller, keep="traces")
+    assert b.info["groups"] == 2  # two sgn boundary layers
+    assert b.ok.all(), [str(f) for f in b.failures if f]
+    for i, sc in enumerate(runs):
+        ref = ib.simulate(sc, controller, "sampled")
+        assert_same_run(b.run(i), ref)
+        assert_metrics_match(b, i, ref)
+
+
+def test_failures_stay_in_their_run_with_time_and_signal():
+    base = ib.paper_scenario(t_final=1.0)
+    unstable = base.replace(params=base.params.replace(gains=ib.GainParams(Gamma3=300.0)))
+    lost = base.replace(fov_check=True)  # the baseline's image point leaves the image
+    other = base.replace(s0_px=(-100.0, 150.0))
+    runs = [base, unstable, lost, other]
+    b = simulate_batch(runs, "backstepping", keep="traces")
+    assert b.status.tolist() == ["ok", "diverged", "target_lost", "ok"]
+    for i in (1, 2):
+        with pytest.raises(ib.SimulationError) as exc_info:
+            ib.simulate(runs[i], "backstepping", "sampled")
+        ref, fail = exc_info.value, b.failures[i]
+        assert fail.error_type == type(ref).__name__
+        assert (fail.t, fail.signal, fail.condition) == (ref.t, ref.signal, ref.condition)
+        assert str(fail) == str(ref)
+        assert all(np.isnan(b.metrics[k][i]) for k in BATCH_METRICS if k != "steady_state_from_s")
+        with pytest.raises(type(ref), match=r"at t = 0\.\d+ s"):
+            b.run(i)
+        part = b.run(i, upto_failure=True)
+        assert part.t[-1] <= fail.t and np.all(np.isfinite(part["x"]))
+    assert b.fail_signal[1] == "x, y, w1, w2, tau1, tau2, u1, u2"  # between samples
+    assert 0.1 < b.fail_time_s[1] < 0.2 and 0.05 < b.fail_time_s[2] < 0.1
+    assert np.isnan(b.fail_time_s[[0, 3]]).all()
+    # The other runs are untouched by their neighbours' failures.
+    for i in (0, 3):
+        assert_same_run(b.run(i), ib.simulate(runs[i], "backstepping", "sampled"))
+    # simulate(engine="batch") raises what the sampled engine raises.
+    with pytest.raises(ib.TargetLostError, match=r"target left the 512×512 image .* at t = 0\.0[5-9]"):
+        ib.simulate(lost, "backstepping", "batch")
+
+
+def test_metrics_only_by_default_and_decimated_traces(short, sampled):
+    b = simulate_batch([short, short], "adaptive-eso")
+    assert b.states is None and b.outputs is None and b.t is None
+    assert set(b.metrics) == set(BATCH_METRICS) and b.metrics["rms_error_px_x"].shape == (2,)
+    with pytest.raises(ValueError, match=r"kept metrics only \(keep='metrics'\)"):
+        b.run(0)
+    d = simulate_batch([short], "adaptive-eso", keep="traces", decimate=10)
+    ref = sampled["adaptive-eso"]
+    np.testing.assert_allclose(d.t, ref.t[::10], rtol=1e-15)
+    assert d.states.shape == (21, 1, 6) and d.outputs.shape == (21, 1, 17)
+    np.testing.assert_array_equal(d.run(0)["x"], ref["x"][::10])
+    np.testing.assert_array_equal(d.run(0)["u1"], ref["u1"][::10])
+    # Metrics do not depend on the decimation of the traces (nor on the batch size, but
+    # for the last bits of the vectorized arithmetic).
+    for k in BATCH_METRICS:
+        assert d.metrics[k][0] == pytest.approx(b.metrics[k][0], rel=RTOL)
+
+
+def test_world_frame_batch_equals_sampled():
+    sc = ib.world_line_scenario(t_final=1.0)
+    other = ib.world_line_scenario(t_final=1.0,
+                                   target=ib.WorldTarget.straight((0.3, 4.0), (0.2, 0.1)))
+    b = simulate_batch([sc, other], "adaptive-eso", keep="traces")
+    for i, s in enumerate((sc, other)):
+        assert_same_run(b.run(i), ib.simulate(s, "adaptive-eso", "sampled"))
+
+
+def test_batch_input_errors(short):
+    with pytest.raises(ValueError, match=r"scenarios is empty"):
+        simulate_batch([], "backstepping")
+    with pytest.raises(ValueError, match=r"scenarios\[1\] = 3 must be a Scenario"):
+        simulate_batch([short, 3], "backstepping")
+    with pytest.raises(ValueError, match=r"scenarios\[1\]\.t_final = 3\.0 differs from "
+                                         r"scenarios\[0\]\.t_final = 2\.0"):
+        simulate_batch([short, short.replace(t_final=3.0)], "backstepping")
+    with pytest.raises(ValueError, match=r"scenarios\[1\]\.dt = 0\.005 differs from "
+                                         r"scenarios\[0\]\.dt = 0\.01; the runs of one batch "
+                                         r"must share t_final, dt and the controller period"):
+        simulate_batch([short, short.replace(dt=0.005)], "backstepping")
+    with pytest.raises(ValueError, match=r"scenarios\[1\]\.target: a world-frame target"):
+        simulate_batch([short, ib.world_line_scenario(t_final=2.0)], "backstepping")
+    with pytest.raises(ValueError, match=r"keep = 'all' must be one of \('metrics', 'traces'\)"):
+        simulate_batch(short, "backstepping", keep="all")
+    with pytest.raises(ValueError, match=r"decimate = 0 must be an integer >= 1"):
+        simulate_batch(short, "backstepping", keep="traces", decimate=0)
+    with pytest.raises(ValueError, match=r"options\.period = 0\.005 differs from the scenario's"):
+        simulate_batch(short, "backstepping", options=ib.ControllerOptions(period=0.005))
+    with pytest.raises(ValueError, match=r"controller = 'pid' is not one of"):
+        simulate_batch(short, "pid")
+    b = simulate_batch(short, "backstepping")
+    with pytest.raises(IndexError, match=r"run index 1 is out of range for a batch of 1 runs"):
+        b.run_metrics(1)
