@@ -1,0 +1,78 @@
+"""Sweeps across executors equal the direct batch; progress reporting; bad input."""
+import concurrent.futures as cf
+
+import numpy as np
+import pytest
+
+import ibvt_ctrl as ib
+from ibvt_ctrl.sim.batch import BATCH_METRICS, simulate_batch
+from ibvt_ctrl.sim.sweep import run_sweep, split_batches
+
+
+@pytest.fixture(scope="module")
+def runs():
+    base = ib.paper_scenario(t_final=0.5)
+    rng = np.random.default_rng(7)  # seeded: the same initial points on every run
+    out = [base.replace(s0_px=tuple(rng.uniform([-200, 100], [0, 220]))) for _ in range(4)]
+    out.append(base.replace(params=base.params.replace(gains=ib.GainParams(Gamma3=300.0))))
+    return out
+
+
+@pytest.fixture(scope="module")
+def direct(runs):
+    return simulate_batch(runs, "adaptive-eso")
+
+
+def assert_same_batch(a, b):
+    assert a.status.tolist() == b.status.tolist()
+    assert len(a) == len(b) and a.scenarios == b.scenarios  # input order kept
+    for k in BATCH_METRICS:
+        # Batches of other sizes may differ in the last bits of the vectorized arithmetic.
+        np.testing.assert_allclose(a.metrics[k], b.metrics[k], rtol=1e-9)
+    assert [None if f is None else (f.t, f.signal) for f in a.failures] == \
+        [None if f is None else (f.t, f.signal) for f in b.failures]
+
+
+def test_sweep_with_threads_equals_direct_batch(runs, direct):
+    seen = []
+    with cf.ThreadPoolExecutor(max_workers=2) as ex:
+        res = run_sweep(runs, "adaptive-eso", executor=ex, batch_size=2,
+                        progress=lambda done, total: seen.append((done, total)))
+    assert_same_batch(res, direct)
+    assert res.status.tolist() == ["ok"] * 4 + ["diverged"]
+    assert res.info["n_batches"] == 3 and res.info["executor"] == "ThreadPoolExecutor"
+    assert sorted(seen)[-1] == (5, 5) and len(seen) == 3
+    assert [d for d, _ in seen] == sorted(d for d, _ in seen)
+
+
+def test_sweep_with_process_pool_equals_direct_batch(runs, direct):
+    with cf.ProcessPoolExecutor(max_workers=2) as ex:
+        res = run_sweep(runs, "adaptive-eso", executor=ex)
+    assert_same_batch(res, direct)
+    assert res.info["n_batches"] == 2  # spread over the two workers
+
+
+def test_sweep_with_any_submit_and_traces(runs):
+    class Serial:
+        """An executor whose futures are not concurrent.futures.Future."""
+
+        def submit(self, fn, *args, **kwargs):
+            value = fn(*args, **kwargs)
+            return type("Done", (), {"result": lambda self: value})()
+
+    res = run_sweep(runs[:3], "backstepping", executor=Serial(), batch_size=1, keep="traces",
+                    decimate=5)
+    ref = simulate_batch(runs[:3], "backstepping", keep="traces", decimate=5)
+    np.testing.assert_allclose(res.states, ref.states, rtol=1e-9)
+    assert res.states.shape == (11, 3, 6)
+
+
+def test_sweep_input_errors(runs):
+    with cf.ThreadPoolExecutor(1) as ex:
+        with pytest.raises(ValueError, match=r"batch_size = 0 must be None or an integer >= 1"):
+            run_sweep(runs, executor=ex, batch_size=0)
+        with pytest.raises(ValueError, match=r"scenarios\[1\]\.dt = 0\.005 differs"):
+            run_sweep([runs[0], runs[0].replace(dt=0.005)], executor=ex)
+    with pytest.raises(ValueError, match=r"executor = 'pool' has no submit\(\)"):
+        run_sweep(runs, executor="pool")
+    assert [list(r) for r in split_batches(5, 2)] == [[0, 1], [2, 3], [4]]
