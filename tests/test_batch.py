@@ -77,7 +77,9 @@ def different_runs(rng):
         params=p.replace(camera=ib.CameraParams(height=0.12, pixel_pitch=7e-5)),
         model_params=p.replace(gains=ib.GainParams(sgn_boundary_layer=6e-6, rho2=50.0))))
     runs.append(base.replace(sd_px=(5.0, 20.0), tau0=(0.01, -0.02), d_reading="voltage",
-                             steady_state_from=1.0))
+                             steady_state_from=1.0,
+                             params=p.replace(robot=ib.RobotParams(M_bar=((0.08, -0.03),
+                                                                          (-0.03, 0.08))))))
     return runs
 
 

@@ -296,9 +296,14 @@ class _MatrixStack(np.ndarray):
         return _TransposedStack(np.swapaxes(self.view(np.ndarray), -1, -2))
 
 
-def _per_run(values, column: bool = False) -> np.ndarray:
-    arr = np.asarray(values, dtype=float)
-    return arr[:, None] if column else arr
+def _per_run(values, column: bool = False):
+    """Per-run values along a leading axis: ``(N,)`` (``(N, 1)`` with ``column``) for
+    scalars, ``(N, ...)`` for arrays; the common value itself where every run has the
+    same one (shared values broadcast, and keep the unbatched fast paths)."""
+    if _all_same(values):
+        return values[0]
+    arr = np.stack([np.asarray(v, dtype=float) for v in values])
+    return arr[:, None] if column and arr.ndim == 1 else arr
 
 
 class _CameraStack:
@@ -313,7 +318,7 @@ class _CameraStack:
         self.focal_length = _per_run([c.focal_length for c in cams])
         self.height = _per_run([c.height for c in cams])
         self.pixel_pitch = _per_run([c.pixel_pitch for c in cams], column=True)
-        self.half_extent = np.stack([c.half_extent for c in cams])
+        self.half_extent = _per_run([c.half_extent for c in cams])
         self.resolution = cams[0].resolution  # used in messages only
 
 
@@ -321,9 +326,10 @@ class _RobotStack:
     """Per-run :class:`RobotParams`: matrices (N, 2, 2), scalars (N,)."""
 
     def __init__(self, robots):
-        self.M_matrix = np.stack([r.M_matrix for r in robots])
-        self.B_matrix = np.stack([r.B_matrix for r in robots]).view(_MatrixStack)
-        self.J_bar_matrix = np.stack([r.J_bar_matrix for r in robots])
+        self.M_matrix = _per_run([r.M_matrix for r in robots])
+        B = _per_run([r.B_matrix for r in robots])
+        self.B_matrix = B.view(_MatrixStack) if B.ndim == 3 else B
+        self.J_bar_matrix = _per_run([r.J_bar_matrix for r in robots])
         self.coriolis_coeff = _per_run([r.coriolis_coeff for r in robots])
         self.wheel_radius = _per_run([r.wheel_radius for r in robots])
         self.half_width = _per_run([r.half_width for r in robots])
@@ -333,7 +339,7 @@ class _MotorStack:
     """Per-run :class:`MotorParams`: diagonals (N, 2)."""
 
     def __init__(self, motors):
-        self.R, self.K1, self.K2 = (np.stack([m.diagonals[k] for m in motors]) for k in range(3))
+        self.R, self.K1, self.K2 = (_per_run([m.diagonals[k] for m in motors]) for k in range(3))
         self.diagonals = (self.R, self.K1, self.K2)
 
 
@@ -347,7 +353,7 @@ class _GainStack:
             raise ValueError(f"runs of one group must share gains.sgn_boundary_layer; got "
                              f"{sorted(widths)}")
         self.sgn_boundary_layer = widths.pop()
-        self._matrices = {n: np.stack([g.matrix(n) for g in gains])
+        self._matrices = {n: _per_run([g.matrix(n) for g in gains])
                           for n in ("Gamma1", "Gamma2", "Gamma3", "W")}
         for name in ("sigma", "rho1", "rho2", "derivative_filter_tc"):
             setattr(self, name, _per_run([getattr(g, name) for g in gains], column=True))
@@ -383,9 +389,8 @@ class _ESOStack:
     def __init__(self, esos):
         self.form = esos[0].form
         self.period = esos[0].period
-        self.rho = _per_run([e.rho for e in esos], column=True)
-        self.l1 = _per_run([e.l1 for e in esos], column=True)
-        self.l2 = _per_run([e.l2 for e in esos], column=True)
+        col = lambda name: np.array([getattr(e, name) for e in esos])[:, None]
+        self.rho, self.l1, self.l2 = col("rho"), col("l1"), col("l2")
         self.Ad = np.stack([e.Ad for e in esos], axis=-1)[..., None]
         self.Bd = np.stack([e.Bd for e in esos], axis=-1)[..., None]
 
@@ -416,7 +421,7 @@ def _stack_controller(name: str, params: Sequence[Parameters], bounds, options, 
         elif all(isinstance(v, np.ndarray) for v in values):
             setattr(stacked, attr, np.stack(values)[index])
         elif all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values):
-            setattr(stacked, attr, _per_run(values, column=True)[index])
+            setattr(stacked, attr, np.asarray(values, dtype=float)[index][:, None])
         else:
             raise TypeError(f"cannot stack ControllerCore.{attr} across runs: "
                             f"{sorted({type(v).__name__ for v in values})}")
