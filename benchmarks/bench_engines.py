@@ -82,8 +82,9 @@ def _measure(job: dict) -> dict:
     out = dict(job)
     if kind in ("python-control", "sampled"):
         sc = monte_carlo_runs(1, t_final, exact)[0]
+        kw = {"method": job["method"]} if "method" in job else {}
         start = time.perf_counter()
-        res = ib.simulate(sc, controller, kind)
+        res = ib.simulate(sc, controller, kind, **kw)
         wall = time.perf_counter() - start
         m = ib.steady_state_metrics(res)
         out.update(n=1, wall_s=wall, per_run_s=wall, runs_per_s=1.0 / wall,
@@ -124,9 +125,29 @@ def _measure(job: dict) -> dict:
     return out
 
 
-def run_job(job: dict) -> dict:
-    with cf.ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("spawn")) as ex:
-        return ex.submit(_measure, job).result()
+def _child(job, conn):
+    try:
+        conn.send(_measure(job))
+    except BaseException as exc:  # report, do not hang the parent
+        conn.send(dict(job, error=f"{type(exc).__name__}: {exc}"))
+    finally:
+        conn.close()
+
+
+def run_job(job: dict, timeout: float) -> dict:
+    """``_measure(job)`` in a fresh spawned process, ended after ``timeout`` [s]."""
+    ctx = mp.get_context("spawn")
+    recv, send = ctx.Pipe(duplex=False)
+    proc = ctx.Process(target=_child, args=(job, send))
+    proc.start()
+    send.close()
+    result = recv.recv() if recv.poll(timeout) else None
+    if result is None:
+        proc.terminate()
+    proc.join()
+    if result is None:
+        return dict(job, error=f"timeout after {timeout:g} s")
+    return result
 
 
 def machine_info() -> dict:
@@ -145,7 +166,7 @@ def machine_info() -> dict:
             names = [ln.split(":", 1)[1].strip() for ln in f if ln.startswith("model name")]
         if names:
             info["cpu_model"] = names[0]
-        info["load_average_start"] = os.getloadavg()
+        info["load_average_start"] = tuple(round(v, 2) for v in os.getloadavg())
     except OSError:
         pass
     return info
@@ -158,6 +179,8 @@ def fmt_table(rows) -> list[str]:
     for r in rows:
         ratio = r.get("speedup_vs_python_control")
         engine = r["kind"] + (f" ({r['workers']} proc)" if r["kind"] == "sweep" else "")
+        if r["kind"] == "python-control":
+            engine += f" ({r['method']})"
         if r.get("keep") == "traces":
             engine += f", traces /{r['decimate']}"
         lines.append("| " + " | ".join([
@@ -180,6 +203,9 @@ def main(argv=None) -> int:
     ap.add_argument("--no-sweep", action="store_true", help="skip the process-pool sweep")
     ap.add_argument("--no-traces", action="store_true", help="skip the traces-memory run")
     ap.add_argument("--no-progress", action="store_true", help="no progress bars")
+    ap.add_argument("--pc-methods", nargs="+", default=["LSODA", "RK45"],
+                    help="solve_ivp methods of the python-control engine (LSODA: its default)")
+    ap.add_argument("--timeout", type=float, default=900.0, help="per measurement [s]")
     args = ap.parse_args(argv)
 
     info = machine_info()
@@ -191,7 +217,8 @@ def main(argv=None) -> int:
     big = max(args.sizes)
     for c, exact in variants:
         common = dict(controller=c, t_final=T, exact_sgn=exact, progress=not args.no_progress)
-        jobs.append(dict(common, kind="python-control"))
+        for method in args.pc_methods:
+            jobs.append(dict(common, kind="python-control", method=method))
         jobs.append(dict(common, kind="sampled"))
         for n in args.sizes:
             jobs.append(dict(common, kind="batch", n=n))
@@ -200,34 +227,43 @@ def main(argv=None) -> int:
     if not args.no_traces:
         jobs.append(dict(controller=args.controllers[-1], t_final=T, kind="batch", n=big,
                          keep="traces", decimate=10, progress=not args.no_progress))
-    rows = []
+    rows, failed = [], []
     for job in jobs:
         print(f"[{time.strftime('%H:%M:%S')}] {job['kind']} {job['controller']}"
               f"{' exact sgn' if job.get('exact_sgn') else ''} N={job.get('n', 1)}"
               f"{' traces' if job.get('keep') == 'traces' else ''} ...", file=sys.stderr, flush=True)
-        r = run_job(job)
+        r = run_job(job, args.timeout)
+        if "error" in r:
+            print(f"    FAILED: {r['error']}", file=sys.stderr, flush=True)
+            failed.append(r)
+            continue
         rows.append(r)
         print(f"    {r['wall_s']:.2f} s, {r['runs_per_s']:.3g} runs/s, peak {r['peak_rss_MB']:.0f} MB",
               file=sys.stderr, flush=True)
     for r in rows:
-        ref = next((q for q in rows if q["kind"] == "python-control"
-                    and q["controller"] == r["controller"]
-                    and q.get("exact_sgn", False) == r.get("exact_sgn", False)), None)
+        # Against the fastest python-control method measured for this controller.
+        refs = [q for q in rows if q["kind"] == "python-control"
+                and q["controller"] == r["controller"]
+                and q.get("exact_sgn", False) == r.get("exact_sgn", False)]
+        ref = min(refs, key=lambda q: q["per_run_s"]) if refs else None
         r["speedup_vs_python_control"] = (None if ref is None or r["kind"] == "python-control"
                                           else ref["per_run_s"] / r["per_run_s"])
     try:
-        info["load_average_end"] = os.getloadavg()
+        info["load_average_end"] = tuple(round(v, 2) for v in os.getloadavg())
     except OSError:
         pass
 
     targets = []
     for c, exact in variants:
-        samp = next(r for r in rows if r["kind"] == "sampled" and r["controller"] == c
-                    and r["exact_sgn"] == exact)
         label = c + (" (exact sgn)" if exact else "")
-        ratio = samp["speedup_vs_python_control"]
-        targets.append(f"- sampled ≥ 30× faster than python-control, {label}: "
-                       f"{ratio:.1f}× — {'met' if ratio >= 30 else 'NOT met'}")
+        samp = next((r for r in rows if r["kind"] == "sampled" and r["controller"] == c
+                     and r["exact_sgn"] == exact), None)
+        ratio = None if samp is None else samp["speedup_vs_python_control"]
+        if ratio is None:
+            targets.append(f"- sampled ≥ 30× faster than python-control, {label}: not measured")
+        else:
+            targets.append(f"- sampled ≥ 30× faster than python-control (its fastest method), "
+                           f"{label}: {ratio:.1f}× — {'met' if ratio >= 30 else 'NOT met'}")
         for r in rows:
             if r["controller"] == c and r.get("exact_sgn", False) == exact and r["n"] == 1000 \
                     and r.get("keep", "metrics") == "metrics" and r["kind"] in ("batch", "sweep"):
@@ -255,7 +291,7 @@ def main(argv=None) -> int:
           "worker processes are not included).", "", *table, "", "## Targets", "", *targets, ""]
     (out / "report.md").write_text("\n".join(md), encoding="utf-8")
     (out / "metrics.json").write_text(json.dumps(dict(machine=info, command=cmd.strip(),
-                                                      results=rows), indent=2, default=str),
+                                                      results=rows, failed=failed), indent=2, default=str),
                                       encoding="utf-8")
     print(f"wrote {out / 'report.md'} and {out / 'metrics.json'}", file=sys.stderr)
     return 0
