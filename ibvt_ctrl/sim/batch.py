@@ -203,9 +203,9 @@ class BatchResult:
         if fail is not None and not upto_failure:
             raise fail.to_exception()
         states, outs, t = self.states[:, i], self.outputs[:, i], self.t
-        if fail is not None:
-            n_ok = int(np.sum(np.all(np.isfinite(states), axis=1)
-                              & np.all(np.isfinite(outs), axis=1)))
+        if fail is not None:  # the samples before the failure (NaN from there on)
+            recorded = np.all(np.isfinite(states), axis=1) & np.all(np.isfinite(outs), axis=1)
+            n_ok = int(np.argmin(recorded)) if not recorded.all() else len(t)
             states, outs, t = states[:n_ok], outs[:n_ok], t[:n_ok]
         sc = self.scenarios[i]
         return SimulationResult(t=t, signals=_sampled_signals(t, states, outs, sc), scenario=sc,
