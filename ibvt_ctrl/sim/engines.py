@@ -69,8 +69,9 @@ def simulate(scenario: Scenario, controller: str = "adaptive-eso", engine: str =
         Plant parameters (``scenario.params``), the controller's model
         (``scenario.controller_params``), initial state, reference and exogenous signals.
     controller : {"adaptive-eso", "backstepping"}
-    engine : {"python-control", "sampled", ...}
-        See :data:`ENGINES`.
+    engine : {"python-control", "sampled", "batch", ...}
+        See :data:`ENGINES`; ``"batch"`` (:mod:`.batch`) is the sampled loop as a batch
+        of one, for many runs see :func:`~ibvt_ctrl.sim.batch.simulate_batch`.
     options : ControllerOptions, optional
         Derivative estimate, ESO form, voltage limit. The sampled engines set the period
         to ``scenario.dt``; the python-control engine uses a continuous controller.
