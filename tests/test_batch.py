@@ -178,3 +178,19 @@ def test_batch_input_errors(short):
     b = simulate_batch(short, "backstepping")
     with pytest.raises(IndexError, match=r"run index 1 is out of range for a batch of 1 runs"):
         b.run_metrics(1)
+
+
+def test_controller_failure_at_start_is_a_run_failure():
+    # y = 1e-300 px: inside the image, but J = T J̄ is numerically singular (T's first
+    # column underflows to 0); the sampled engine stops with numpy's LinAlgError, the
+    # batch marks that run and simulates the others.
+    base = ib.paper_scenario(t_final=0.3)
+    degenerate = base.replace(s0_px=(0.0, 1e-300))
+    b = simulate_batch([base, degenerate], "adaptive-eso", keep="traces")
+    assert b.status.tolist() == ["ok", "target_lost"]
+    fail = b.failures[1]
+    assert (fail.error_type, fail.t, fail.signal) == ("SingularInteractionError", 0.0, "x, y")
+    assert "J = T J̄ singular" in fail.condition
+    assert_same_run(b.run(0), ib.simulate(base, "adaptive-eso", "sampled"))
+    alone = simulate_batch(degenerate, "backstepping")  # every run of the batch failed
+    assert alone.status.tolist() == ["target_lost"] and np.isnan(alone.metrics["rms_error_px_x"][0])

@@ -509,7 +509,6 @@ def _simulate_group(scenarios, controller, opts, n_sub, keep, decimate, progress
     names = PLANT_STATES + (WORLD_STATES if world else ())
     x = np.stack([np.concatenate([sc.initial_plant_state(), sc.pose0 if world else []])
                   for sc in scenarios])
-    xc = g.core.initial_state(g.measurement(x))
 
     # Exogenous inputs on the half-step grid, one evaluation per distinct signal set.
     exo_reps, exo_idx = _distinct([_exo_key(sc) for sc in scenarios])
@@ -559,6 +558,35 @@ def _simulate_group(scenarios, controller, opts, n_sub, keep, decimate, progress
         exo = exo_u[:, exo_idx[g.active]]
         return exo, (q_u[:, tgt_idx[g.active]] if world else None)
 
+    def as_failure(exc, t, state) -> SimulationError:
+        if isinstance(exc, SimulationError):
+            return type(exc)(exc.condition, t=t, state=state, signal=exc.signal)
+        return SingularInteractionError(f"controller: {exc} (J = T J̄ singular)", t=t,
+                                        state=state, signal="x, y")
+
+    def controller_failures(tk, x, row_call):
+        """After the stacked controller raised: call ``row_call(core, r)`` with each
+        run's own ControllerCore, fail the runs that raise; the rows kept, or None."""
+        def one(r):
+            run = g.active[r]
+            row_call(ControllerCore(controller, scenarios[run].controller_params, opts,
+                                    delta_bound=g.bounds[run]), r)
+        bad, excs = row_errors(one, range(len(g.active)))
+        if not bad:
+            return None
+        return fail(bad, [as_failure(e, tk, x[r]) for r, e in zip(bad, excs)])
+
+    meas0 = g.measurement(x)
+    try:
+        xc = g.core.initial_state(meas0)
+    except (SimulationError, np.linalg.LinAlgError):
+        keep_rows = controller_failures(0.0, x, lambda core, r: core.initial_state(meas0[r]))
+        if keep_rows is None:
+            raise
+        x = x[keep_rows]
+        xc = (g.core.initial_state(g.measurement(x)) if len(g.active)
+              else np.zeros((0, len(g.core.state_names))))
+
     report_every = max(1, n // 100)
     start = time.perf_counter()
     k0 = 0
@@ -567,6 +595,8 @@ def _simulate_group(scenarios, controller, opts, n_sub, keep, decimate, progress
     k_end = min(n, steps_per_chunk)
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
         for k in range(n + 1):
+            if not len(g.active):
+                break
             tk = k * Ts
             # ---- sample check (vectorized screen; the sampled engine's check classifies)
             s = x[:, 0:2]
@@ -591,19 +621,10 @@ def _simulate_group(scenarios, controller, opts, n_sub, keep, decimate, progress
             try:
                 terms = g.core.evaluate(xc, meas)
             except (SimulationError, np.linalg.LinAlgError):
-                def one(r):
-                    sc = scenarios[g.active[r]]
-                    ControllerCore(controller, sc.controller_params, opts,
-                                   delta_bound=g.bounds[g.active[r]]).evaluate(xc[r], meas[r])
-                bad, excs = row_errors(one, range(len(g.active)))
-                if not bad:
+                keep_rows = controller_failures(
+                    tk, x, lambda core, r: core.evaluate(xc[r], meas[r]))
+                if keep_rows is None:
                     raise
-                keep_rows = fail(bad, [type(e)(getattr(e, "condition", str(e)), t=tk,
-                                               state=x[r], signal=getattr(e, "signal", None))
-                                       if isinstance(e, SimulationError) else
-                                       _errors.DivergenceError(f"controller: {e}", t=tk,
-                                                               state=x[r])
-                                       for r, e in zip(bad, excs)])
                 x, xc, meas = x[keep_rows], xc[keep_rows], meas[keep_rows]
                 if per_run_inputs:
                     exo_c, q_c = gather(exo_u, q_u)
