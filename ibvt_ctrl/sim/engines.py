@@ -25,7 +25,7 @@ from ..blocks.controllers import make_closed_loop, make_controller
 from ..blocks.plant import PLANT_STATES, make_plant
 from ..blocks.world import WORLD_STATES, make_world_plant
 from ..errors import DivergenceError, SimulationError, TargetLostError
-from ..laws.controller import ControllerCore, ControllerOptions
+from ..laws.controller import CONTROLLER_OUTPUTS, ControllerCore, ControllerOptions
 from ..model.camera import in_field_of_view
 from ..model.plant import plant_rhs
 from ..model.robot import wheel_to_body
@@ -70,8 +70,9 @@ def simulate(scenario: Scenario, controller: str = "adaptive-eso", engine: str =
         Plant parameters (``scenario.params``), the controller's model
         (``scenario.controller_params``), initial state, reference and exogenous signals.
     controller : {"adaptive-eso", "backstepping"}
-    engine : {"python-control", "sampled", ...}
-        See :data:`ENGINES`.
+    engine : {"python-control", "sampled", "batch", ...}
+        See :data:`ENGINES`; ``"batch"`` (:mod:`.batch`) is the sampled loop as a batch
+        of one, for many runs see :func:`~ibvt_ctrl.sim.batch.simulate_batch`.
     options : ControllerOptions, optional
         Derivative estimate, ESO form, voltage limit. The sampled engines set the period
         to ``scenario.dt``; the python-control engine uses a continuous controller.
@@ -143,6 +144,17 @@ def _simulate_python_control(scenario: Scenario, controller: str, options: Contr
 
 
 # --------------------------------------------------------------------------- sampled
+def _world_rhs(x, u, exo, q_dot, p):
+    """``d/dt [plant state, pose]`` of a world-frame scenario: θ from the target's world
+    velocity ``q_dot`` [m/s] seen from the robot's heading (eq. 2), then eqs. 12–14 and
+    the pose kinematics. Shared by the sampled and batch engines."""
+    xp, pose = x[..., :6], x[..., 6:9]
+    theta = target_velocity_in_camera(q_dot, pose[..., 2])
+    exo = np.concatenate([theta, exo[..., 2:]], axis=-1)
+    eta = wheel_to_body(xp[..., 2:4], p.robot)
+    return np.concatenate([plant_rhs(xp, u, exo, p), pose_rhs(pose[..., 2], eta)], -1)
+
+
 def _sampled_rhs(scenario: Scenario, world: bool):
     """Right-hand side of the plant (and pose, for a world scenario) for the sampled loop."""
     p = scenario.params
@@ -151,11 +163,7 @@ def _sampled_rhs(scenario: Scenario, world: bool):
     target = scenario.target
 
     def rhs(t, x, u, exo):
-        xp, pose = x[..., :6], x[..., 6:9]
-        theta = target_velocity_in_camera(target.velocity(t), pose[..., 2])
-        exo = np.concatenate([theta, exo[..., 2:]], axis=-1)
-        eta = wheel_to_body(xp[..., 2:4], p.robot)
-        return np.concatenate([plant_rhs(xp, u, exo, p), pose_rhs(pose[..., 2], eta)], -1)
+        return _world_rhs(x, u, exo, target.velocity(t), p)
 
     return rhs
 
@@ -196,15 +204,65 @@ def _frame_grids(t_frames, max_substep, substeps):
     return n_sub, offsets, grid
 
 
-def _simulate_sampled(scenario: Scenario, controller: str, options: ControllerOptions, *,
-                      substeps: int | None = None, max_substep: float = 1e-3):
+def _check_controller_state(t, xc, state_names) -> None:
+    """Raise :class:`DivergenceError` if the controller state ``xc`` (n,) is not finite."""
+    if not np.all(np.isfinite(xc)):
+        col = int(np.argmin(np.isfinite(xc)))
+        raise DivergenceError("controller state is not finite", t=t, state=xc,
+                              signal=state_names[col])
+
+
+def _between_samples(exc: SimulationError, t0: float, x) -> SimulationError:
+    """The error ``exc`` that a Runge–Kutta stage raised, restated at the substep start
+    ``t0`` [s] and state ``x``."""
+    return type(exc)(exc.condition + " (between samples)", t=t0, state=x, signal=exc.signal)
+
+
+def _sampled_setup(scenario: Scenario, options: ControllerOptions, substeps, max_substep):
+    """Controller options at the camera period and the number of RK4 substeps per period.
+
+    Returns
+    -------
+    opts : ControllerOptions
+        ``options`` with ``period = scenario.dt``.
+    n_sub : int
+        Substeps per period: ``substeps``, or ``ceil(dt / max_substep)``.
+    """
     Ts = scenario.dt
     if options.period is not None and abs(options.period - Ts) > 1e-12 * Ts:
         raise ValueError(f"options.period = {options.period!r} differs from the scenario's "
                          f"camera period dt = {Ts!r}; change scenario.dt")
-    if substeps is not None and int(substeps) < 1:
-        raise ValueError(f"substeps = {substeps!r} must be >= 1")
     opts = dataclasses.replace(options, period=Ts)
+    n_sub = int(substeps) if substeps is not None else max(1, int(math.ceil(Ts / max_substep - 1e-9)))
+    if n_sub < 1:
+        raise ValueError(f"substeps = {substeps!r} must be >= 1")
+    return opts, n_sub
+
+
+def _sampled_signals(t, states, outs, scenario: Scenario, output_names=CONTROLLER_OUTPUTS) -> dict:
+    """Named signals of a sampled run from its sample-time plant (and pose) states
+    ``(len(t), 6 or 9)`` and controller outputs ``(len(t), len(output_names))``:
+    the states, Z, v, ω, the controller outputs and the exogenous inputs at ``t``."""
+    world = scenario.target is not None
+    names = PLANT_STATES + (WORLD_STATES if world else ())
+    cam = scenario.params.camera
+    signals = {name: states[:, k] for k, name in enumerate(names)}
+    signals["Z"] = cam.focal_length * cam.height / signals["y"]
+    eta = wheel_to_body(states[:, 2:4], scenario.params.robot)
+    signals["v"], signals["omega"] = eta[:, 0], eta[:, 1]
+    signals.update({name: outs[:, k] for k, name in enumerate(output_names)})
+    exo_out = scenario.exogenous(t)
+    if world:
+        theta = target_velocity_in_camera(scenario.target.velocity(t), states[:, 8])
+        exo_out[:, 0:2] = theta
+    signals.update({name: exo_out[:, k] for k, name in enumerate(EXOGENOUS_SIGNALS)})
+    return signals
+
+
+def _simulate_sampled(scenario: Scenario, controller: str, options: ControllerOptions, *,
+                      substeps: int | None = None, max_substep: float = 1e-3):
+    Ts = scenario.dt
+    opts, n_sub1 = _sampled_setup(scenario, options, substeps, max_substep)
     core = ControllerCore(controller, scenario.controller_params, opts,
                           delta_bound=_delta_bound(scenario))
     world = scenario.target is not None
@@ -215,7 +273,6 @@ def _simulate_sampled(scenario: Scenario, controller: str, options: ControllerOp
     cond = scenario.camera_conditions
     ideal = cond.ideal
     if ideal:                      # the paper's camera: uniform frames, exact points
-        n_sub1 = int(substeps) if substeps is not None else max(1, int(math.ceil(Ts / max_substep - 1e-9)))
         t_frames = np.arange(n + 1) * Ts
         n_sub = np.full(n, n_sub1)
         offsets = 2 * n_sub1 * np.arange(n + 1)
@@ -268,11 +325,8 @@ def _simulate_sampled(scenario: Scenario, controller: str, options: ControllerOp
         outs[k] = out
         if k == n:
             break
-        if not np.all(np.isfinite(xc)):
-            col = int(np.argmin(np.isfinite(xc)))
-            raise DivergenceError("controller state is not finite", t=tk, state=xc,
-                                  signal=core.state_names[col])
-        dt_k = t_frames[k + 1] - tk
+        _check_controller_state(tk, xc, core.state_names)
+        dt_k = Ts if ideal else t_frames[k + 1] - tk   # uniform frames: exactly Ts
         xc = core.next_state(xc, meas, terms, dt=None if ideal else dt_k)
         u = terms.u
         m = int(n_sub[k])
@@ -289,22 +343,12 @@ def _simulate_sampled(scenario: Scenario, controller: str, options: ControllerOp
                     k4 = rhs(t0 + h, x + h * k3, u, exo_half[i + 2])
                     x = x + (h / 6) * (k1 + 2 * k2 + 2 * k3 + k4)
         except SimulationError as exc:  # a stage left the model's domain between samples
-            raise type(exc)(exc.condition + " (between samples)", t=t0, state=x,
-                            signal=exc.signal) from None
+            raise _between_samples(exc, t0, x) from None
     wall = time.perf_counter() - start
     t = t_frames
-    signals = {name: states[:, k] for k, name in enumerate(names)}
-    signals["Z"] = cam.focal_length * cam.height / signals["y"]
-    eta = wheel_to_body(states[:, 2:4], scenario.params.robot)
-    signals["v"], signals["omega"] = eta[:, 0], eta[:, 1]
-    signals.update({name: outs[:, k] for k, name in enumerate(core.output_names)})
+    signals = _sampled_signals(t, states, outs, scenario, core.output_names)
     signals["x_meas_px"], signals["y_meas_px"] = image_px[:, 0], image_px[:, 1]
     signals["image_ok"] = image_ok.astype(float)
-    exo_out = scenario.exogenous(t)
-    if world:
-        theta = target_velocity_in_camera(scenario.target.velocity(t), states[:, 8])
-        exo_out[:, 0:2] = theta
-    signals.update({name: exo_out[:, k] for k, name in enumerate(EXOGENOUS_SIGNALS)})
     info = dict(period=Ts, substeps=int(n_sub.max()) if n else 0,
                 derivative=core.derivative_estimate, eso_form=opts.eso_form,
                 camera_ideal=ideal, frames=n + 1,
