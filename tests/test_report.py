@@ -39,7 +39,7 @@ def fake_study(monkeypatch):
 
 def test_write_reports_files(tmp_path, fake_study):
     ticks = []
-    done = write_reports(tmp_path, quick=True,
+    done = write_reports(tmp_path, quick=False,
                          study_progress=lambda name: lambda d, n: ticks.append((name, d, n)))
     assert set(done) == {"fake"} and done["fake"]["headline"] == "all good"
     assert ticks == [("fake", 1, 3), ("fake", 2, 3), ("fake", 3, 3)]
@@ -48,7 +48,7 @@ def test_write_reports_files(tmp_path, fake_study):
     assert (folder / "line.svg").read_text().lstrip().startswith("<?xml")
     metrics = json.loads((folder / "metrics.json").read_text())
     # metrics.json holds no wall time (same seeds, same file); timing.json does.
-    assert metrics == {"value": 1.5, "quick": True, "runs": [{"x": 1}]}
+    assert metrics == {"value": 1.5, "quick": False, "runs": [{"x": 1}]}
     timing = json.loads((folder / "timing.json").read_text())
     assert timing["run_s"] == 0.1 and timing["study_wall_time_s"] >= 0 and timing["headline"] == "all good"
     assert (folder / "report.md").read_text().startswith("# Fake study")
@@ -57,6 +57,11 @@ def test_write_reports_files(tmp_path, fake_study):
     assert 'href="fake/report.md"' in index and "<td>all good</td>" in index
     assert 'src="data:image/png;base64,' in index and 'src="line.png"' not in index
     assert "<table>" in index and "<td>2</td>" in index
+
+
+def test_quick_report_writes_png_only(tmp_path, fake_study):
+    write_reports(tmp_path, quick=True)
+    assert (tmp_path / "fake" / "line.png").exists() and not (tmp_path / "fake" / "line.svg").exists()
 
 
 def test_same_study_output_gives_identical_metrics_file(tmp_path, fake_study):

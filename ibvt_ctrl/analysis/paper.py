@@ -106,7 +106,7 @@ def run_variant(variant: Variant, base: Scenario) -> RunRecord:
 
 def reproduction_variants(quick: bool = False) -> list:
     """The variants of the §IV table (quick: without the slow continuous adaptive runs and
-    the 1 ms exact-sgn run)."""
+    the 1 and 2 ms runs)."""
     v = [
         Variant("standard backstepping · python-control (continuous)", "backstepping",
                 "python-control"),
@@ -129,7 +129,7 @@ def reproduction_variants(quick: bool = False) -> list:
     ]
     if quick:
         v = [x for x in v if not (x.controller == "adaptive-eso" and x.engine == "python-control")
-             and x.period >= 0.002]
+             and x.period >= 0.005]
     return v
 
 

@@ -46,10 +46,15 @@ def _gain_section(rho: float, Ts: float, r: float = 1e-4):
 @register_study("eso-vs-kalman", "ESO versus Kalman visual state estimator under realistic "
                                  "camera conditions")
 def run_eso_kalman_study(quick: bool = False, progress=None) -> StudyOutput:
-    """Run the study (quick: one seed, 4 s horizon); ``progress(done, total)`` per run."""
+    """Run the study (quick: one seed, 4 s horizon, eight of the conditions);
+    ``progress(done, total)`` per run."""
     t_final = 4.0 if quick else 20.0
     seeds = [0] if quick else [0, 1, 2]
     cases = camera_cases(t_final)
+    if quick:   # a smoke test of every code path: one condition of each kind
+        keep = ("ideal", "Gaussian noise 2", "outliers", "latency 1", "frame-time jitter ±20",
+                "20 % dropped", "occlusion", "manoeuvring")
+        cases = [c for c in cases if c.name.startswith(keep)]
     records = run_cases(cases, seeds, t_final=t_final, progress=progress)
     summary = summarize(records)
     win = winners(summary)
@@ -57,8 +62,9 @@ def run_eso_kalman_study(quick: bool = False, progress=None) -> StudyOutput:
     ctrls = list(COMPARED_CONTROLLERS)
 
     # Traces of a few conditions (seed 0), for the figures.
-    trace_cases = [c for c in cases if c.name.startswith((
-        "Gaussian noise 2 px", "latency 1 frame", "occlusion", "manoeuvring target"))]
+    shown = (("Gaussian noise 2 px", "manoeuvring target") if quick else
+             ("Gaussian noise 2 px", "latency 1 frame", "occlusion", "manoeuvring target"))
+    trace_cases = [c for c in cases if c.name.startswith(shown)]
     traces = {}
     for case in trace_cases:
         traces[case.name] = {}

@@ -118,11 +118,12 @@ def split_timing(obj):
     return obj, 0
 
 
-def _write_study(folder: Path, out: StudyOutput, wall: float) -> None:
+def _write_study(folder: Path, out: StudyOutput, wall: float, svg: bool = True) -> None:
     folder.mkdir(parents=True, exist_ok=True)
     for stem, fig in out.figures.items():
         fig.savefig(folder / f"{stem}.png", dpi=110)
-        fig.savefig(folder / f"{stem}.svg")
+        if svg:
+            fig.savefig(folder / f"{stem}.svg")
     for stem, anim in out.animations.items():
         anim.save(folder / f"{stem}.gif", writer=PillowWriter(fps=GIF_FPS), dpi=GIF_DPI)
     metrics, _ = split_timing(out.metrics)
@@ -216,7 +217,7 @@ def write_reports(out_dir, names=None, quick: bool = False, progress=None,
     names : sequence of str, optional
         Studies to run (default: all registered).
     quick : bool
-        Fewer and shorter runs.
+        Fewer and shorter runs, and PNG figures only (no SVG).
     progress : callable, optional
         ``progress(message)`` for status lines.
     study_progress : callable, optional
@@ -244,7 +245,7 @@ def write_reports(out_dir, names=None, quick: bool = False, progress=None,
         wall = time.perf_counter() - start
         tmp = Path(tempfile.mkdtemp(prefix=f".{name}-", dir=out_dir))
         try:
-            _write_study(tmp, out, wall)
+            _write_study(tmp, out, wall, svg=not quick)
             _replace_dir(tmp, out_dir / name)
         finally:
             if tmp.exists():

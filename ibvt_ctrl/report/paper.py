@@ -63,9 +63,9 @@ def _verdicts(rows) -> list:
 
 @register_study("paper", "§IV reproduction: proposed adaptive-ESO controller vs standard backstepping")
 def run_paper_study(quick: bool = False, progress=None) -> StudyOutput:
-    base = paper_scenario(t_final=6.0) if quick else paper_scenario()
+    base = paper_scenario(t_final=5.0) if quick else paper_scenario()
     variants = reproduction_variants(quick)
-    periods = (5, 10) if quick else (1, 2, 5, 10, 20)
+    periods = (10,) if quick else (1, 2, 5, 10, 20)
     total = len(variants) + 4 + 2 + 4 * len(periods)
     done = [0]
 
@@ -116,7 +116,7 @@ def run_paper_study(quick: bool = False, progress=None) -> StudyOutput:
     s_b = by_label["standard backstepping · sampled 10 ms"]
     prop_pc = by_label.get("proposed, boundary layer 3e-6 m · python-control (continuous)")
     prop_s = by_label["proposed, boundary layer 3e-6 m · sampled 10 ms"]
-    prop_fast = by_label["proposed, boundary layer 2e-7 m · sampled 2 ms"]
+    prop_fast = by_label.get("proposed, boundary layer 2e-7 m · sampled 2 ms")
     proposed = [r.result for r in (prop_pc, prop_s, prop_fast) if r is not None and r.ok]
     baseline = [r.result for r in (pc_b, s_b) if r.ok]
     figures["fig3_image_plane_proposed"] = image_plane_figure(
@@ -131,7 +131,7 @@ def run_paper_study(quick: bool = False, progress=None) -> StudyOutput:
                                          "Motor voltages (no limit, as in the paper)")
     animated = [r.result for r in (s_b, prop_s) if r.ok]
     animations = ({"image_plane": image_plane_animation(
-        animated, "§IV image plane", n_frames=30 if quick else 80)} if animated else {})
+        animated, "§IV image plane", n_frames=12 if quick else 80)} if animated else {})
     figures["period_sweep"] = period_sweep_figure(
         sweep, "Steady-state error against camera period (sampled engine)")
 

@@ -22,7 +22,7 @@ CONTROLLERS = ("adaptive-eso", "backstepping")
 @register_study("world-tracking", "A target walking in the world: top view and image plane")
 def run_world_study(quick: bool = False, progress=None) -> StudyOutput:
     """Both controllers on :func:`~ibvt_ctrl.scenario.world_line_scenario` (sampled, 10 ms)."""
-    sc = world_line_scenario(t_final=8.0 if quick else 20.0)
+    sc = world_line_scenario(t_final=4.0 if quick else 20.0)
     runs, rows = {}, []
     for k, ctrl in enumerate(CONTROLLERS):
         try:
@@ -39,7 +39,7 @@ def run_world_study(quick: bool = False, progress=None) -> StudyOutput:
                     f"{m['max_abs_voltage_V']:.0f} |")
     metrics = {"t_final_s": sc.t_final, "quick": quick,
                "runs": {c: steady_state_metrics(r) for c, r in runs.items()}}
-    n_frames = 30 if quick else 80
+    n_frames = 12 if quick else 80
     figures, animations = {}, {}
     if runs:
         results = list(runs.values())
