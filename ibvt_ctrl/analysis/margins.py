@@ -377,10 +377,15 @@ def mimo_delay_margin(blocks: dict, signals, consumers=None, *, tmax: float = 0.
         D = delay_block([f"c{i}" for i in range(n)], tau, pade_order)
         return closed_loop_is_stable(Ls * ct.ss(D.A, D.B, D.C, D.D))
 
-    # Scan first (stability need not be monotone in the delay), then bisect the first
-    # stable -> unstable step.
+    return _first_unstable_delay_ms(stable, tmax, tol, n_scan=30)
+
+
+def _first_unstable_delay_ms(stable, tmax: float, tol: float, n_scan: int) -> float:
+    """Largest delay [ms] before ``stable(tau)`` first turns False: a geometric scan from
+    0.1 ms to ``tmax`` [s] first (stability need not be monotone in the delay), then
+    bisection of the first stable -> unstable step to ``tol`` [s]; inf if never unstable."""
     prev = 0.0
-    for tau in np.geomspace(1e-4, tmax, 30):
+    for tau in np.geomspace(1e-4, tmax, n_scan):
         if not stable(tau):
             break
         prev = tau
@@ -405,15 +410,4 @@ def camera_latency_margin(blocks: dict, *, tmax: float = 0.1, pade_order: int = 
 
     if not stable(0.0):
         return math.nan
-    prev = 0.0
-    for tau in np.geomspace(1e-4, tmax, 25):
-        if not stable(tau):
-            break
-        prev = tau
-    else:
-        return math.inf
-    lo, hi = prev, tau
-    while hi - lo > tol:
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if stable(mid) else (lo, mid)
-    return 1e3 * lo
+    return _first_unstable_delay_ms(stable, tmax, tol, n_scan=25)
