@@ -245,6 +245,7 @@ def write_reports(out_dir, names=None, quick: bool = False, progress=None,
         wall = time.perf_counter() - start
         tmp = Path(tempfile.mkdtemp(prefix=f".{name}-", dir=out_dir))
         try:
+            tmp.chmod(0o755)   # mkdtemp makes it private; a report is for reading
             _write_study(tmp, out, wall, svg=not quick)
             _replace_dir(tmp, out_dir / name)
         finally:
@@ -267,6 +268,7 @@ def write_reports(out_dir, names=None, quick: bool = False, progress=None,
     try:
         with os.fdopen(fd, "w") as f:
             f.write(_index_html(out_dir, entries))
+        os.chmod(tmp_index, 0o644)
         os.replace(tmp_index, out_dir / "index.html")
     finally:
         if os.path.exists(tmp_index):
