@@ -39,7 +39,11 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--out", type=Path, default=Path("reports"), metavar="DIR",
                      help="output folder (default: %(default)s)")
     rep.add_argument("--quick", action="store_true",
-                     help="fewer and shorter runs (for a smoke test)")
+                     help="fewer seeds, shorter horizons, PNG figures only (about 45 s)")
+    rep.add_argument("--study-file", type=Path, action="append", default=[], metavar="FILE",
+                     help="also run the study defined in this TOML file (tables [study], "
+                          "[scenario], [sweep]; see analysis/rho_sweep.toml); repeatable. "
+                          "With study files and no STUDY names, only the files' studies run")
 
     sim = sub.add_parser(
         "simulate", help="simulate one controller on one scenario",
@@ -83,20 +87,22 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _read_toml(spec: str, kind: str) -> dict:
+    if sys.version_info >= (3, 11):
+        import tomllib
+    else:  # pragma: no cover
+        import tomli as tomllib
+    try:
+        return tomllib.loads(Path(spec).read_text())
+    except OSError as exc:
+        raise ValueError(f"cannot read {kind} file {spec!r}: {exc.strerror}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"{spec}: not valid TOML: {exc}") from None
+
+
 def _load_scenario(spec: str):
-    path = Path(spec)
     if spec.endswith(".toml"):
-        if sys.version_info >= (3, 11):
-            import tomllib
-        else:  # pragma: no cover
-            import tomli as tomllib
-        try:
-            data = tomllib.loads(path.read_text())
-        except OSError as exc:
-            raise ValueError(f"cannot read scenario file {spec!r}: {exc.strerror}") from None
-        except tomllib.TOMLDecodeError as exc:
-            raise ValueError(f"{spec}: not valid TOML: {exc}") from None
-        return scenario_from_mapping(data, source=spec)
+        return scenario_from_mapping(_read_toml(spec, "scenario"), source=spec)
     return get_scenario(spec)
 
 
@@ -153,7 +159,15 @@ def _simulate(args) -> int:
 def _report(args) -> int:
     from .report import write_reports
 
-    done = write_reports(args.out, args.studies, quick=args.quick,
+    names = list(args.studies)
+    if args.study_file:
+        from .config import study_from_mapping
+        from .report.custom import register_sweep_study
+
+        for path in args.study_file:
+            spec = study_from_mapping(_read_toml(str(path), "study"), source=str(path))
+            names.append(register_sweep_study(spec))
+    done = write_reports(args.out, names, quick=args.quick,
                          progress=lambda msg: print(msg, flush=True),
                          study_progress=_progress_bar if sys.stderr.isatty() else None)
     width = max(len(n) for n in done)

@@ -6,13 +6,13 @@ turns a mapping into a :class:`~ibvt_ctrl.scenario.Scenario`.
 """
 from __future__ import annotations
 
-from dataclasses import fields, replace
+from dataclasses import dataclass, fields, replace
 
 from .params import CameraParams, GainParams, MotorParams, RobotParams
 from .scenario import SCENARIOS, get_scenario
 from .sensing import CameraConditions
 
-__all__ = ["SCENARIO_KEYS", "scenario_from_mapping"]
+__all__ = ["SCENARIO_KEYS", "scenario_from_mapping", "SweepStudySpec", "study_from_mapping"]
 
 #: Top-level scalar keys a scenario file may set (fields of Scenario).
 SCENARIO_KEYS = ("name", "t_final", "dt", "s0_px", "sd_px", "d_reading", "w0", "tau0",
@@ -68,7 +68,10 @@ def scenario_from_mapping(data: dict, source: str = "scenario file"):
         for key in table:
             if key not in names:
                 raise ValueError(f"{source}: unknown key {section}.{key}; allowed: {sorted(names)}")
-        params = params.replace(**{section: replace(getattr(params, section), **table)})
+        try:
+            params = params.replace(**{section: replace(getattr(params, section), **table)})
+        except ValueError as exc:
+            raise ValueError(f"{source}: {exc}") from None
     if "camera_conditions" in data:
         table = data["camera_conditions"]
         if not isinstance(table, dict):
@@ -90,3 +93,130 @@ def scenario_from_mapping(data: dict, source: str = "scenario file"):
         except ValueError as exc:
             raise ValueError(f"{source}: {exc}") from None
     return sc.replace(params=params, **changes)
+
+
+# --------------------------------------------------------------------------- study files
+@dataclass(frozen=True)
+class SweepStudySpec:
+    """A study defined in a TOML file: controllers × values of one parameter.
+
+    Attributes
+    ----------
+    name, title : str
+    controllers : tuple of str
+    engine : str
+    scenario : dict
+        A scenario mapping (the schema of :func:`scenario_from_mapping`).
+    parameters : tuple of str
+        Dotted fields set to each value together, e.g. ``("gains.rho1", "gains.rho2")``
+        (sections ``camera``, ``robot``, ``motor``, ``gains``, ``camera_conditions``).
+    values : tuple
+    quick_t_final : float
+        Horizon of ``--quick`` runs [s].
+    source : str
+    """
+
+    name: str
+    title: str
+    controllers: tuple
+    engine: str
+    scenario: dict
+    parameters: tuple
+    values: tuple
+    quick_t_final: float
+    source: str
+
+    def scenario_for(self, value, quick: bool = False):
+        """The scenario of one sweep point (and the quick horizon if ``quick``)."""
+        data = {k: (dict(v) if isinstance(v, dict) else v) for k, v in self.scenario.items()}
+        for path in self.parameters:
+            section, field_name = path.split(".")
+            data.setdefault(section, {})[field_name] = value
+        if quick:
+            data["t_final"] = self.quick_t_final
+            data.pop("steady_state_from", None)
+        return scenario_from_mapping(data, source=f"{self.source} ({', '.join(self.parameters)} = {value!r})")
+
+
+_STUDY_KEYS = {"name": str, "title": str, "controllers": list, "engine": str,
+               "quick_t_final": (int, float)}
+_SWEEP_SECTIONS = {**_SECTIONS, "camera_conditions": CameraConditions}
+
+
+def study_from_mapping(data: dict, source: str = "study file") -> SweepStudySpec:
+    """A :class:`SweepStudySpec` from a mapping such as ``tomllib.load(f)``.
+
+    Tables: ``[study]`` (``name``, ``title``, ``controllers``, ``engine``,
+    ``quick_t_final``), ``[scenario]`` (a scenario file's keys) and ``[sweep]``
+    (``parameters``: a list of dotted fields, ``values``: the list of values). Every key,
+    type and value is checked: the error names the key, the value and what is allowed.
+    """
+    from .laws.controller import CONTROLLERS   # noqa: PLC0415 (config stays import-light)
+
+    if not isinstance(data, dict):
+        raise ValueError(f"{source}: expected a table of keys, got {type(data).__name__}")
+    for key in data:
+        if key not in ("study", "scenario", "sweep"):
+            raise ValueError(f"{source}: unknown key {key!r}; allowed: ['scenario', 'study', 'sweep']")
+    study = data.get("study")
+    if not isinstance(study, dict):
+        raise ValueError(f"{source}: a [study] table is required (keys: {sorted(_STUDY_KEYS)})")
+    for key, value in study.items():
+        if key not in _STUDY_KEYS:
+            raise ValueError(f"{source}: unknown key study.{key}; allowed: {sorted(_STUDY_KEYS)}")
+        typ = _STUDY_KEYS[key]
+        if isinstance(value, bool) or not isinstance(value, typ):
+            names = typ.__name__ if isinstance(typ, type) else " or ".join(t.__name__ for t in typ)
+            raise ValueError(f"{source}: study.{key} = {value!r} has type "
+                             f"{type(value).__name__}; expected {names}")
+    name = study.get("name")
+    if not name or not all(c.isalnum() or c in "-_" for c in name):
+        raise ValueError(f"{source}: study.name = {name!r} must be a non-empty name of letters, "
+                         f"digits, '-' and '_' (it names the report folder)")
+    controllers = tuple(study.get("controllers", ["adaptive-eso", "backstepping"]))
+    for c in controllers:
+        if c not in CONTROLLERS:
+            raise ValueError(f"{source}: study.controllers entry {c!r} is not one of "
+                             f"{sorted(CONTROLLERS)}")
+    if not controllers:
+        raise ValueError(f"{source}: study.controllers = [] must name at least one controller")
+    engine = study.get("engine", "sampled")
+    if engine not in ("sampled", "batch", "python-control"):
+        raise ValueError(f"{source}: study.engine = {engine!r} must be one of "
+                         f"['batch', 'python-control', 'sampled']")
+    quick_t = float(study.get("quick_t_final", 5.0))
+    if not (quick_t > 0 and quick_t == quick_t):
+        raise ValueError(f"{source}: study.quick_t_final = {quick_t!r} must be > 0 [s]")
+    scenario = data.get("scenario", {})
+    if not isinstance(scenario, dict):
+        raise ValueError(f"{source}: [scenario] must be a table, got {scenario!r}")
+    scenario_from_mapping(scenario, source=f"{source} [scenario]")      # validate now
+    sweep = data.get("sweep")
+    if not isinstance(sweep, dict):
+        raise ValueError(f"{source}: a [sweep] table with 'parameters' and 'values' is required")
+    for key in sweep:
+        if key not in ("parameters", "values"):
+            raise ValueError(f"{source}: unknown key sweep.{key}; allowed: ['parameters', 'values']")
+    params = sweep.get("parameters")
+    if isinstance(params, str):
+        params = [params]
+    if not isinstance(params, list) or not params:
+        raise ValueError(f"{source}: sweep.parameters = {params!r} must be a dotted field or a "
+                         f"non-empty list of them, e.g. ['gains.rho1', 'gains.rho2']")
+    for path in params:
+        section, _, field_name = str(path).partition(".")
+        cls = _SWEEP_SECTIONS.get(section)
+        if cls is None or field_name not in {f.name for f in fields(cls)}:
+            allowed = sorted(f"{s}.<field of {c.__name__}>" for s, c in _SWEEP_SECTIONS.items())
+            raise ValueError(f"{source}: sweep.parameters entry {path!r} is not a field; "
+                             f"allowed: {allowed}")
+    values = sweep.get("values")
+    if not isinstance(values, list) or not values:
+        raise ValueError(f"{source}: sweep.values = {values!r} must be a non-empty list")
+    spec = SweepStudySpec(name=name, title=study.get("title", f"Sweep of {', '.join(params)}"),
+                          controllers=controllers, engine=engine, scenario=scenario,
+                          parameters=tuple(params), values=tuple(values),
+                          quick_t_final=quick_t, source=source)
+    for v in spec.values:                                                # validate every point
+        spec.scenario_for(v)
+    return spec

@@ -181,3 +181,69 @@ def test_report_writes_animations_and_inlines_them(tmp_path, monkeypatch):
     write_reports(tmp_path)
     assert (tmp_path / "anim" / "traj.gif").read_bytes()[:6] == b"GIF89a"
     assert 'src="data:image/gif;base64,' in (tmp_path / "index.html").read_text()
+
+
+STUDY = {"study": {"name": "rho-mini", "controllers": ["backstepping"], "quick_t_final": 0.5},
+         "scenario": {"base": "paper", "t_final": 1.0},
+         "sweep": {"parameters": ["gains.rho1", "gains.rho2"], "values": [20.0, 45.0]}}
+
+
+def test_study_from_mapping_builds_each_sweep_point():
+    from ibvt_ctrl.config import study_from_mapping
+
+    spec = study_from_mapping(STUDY, source="s.toml")
+    assert spec.controllers == ("backstepping",) and spec.engine == "sampled"
+    sc = spec.scenario_for(20.0)
+    assert (sc.params.gains.rho1, sc.params.gains.rho2, sc.t_final) == (20.0, 20.0, 1.0)
+    assert spec.scenario_for(45.0, quick=True).t_final == 0.5
+
+
+@pytest.mark.parametrize("change, match", [
+    (("studyy", {}), r"s\.toml: unknown key 'studyy'; allowed: \['scenario', 'study', 'sweep'\]"),
+    (("study", {"name": "x", "seeds": 3}), r"unknown key study\.seeds; allowed: \["),
+    (("study", {"name": "x", "controllers": "backstepping"}),
+     r"study\.controllers = 'backstepping' has type str; expected list"),
+    (("study", {"name": "x", "controllers": ["pid"]}), r"study\.controllers entry 'pid' is not one of"),
+    (("study", {"name": "a b"}), r"study\.name = 'a b' must be a non-empty name"),
+    (("study", {"name": "x", "engine": "rk4"}), r"study\.engine = 'rk4' must be one of"),
+    (("sweep", {"parameters": ["gains.rho9"], "values": [1.0]}),
+     r"sweep\.parameters entry 'gains\.rho9' is not a field; allowed: \["),
+    (("sweep", {"parameters": ["gains.rho1"], "values": []}), r"sweep\.values = \[\] must be a non-empty list"),
+    (("sweep", {"parameters": ["gains.rho1"], "values": [-1.0]}),
+     r"s\.toml \(gains\.rho1 = -1\.0\): GainParams\.rho1 = -1\.0 must be > 0"),
+    (("scenario", {"t_final": "long"}), r"t_final = 'long' has type str; expected int or float"),
+])
+def test_study_file_errors(change, match):
+    from ibvt_ctrl.config import study_from_mapping
+
+    key, value = change
+    data = {k: v for k, v in STUDY.items() if k != key} | {key: value}
+    with pytest.raises(ValueError, match=match):
+        study_from_mapping(data, source="s.toml")
+
+
+def test_cli_report_runs_a_study_file(tmp_path, capsys):
+    toml = tmp_path / "mini.toml"
+    toml.write_text('[study]\nname = "rho-mini"\ncontrollers = ["backstepping"]\n'
+                    'quick_t_final = 0.5\n[scenario]\nbase = "paper"\n'
+                    '[sweep]\nparameters = "gains.rho1"\nvalues = [20.0, 45.0]\n')
+    assert main(["report", "--quick", "--out", str(tmp_path / "r"), "--study-file", str(toml)]) == 0
+    data = json.loads((tmp_path / "r" / "rho-mini" / "metrics.json").read_text())
+    assert [r["value"] for r in data["runs"]] == [20.0, 45.0] and all(r["completed"] for r in data["runs"])
+    assert (tmp_path / "r" / "rho-mini" / "sweep.png").exists()
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[study]\nname = "paper"\n[sweep]\nparameters = "gains.rho1"\nvalues = [1.0]\n')
+    capsys.readouterr()
+    assert main(["report", "--out", str(tmp_path / "r"), "--study-file", str(bad)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "study.name = 'paper' is a built-in study" in err[0]
+
+
+def test_real_studies_reproduce_their_metrics_file(tmp_path):
+    # The same code and seeds give the same metrics.json (issue 7): two quick runs of two
+    # cheap studies, byte for byte.
+    for out in ("a", "b"):
+        write_reports(tmp_path / out, ["eso-poles", "lyapunov"], quick=True)
+    for study in ("eso-poles", "lyapunov"):
+        assert (tmp_path / "a" / study / "metrics.json").read_bytes() == \
+            (tmp_path / "b" / study / "metrics.json").read_bytes()
