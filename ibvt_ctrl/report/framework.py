@@ -121,7 +121,7 @@ def split_timing(obj):
 def _write_study(folder: Path, out: StudyOutput, wall: float, svg: bool = True) -> None:
     folder.mkdir(parents=True, exist_ok=True)
     for stem, fig in out.figures.items():
-        fig.savefig(folder / f"{stem}.png", dpi=110)
+        fig.savefig(folder / f"{stem}.png", dpi=110 if svg else 72)   # quick: draft PNGs
         if svg:
             fig.savefig(folder / f"{stem}.svg")
     for stem, anim in out.animations.items():
@@ -217,7 +217,7 @@ def write_reports(out_dir, names=None, quick: bool = False, progress=None,
     names : sequence of str, optional
         Studies to run (default: all registered).
     quick : bool
-        Fewer and shorter runs, and PNG figures only (no SVG).
+        Fewer and shorter runs, and draft PNG figures only (72 dpi, no SVG).
     progress : callable, optional
         ``progress(message)`` for status lines.
     study_progress : callable, optional

@@ -190,7 +190,7 @@ Settling: the first time after which ‖e1‖ stays within {band:g} px. Numbers 
 
 @register_study("lyapunov", "Lyapunov function V(t) (eq. 42) and the bound of eq. 47")
 def run_lyapunov_study(quick: bool = False) -> StudyOutput:
-    t_final = 10.0 if quick else 20.0
+    t_final = 6.0 if quick else 20.0
     sc = paper_scenario(t_final=t_final)
     res = simulate(sc, "adaptive-eso", ENGINE, substeps=SUBSTEPS)
     grid = (0.0, 0.5, 1.0, 2.0, 3.0, 5.0)
