@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["NOISE_KINDS", "CameraConditions", "FrameSchedule", "frame_schedule",
-           "measured_image_px"]
+__all__ = ["NOISE_KINDS", "CameraConditions", "FrameSchedule", "camera_streams",
+           "frame_schedule", "measured_image_px"]
 
 NOISE_KINDS = ("gaussian", "student-t")
 
@@ -146,20 +146,30 @@ class FrameSchedule:
         return int(np.count_nonzero(~self.delivered))
 
 
+def camera_streams(seed: int):
+    """Independent generators ``(jitter, drops, noise)`` of one camera seed, so that frame
+    k's draws do not depend on the horizon or on which frames were lost."""
+    return tuple(np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(3))
+
+
 def frame_schedule(cond: CameraConditions, period: float, t_final: float,
-                   rng: np.random.Generator) -> FrameSchedule:
-    """Draw the frame times and losses of one run (the first draws of ``rng``)."""
+                   rng_jitter: np.random.Generator,
+                   rng_drop: np.random.Generator | None = None) -> FrameSchedule:
+    """Draw the frame times and losses of one run (``camera_streams`` gives the generators;
+    one generator for both is accepted). A frame is lost when it is dropped or when the
+    image it would deliver was captured during an occlusion."""
+    rng_drop = rng_jitter if rng_drop is None else rng_drop
     n = int(round(t_final / period))
     t = np.arange(n + 1) * period
-    jit = rng.uniform(-1.0, 1.0, n + 1)
-    drop = rng.uniform(0.0, 1.0, n + 1) < cond.drop_prob
+    jit = rng_jitter.uniform(-1.0, 1.0, n + 1)
+    drop = rng_drop.uniform(0.0, 1.0, n + 1) < cond.drop_prob
     if cond.jitter > 0.0 and n > 1:
         t[1:-1] += cond.jitter * period * jit[1:-1]
-    drop[0] = False                      # the controller starts from a first image
-    for a, b in cond.occlusions:
-        drop |= (t >= a) & (t < b)
-    drop[0] = False
     source = np.maximum(np.arange(n + 1) - cond.latency_frames, 0)
+    t_capture = t[source]
+    for a, b in cond.occlusions:
+        drop |= (t_capture >= a) & (t_capture < b)
+    drop[0] = False                      # the controller starts from a first image
     return FrameSchedule(t=t, delivered=~drop, source=source)
 
 

@@ -44,6 +44,29 @@ def test_run_case_reports_a_failure_instead_of_raising():
     assert 0.2 <= rec.failure_time_s <= 0.6
 
 
+def test_claim_verdicts_judge_degradation_not_absolute_error():
+    from ibvt_ctrl.analysis.comparison import claim_verdicts
+
+    def s(fail, ex=None):
+        d = {"failures": int(fail > 0), "runs": 1, "failure_rate": fail}
+        if ex is not None:
+            d["worst_max_error_px"] = {"x": ex}
+        return d
+
+    summary = {
+        "ideal camera": {"kalman-vse": s(0, 2.0), "adaptive-eso": s(0, 5.0)},
+        # Kalman still better in absolute terms (4 < 6) but degrades 2x against 1.2x:
+        "Student-t noise": {"kalman-vse": s(0, 4.0), "adaptive-eso": s(0, 6.0)},
+        "outliers": {"kalman-vse": s(0, 3.0), "adaptive-eso": s(1.0)},          # ESO fails
+        "manoeuvring target": {"kalman-vse": s(0, 2.1), "adaptive-eso": s(0, 5.1)},  # tie
+    }
+    v = claim_verdicts(summary)
+    assert [c for _, c, _ in v["Gaussian noise"][1]] == ["supports", "contradicts"]
+    assert v["Gaussian noise"][0] == "partly supported"
+    assert v["smooth target motion"][0] == "undecided"
+    assert v["uniform sampling"] == ("no data", [])
+
+
 def _rec(case, ctrl, seed, ok=True, ex=1.0):
     return CaseRecord(case, ctrl, seed, ok, None if ok else "DivergenceError: x",
                       None if ok else 1.0, (ex, 0.1) if ok else None, (ex / 2, 0.05) if ok else None,
@@ -80,4 +103,5 @@ def test_eso_vs_kalman_study_builds_its_report(monkeypatch):
     assert "| ideal camera | kalman-vse | 1 | 0 |" in out.markdown
     assert out.metrics["gain_equivalence"]["continuous_gain_rel_error"] < 1e-9
     assert set(out.metrics["summary"]) == {"ideal camera", "Gaussian noise 2 px"}
-    assert "## Where each one wins" in out.markdown and "non-Gaussian noise" in out.markdown
+    assert "## Where each one wins" in out.markdown
+    assert "needs Gaussian noise: **no data** here" in out.markdown   # no claim condition run

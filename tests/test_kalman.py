@@ -154,7 +154,9 @@ def test_kalman_do_option_gives_the_eso_estimates(kalman_runs):
     late = a.t >= 2.0
     for name in ("eps_hat1", "eps_hat2", "d_hat1", "d_hat2"):
         scale = np.abs(a[name][late]).max()
-        assert np.abs(a[name][late] - b[name][late]).max() < 0.1 * scale, name
+        diff = np.abs(a[name][late] - b[name][late]).max()
+        assert diff < 0.03 * scale, name              # ~1 % seen
+        assert diff > 1e-4 * scale, name              # ... but the Kalman path did run
 
 
 # --------------------------------------------------------------------------- camera conditions
@@ -184,11 +186,29 @@ def test_frame_schedule_jitter_latency_losses():
     assert sch.t[0] == 0.0 and sch.t[-1] == pytest.approx(2.0, abs=1e-12)
     assert np.all(np.diff(sch.t) > 0)
     assert np.abs(sch.t - 0.01 * k).max() <= 0.3 * 0.01 + 1e-15
-    assert not np.any(sch.delivered[(sch.t >= 1.0) & (sch.t < 1.2)])   # the occlusion
+    # The occlusion hides what is captured in [1.0, 1.2) s; with a latency of 2 frames
+    # those images would have arrived 20 ms later.
+    captured = sch.t[sch.source]
+    assert not np.any(sch.delivered[(captured >= 1.0) & (captured < 1.2)])
+    exact = frame_schedule(CameraConditions(latency_frames=2, occlusions=((1.0, 1.2),)),
+                           0.01, 2.0, np.random.default_rng(0))
+    lost = np.flatnonzero(~exact.delivered)
+    assert (lost[0], lost[-1], lost.size) == (102, 121, 20)   # captured at 1.00 ... 1.19 s
     assert sch.delivered[0]
     # 25 % drops of 200 frames (binomial sd ~6) plus the 20-frame occlusion.
     assert 30 <= sch.n_lost <= 90
     np.testing.assert_array_equal(sch.source, np.maximum(k - 2, 0))
+
+
+def test_camera_draws_do_not_depend_on_the_horizon():
+    # Separate streams: frame k's jitter and noise depend on the seed and k only.
+    cond = CameraConditions(noise_px=1.0, jitter=0.2, drop_prob=0.3, seed=8)
+    short = ib.simulate(ib.paper_scenario(t_final=0.3, camera_conditions=cond), "backstepping", "sampled")
+    long_ = ib.simulate(ib.paper_scenario(t_final=0.6, camera_conditions=cond), "backstepping", "sampled")
+    n = short.t.size - 1                      # the last frame of the short run is not jittered
+    np.testing.assert_array_equal(short.t[:n], long_.t[:n])
+    np.testing.assert_array_equal(short["image_ok"][:n], long_["image_ok"][:n])
+    np.testing.assert_array_equal(short["x_meas_px"][:n], long_["x_meas_px"][:n])
 
 
 def test_measured_image_noise_statistics_and_quantization():
@@ -232,13 +252,31 @@ def test_dropped_frames_are_counted_and_survived(controller):
     np.testing.assert_array_equal(r["x_meas_px"][gone], r["x_meas_px"][gone - 1])
 
 
-def test_ideal_camera_path_is_unchanged_by_the_conditions_machinery():
-    # CameraConditions with every impairment at zero is the paper's ideal camera.
+@pytest.mark.parametrize("controller", ["backstepping", "adaptive-eso", "kalman-vse"])
+def test_non_ideal_path_without_impairments_equals_the_ideal_path(controller):
+    # An occlusion after the horizon takes the camera-conditions branch of the engine but
+    # changes nothing, so the two runs agree (to round-off: the frame grid is built
+    # differently, 1e-13 relative seen).
     sc = ib.paper_scenario(t_final=0.5)
-    a = ib.simulate(sc, "adaptive-eso", "sampled")
-    b = ib.simulate(sc.replace(camera_conditions=CameraConditions(seed=99)), "adaptive-eso", "sampled")
-    np.testing.assert_array_equal(a["u1"], b["u1"])
+    a = ib.simulate(sc, controller, "sampled")
+    late = CameraConditions(occlusions=((50.0, 51.0),))
+    assert not late.ideal
+    b = ib.simulate(sc.replace(camera_conditions=late), controller, "sampled")
+    assert b.info["camera_ideal"] is False and a.info["camera_ideal"] is True
+    for name in ("x", "y", "u1", "u2"):
+        np.testing.assert_allclose(b[name], a[name], rtol=1e-10, atol=1e-10 * np.abs(a[name]).max())
     np.testing.assert_array_equal(a["x_meas_px"], a.s_px[:, 0])
+
+
+def test_lost_frames_are_predictions_for_the_kalman_vse():
+    cond = CameraConditions(occlusions=((0.5, 0.8),))
+    r = ib.simulate(ib.paper_scenario(t_final=1.0, camera_conditions=cond), "kalman-vse", "sampled")
+    gone = (r.t >= 0.5) & (r.t < 0.8)
+    assert np.all(r["image_ok"][gone] == 0) and np.all(r["image_ok"][~gone] == 1)
+    # The engine holds the last image, but the filter's ŝ moves on its own prediction.
+    held = r["x_meas_px"][gone]
+    assert np.all(held == held[0])
+    assert np.ptp(r["x_hat_px"][gone]) > 1.0         # px: the prediction is not a hold
 
 
 def test_maneuver_scenario_has_steps_in_theta():

@@ -8,6 +8,7 @@ summarises each run. Pure computation: the report layer writes the files.
 """
 from __future__ import annotations
 
+import math
 import os
 from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
@@ -22,7 +23,8 @@ from ..sim.engines import simulate
 from .metrics import steady_state_metrics
 
 __all__ = ["COMPARED_CONTROLLERS", "CameraCase", "CaseRecord", "camera_cases",
-           "run_case", "run_cases", "summarize", "winners", "TIE_RATIO"]
+           "run_case", "run_cases", "summarize", "winners", "TIE_RATIO", "PAPER_CLAIMS",
+           "degradation", "claim_verdicts"]
 
 COMPARED_CONTROLLERS = ("adaptive-eso", "kalman-vse", "backstepping")
 
@@ -63,7 +65,8 @@ def camera_cases(t_final: float = 20.0) -> list:
         CameraCase("ideal camera"),
         CameraCase("Gaussian noise 0.5 px", C(noise_px=0.5)),
         CameraCase("Gaussian noise 2 px", C(noise_px=2.0)),
-        CameraCase("Student-t noise 1 px, 3 dof", C(noise_px=1.0, noise="student-t", noise_dof=3.0)),
+        CameraCase("Student-t noise, scale 1 px, 3 dof",
+                   C(noise_px=1.0, noise="student-t", noise_dof=3.0)),
         CameraCase("outliers 2 % ±30 px (+0.5 px noise)",
                    C(noise_px=0.5, outlier_prob=0.02, outlier_px=30.0)),
         CameraCase("quantized to 1 px", C(quantize=True)),
@@ -231,9 +234,70 @@ def winners(summary, contenders=("adaptive-eso", "kalman-vse")) -> dict:
                                   f"{(a if fa else b)['failures']} of {(a if fa else b)['runs']} runs")
         else:
             ea, eb = a["worst_max_error_px"]["x"], b["worst_max_error_px"]["x"]
-            w, ratio = (contenders[0], eb / ea) if ea <= eb else (contenders[1], ea / eb)
+            lo, hi = min(ea, eb), max(ea, eb)
+            ratio = hi / lo if lo > 0 else (1.0 if hi == 0 else math.inf)
+            w = contenders[0] if ea <= eb else contenders[1]
             if ratio < TIE_RATIO:
                 out[case] = (None, ratio, f"a tie: worst max |e_x| within {TIE_RATIO:g}×")
             else:
                 out[case] = (w, ratio, "lower worst-case max |e_x|")
+    return out
+
+
+#: The paper's §I claims: the Kalman VSE needs these, the adaptive law and ESOs do not;
+#: each with the conditions (name prefixes of :func:`camera_cases`) that test it.
+PAPER_CLAIMS = {
+    "Gaussian noise": ("Student-t", "outliers"),
+    "smooth target motion": ("manoeuvring",),
+    "uniform sampling": ("frame-time jitter", "20 % dropped"),
+}
+
+
+def degradation(summary, case: str, controller: str, ideal: str = "ideal camera"):
+    """How much worse ``controller`` does under ``case`` than on the ideal camera: the
+    failure rate, and the ratio of the worst max |e_x| (None when every run failed)."""
+    s, s0 = summary[case][controller], summary[ideal][controller]
+    ratio = None
+    if "worst_max_error_px" in s and "worst_max_error_px" in s0:
+        ratio = s["worst_max_error_px"]["x"] / s0["worst_max_error_px"]["x"]
+    return s["failure_rate"], ratio
+
+
+def claim_verdicts(summary, claims=PAPER_CLAIMS, kalman="kalman-vse", eso="adaptive-eso"):
+    """Judge each claim by how each estimator degrades against its own ideal-camera result
+    (not by which is better in absolute terms). A condition supports the claim when the
+    Kalman VSE fails more often, or, neither failing, degrades more than :data:`TIE_RATIO`
+    times as much as the ESO controller; it contradicts it in the opposite case; otherwise
+    it is neutral. ``{claim: (verdict, [(case, 'supports'|'contradicts'|'neutral',
+    detail)])}`` with verdict ``supported``, ``not supported``, ``partly supported``,
+    ``undecided`` or ``no data``."""
+    out = {}
+    for claim, prefixes in claims.items():
+        rows = []
+        for case in summary:
+            if not case.startswith(prefixes) or "ideal camera" not in summary:
+                continue
+            fk, rk = degradation(summary, case, kalman)
+            fe, re_ = degradation(summary, case, eso)
+            detail = (f"{kalman}: fails {fk:.0%}" + (f", error ×{rk:.2g} of ideal" if rk else "")
+                      + f"; {eso}: fails {fe:.0%}" + (f", error ×{re_:.2g} of ideal" if re_ else ""))
+            if fk != fe:
+                call = "supports" if fk > fe else "contradicts"
+            elif rk is not None and re_ is not None and max(rk, re_) > TIE_RATIO * min(rk, re_):
+                call = "supports" if rk > re_ else "contradicts"
+            else:
+                call = "neutral"
+            rows.append((case, call, detail))
+        calls = [c for _, c, _ in rows]
+        if not rows:
+            verdict = "no data"
+        elif all(c == "supports" for c in calls):
+            verdict = "supported"
+        elif "supports" not in calls and "contradicts" in calls:
+            verdict = "not supported"
+        elif "supports" in calls and "contradicts" in calls or "supports" in calls:
+            verdict = "partly supported"
+        else:
+            verdict = "undecided"
+        out[claim] = (verdict, rows)
     return out

@@ -432,6 +432,9 @@ class ControllerCore:
             raise ValueError(f"{self.name} is continuous; use derivative")
         Ts = self.options.period
         dt = Ts if dt is None else float(dt)
+        if terms is None and self.vse:
+            raise ValueError("kalman-vse: pass the terms of evaluate() at this frame (it knows "
+                             "whether the frame had an image); next_state cannot re-evaluate")
         t = self.evaluate(state, meas) if terms is None else terms
         (delta, _, _, _, _, w_mem, tau_mem), _ = self._split(state)
         if self.derivative_estimate == "filter":

@@ -8,8 +8,10 @@ the image dynamics of eq. 7 discretized by forward Euler over the frame interval
 
 with the target-motion term θ a random walk (``"random-walk"``) or a constant-velocity
 process (``"constant-velocity"``, state ``[s, θ, θ̇]``), measuring the (noisy) image point
-``s``. Φ and J are evaluated at the posterior estimate ŝ and held over the interval, so the
-filter is linear time-varying (an extended Kalman filter in effect). The prediction and the
+``s``. Φ and J are evaluated at the posterior estimate ŝ and held over the interval: a
+linear time-varying filter with frozen Φ, J. It is not an extended Kalman filter: the
+covariance propagation leaves out the dependence of Φθ̂ + Jϖ on s (the s-block of F is the
+identity), as a linear VSE on the image dynamics does. The prediction and the
 Joseph-form update are filterpy's (``filterpy.kalman.predict`` / ``update``).
 
 The Kalman disturbance observer replaces an ESO (eqs. 25, 34) by a Kalman filter on the

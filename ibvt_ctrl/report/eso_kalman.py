@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..analysis.comparison import (COMPARED_CONTROLLERS, camera_cases, run_cases, summarize,
-                                   winners)
+from ..analysis.comparison import (TIE_RATIO, COMPARED_CONTROLLERS, camera_cases, claim_verdicts, run_cases,
+                                   summarize, winners)
 from ..errors import IbvtError
 from ..laws.eso import DiscreteESO
 from ..laws.kalman import (KalmanVSEParams, continuous_do_gain, discrete_do_gain,
@@ -130,20 +130,18 @@ def run_eso_kalman_study(quick: bool = False, progress=None) -> StudyOutput:
     def _who(recs):
         return ", ".join(sorted({f"{r.controller} ({r.case})" for r in recs})) or "none"
 
-    timing = (f"Failures in the first second, the transient with voltages in the thousands of "
-              f"volts (no voltage limit, as in the paper): {_who(early)}. Failures later, in "
-              f"the steady state: {_who(late)}.")
-    claims = {"non-Gaussian noise": ("Student-t", "outliers"),
-              "non-smooth target motion": ("manoeuvring",),
-              "non-uniform sampling": ("frame-time jitter", "20 % dropped")}
+    timing = (f"Failures in the first second, during the initial transient (no voltage limit, "
+              f"as in the paper): {_who(early)}. Failures later, in the steady state: "
+              f"{_who(late)}. The target sits 10 px below the horizon (s_d = (0, 10) px), and "
+              f"the ESO controllers and the baseline take the depth from the measured point, "
+              f"Z = λh/y: one noise sample or outlier that brings the measured y near 0 makes "
+              f"Z jump several-fold, and that frame is what throws them off (both fail on the "
+              f"same frame); the Kalman VSE takes Z from its filtered ŷ. No controller here "
+              f"gates implausible measurements.")
     claim_lines = []
-    for claim, prefixes in claims.items():
-        sel = [c for c in names if c.startswith(prefixes)]
-        got = [f"{c}: {win[c][0] or 'neither'}" for c in sel]
-        n_eso = sum(win[c][0] == "adaptive-eso" for c in sel)
-        verdict = ("supported" if n_eso == len(sel) else
-                   "not supported" if n_eso == 0 else "partly supported")
-        claim_lines.append(f"- {claim}: **{verdict}** here ({'; '.join(got)}).")
+    for claim, (verdict, rows_) in claim_verdicts(summary).items():
+        detail = "; ".join(f"{case}: {call} ({d})" for case, call, d in rows_) or "no condition"
+        claim_lines.append(f"- needs {claim}: **{verdict}** here — {detail}.")
     gains, gain_md = _gain_section(45.0, 0.01)
     g = paper_parameters().gains
     vp = KalmanVSEParams()
@@ -163,7 +161,10 @@ steady state from {0.25 * t_final:g} s; sampled engine, 10 ms camera) under each
 - **backstepping**: the paper's standard backstepping baseline.
 
 Lost frames: the ESO controllers hold the last image; the Kalman VSE predicts only. Jittered
-frames: every controller knows the frame timestamps. Nobody compensates latency. The
+frames: every controller uses the actual frame intervals (backward differences divided by
+the elapsed time, ESO and VSE predictions over it); that choice matters: with ±5 % jitter
+using the nominal period instead gave a smaller transient error in a spot check. Nobody
+compensates latency. The
 Kalman filter is tuned once (defaults of `KalmanVSEParams`), not per condition.
 Numbers from `ibvt-ctrl report{" --quick" if quick else ""} eso-vs-kalman` on this run.
 
@@ -187,8 +188,11 @@ controller that fails in any run loses):
 {chr(10).join(verdict_lines)}
 
 adaptive-eso wins {len(wins["adaptive-eso"])} of {len(names)} conditions, kalman-vse
-{len(wins["kalman-vse"])}. Against the paper's three claims (§I: the Kalman VSE needs Gaussian
-noise, smooth motion and uniform sampling; the adaptive law and ESOs do not):
+{len(wins["kalman-vse"])}. The paper's three claims (§I: the Kalman VSE needs Gaussian
+noise, smooth motion and uniform sampling; the adaptive law and ESOs do not) are about how
+each estimator degrades, so they are judged against each controller's own ideal-camera
+result: a condition supports a claim when the Kalman VSE fails more often or degrades more
+(by more than {TIE_RATIO:g}×) than the ESO controller:
 
 {chr(10).join(claim_lines)}
 
@@ -214,8 +218,8 @@ same as, the ESO's current form (whose double pole is exactly e^(−ρTs)):
 {gain_md}
 
 `KalmanVSEParams(disturbance_observer="kalman")` runs kalman-vse with these observers in
-place of the ESOs (same ρ); the estimates agree with the ESOs' to within the gain mismatch
-above (`tests/test_kalman.py::test_kalman_do_option_gives_the_eso_estimates`).
+place of the ESOs (same ρ); the estimates differ from the ESOs' by about the gain mismatch
+above (about 1 % of their range; the test allows 3 %) (`tests/test_kalman.py::test_kalman_do_option_gives_the_eso_estimates`).
 """
     metrics = {"t_final_s": t_final, "seeds": seeds, "quick": quick,
                "controllers": ctrls, "conditions": names, "summary": summary,

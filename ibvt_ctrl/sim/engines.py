@@ -31,7 +31,7 @@ from ..model.plant import plant_rhs
 from ..model.robot import wheel_to_body
 from ..model.world import pose_rhs, target_velocity_in_camera
 from ..scenario import EXOGENOUS_SIGNALS, Scenario
-from ..sensing import frame_schedule, measured_image_px
+from ..sensing import camera_streams, frame_schedule, measured_image_px
 from .checks import check_trajectory
 from .result import SimulationResult
 
@@ -69,7 +69,7 @@ def simulate(scenario: Scenario, controller: str = "adaptive-eso", engine: str =
     scenario : Scenario
         Plant parameters (``scenario.params``), the controller's model
         (``scenario.controller_params``), initial state, reference and exogenous signals.
-    controller : {"adaptive-eso", "backstepping"}
+    controller : {"adaptive-eso", "backstepping", "kalman-vse"}
     engine : {"python-control", "sampled", "batch", ...}
         See :data:`ENGINES`; ``"batch"`` (:mod:`.batch`) is the sampled loop as a batch
         of one, for many runs see :func:`~ibvt_ctrl.sim.batch.simulate_batch`.
@@ -280,8 +280,8 @@ def _simulate_sampled(scenario: Scenario, controller: str, options: ControllerOp
         delivered = np.ones(n + 1, dtype=bool)
         source = np.arange(n + 1)
     else:
-        rng = np.random.default_rng(cond.seed)
-        sched = frame_schedule(cond, Ts, scenario.t_final, rng)
+        rng_jitter, rng_drop, rng = camera_streams(cond.seed)
+        sched = frame_schedule(cond, Ts, scenario.t_final, rng_jitter, rng_drop)
         t_frames, delivered, source = sched.t, sched.delivered, sched.source
         n_sub, offsets, grid = _frame_grids(t_frames, max_substep, substeps)
         exo_half = scenario.exogenous(grid)
@@ -304,8 +304,10 @@ def _simulate_sampled(scenario: Scenario, controller: str, options: ControllerOp
         fresh = True
         if not ideal:
             fresh = bool(delivered[k])
+            # Noise is drawn for every frame, lost or not: frame k's noise depends on the
+            # seed and k only.
+            s_px = measured_image_px(cam.to_px(states[source[k], 0:2]), cond, rng)
             if fresh:
-                s_px = measured_image_px(cam.to_px(states[source[k], 0:2]), cond, rng)
                 s_m = cam.from_px(s_px)
                 if s_m[1] > 0.0 and np.all(np.isfinite(s_m)):
                     held = np.array([s_m[0], s_m[1], lam_h / s_m[1]])
