@@ -208,3 +208,45 @@ def test_result_labels_name_engine_period_and_boundary_layer(sampled_runs, conti
     assert sampled_runs["adaptive-eso"].label == "adaptive-eso (sampled, 10 ms, ϵ = 3e-06 m)"
     assert sampled_runs["backstepping"].label == "backstepping (sampled, 10 ms)"
     assert continuous_runs["backstepping"].label == "backstepping (python-control)"
+
+
+def test_bound_estimator_block_equals_the_controllers_delta_hat():
+    """The update law (19) as its own block, beside the adaptive controller in one
+    python-control loop, integrates the same δ̂ as the controller's own state."""
+    p = ib.paper_parameters()
+    sc = ib.paper_scenario(t_final=0.3)
+    plant = ib.make_plant(p, fov_check=False)
+    ctrl = ib.make_controller("adaptive-eso", p)
+    bound = ib.blocks.make_bound_estimator(p)
+    bound.update_names(outputs=["db1", "db2"])
+    ext = ["theta1", "theta2", "eps1", "eps2", "d1", "d2", "x_d", "y_d"]
+    loop = ct.interconnect([plant, ctrl, bound], inplist=ext, inputs=ext,
+                           outlist=["controller.delta_hat1", "controller.delta_hat2", "db1", "db2"],
+                           outputs=["delta_hat1", "delta_hat2", "db1", "db2"], check_unused=False)
+    T = np.linspace(0.0, 0.3, 301)
+    xp0 = sc.initial_plant_state()
+    x0 = np.concatenate([xp0, ctrl.core.initial_state(ib.sim.engines.measurement(xp0, sc)), [0, 0]])
+    resp = ct.input_output_response(loop, T, sc.loop_inputs(loop.input_labels, T), x0,
+                                    solve_ivp_method="RK45", solve_ivp_kwargs=dict(rtol=1e-8, atol=1e-12))
+    assert resp.outputs[0, -1] > 0.1                           # δ̂ has grown
+    np.testing.assert_allclose(resp.outputs[2:4], resp.outputs[0:2], rtol=1e-9, atol=1e-12)
+    assert np.all(np.diff(resp.outputs[2:4], axis=1) >= 0)     # never decreases
+
+
+def test_visual_kalman_block_replays_the_controllers_filter():
+    """Fed the measurements of a kalman-vse run, the stand-alone VSE block gives the
+    controller's θ̂ and ŝ exactly (same functions, same order)."""
+    p = ib.paper_parameters()
+    r = ib.simulate(ib.paper_scenario(t_final=0.5), "kalman-vse", "sampled")
+    blk = ib.blocks.make_visual_kalman(p, 0.01)
+    assert blk.dt == 0.01 and blk.output_labels == ["x_hat", "y_hat", "theta_hat1", "theta_hat2"]
+    u = r.stack(("x", "y", "w1", "w2"))
+    z = blk.initial_state(u[0, 0:2])
+    for k in range(r.t.size):
+        out = blk.output(r.t[k], z, u[k])
+        np.testing.assert_array_equal(out[2:4], [r["theta_hat1"][k], r["theta_hat2"][k]])
+        np.testing.assert_allclose(p.camera.to_px(out[0:2]), [r["x_hat_px"][k], r["y_hat_px"][k]],
+                                   rtol=1e-12)
+        z = blk.dynamics(r.t[k], z, u[k])
+    with pytest.raises(ValueError, match=r"period = 0 must be finite and > 0"):
+        ib.blocks.make_visual_kalman(p, 0)
