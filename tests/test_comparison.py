@@ -99,7 +99,8 @@ def test_eso_vs_kalman_study_builds_its_report(monkeypatch):
                         lambda t_final: camera_cases(t_final)[:1] + [
                             CameraCase("Gaussian noise 2 px", CameraConditions(noise_px=2.0))])
     out = eso_kalman.run_eso_kalman_study(quick=True)
-    assert set(out.figures) == {"conditions", "traces", "estimators"}
+    assert set(out.figures) == {"conditions", "estimators"}   # no trace condition among the two
+    assert "traces.png" not in out.markdown
     assert "| ideal camera | kalman-vse | 1 | 0 |" in out.markdown
     assert out.metrics["gain_equivalence"]["continuous_gain_rel_error"] < 1e-9
     assert set(out.metrics["summary"]) == {"ideal camera", "Gaussian noise 2 px"}

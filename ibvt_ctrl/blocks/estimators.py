@@ -12,6 +12,7 @@ import control as ct
 import numpy as np
 
 from ..laws.backstepping import bound_rate
+from ..laws.eso import motor_eso_rhs, robot_eso_rhs
 from ..laws.kalman import KalmanVSEParams, vse_dim, vse_initial, vse_predict, vse_update
 from ..model.camera import image_jacobian
 from ..params import MotorParams, Parameters, RobotParams

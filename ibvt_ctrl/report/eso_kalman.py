@@ -62,7 +62,7 @@ def run_eso_kalman_study(quick: bool = False, progress=None) -> StudyOutput:
     ctrls = list(COMPARED_CONTROLLERS)
 
     # Traces of a few conditions (seed 0), for the figures.
-    shown = (("Gaussian noise 2 px", "manoeuvring target") if quick else
+    shown = (("manoeuvring target",) if quick else
              ("Gaussian noise 2 px", "latency 1 frame", "occlusion", "manoeuvring target"))
     trace_cases = [c for c in cases if c.name.startswith(shown)]
     traces = {}
@@ -74,15 +74,17 @@ def run_eso_kalman_study(quick: bool = False, progress=None) -> StudyOutput:
             except IbvtError:
                 traces[case.name][ctrl] = None
     man = traces.get("manoeuvring target (steps in θ)", {})
+    traces_md = "![traces](traces.png)" if traces else ""
     figures = {
         "conditions": condition_bars_figure(summary, names, ctrls,
                                             "Worst steady-state error and voltage chatter per "
                                             "camera condition"),
-        "traces": condition_traces_figure(traces, "Tracking error e_x under selected "
-                                                  "conditions (seed 0)"),
         "estimators": estimator_figure(man.get("kalman-vse"), man.get("adaptive-eso"),
                                        "Estimates on the manoeuvring target"),
     }
+    if traces:
+        figures["traces"] = condition_traces_figure(
+            traces, "Tracking error e_x under selected conditions (seed 0)")
 
     head = ("| condition | controller | runs | failed | worst max \\|e_x\\| [px] | worst max "
             "\\|e_y\\| [px] | mean RMS e_x [px] | RMS u [V] | TV(u) [V] | ε̂ err RMS [rad/s²] | "
@@ -202,7 +204,7 @@ voltage goes {effort}. All three laws differentiate their virtual commands ϖ_d 
 them is usable on a real camera without filtering (or limiting) its command derivatives
 and voltages, and the Kalman VSE's filtered ŝ helps only partly.
 
-![traces](traces.png)
+{traces_md}
 
 ![estimators](estimators.png)
 

@@ -77,7 +77,7 @@ def _margin_set(sc, controller, omega, latency=0.0, mimo_delay=True):
 @register_study("margins", "Linearized closed loop: poles, loop margins, disk margins, delay")
 def run_margins_study(quick: bool = False) -> StudyOutput:
     sc = still_scenario()
-    omega = np.logspace(-2, 4, 1200 if quick else 3000)
+    omega = np.logspace(-2, 4, 500 if quick else 3000)
     gains = sc.params.gains
 
     # ---- item 2: operating point, linearization, eigenvalues
@@ -113,12 +113,12 @@ def run_margins_study(quick: bool = False) -> StudyOutput:
     cam_margin = mg.camera_latency_margin(blocks)
     cam_margin_bs = mg.camera_latency_margin(blocks_bs)
     rho_rows = []
-    for rho in (RHOS if not quick else (10.0, 45.0, 180.0)):
+    for rho in (RHOS if not quick else (10.0, 180.0)):
         m, _ = _margin_set(_with_gains(sc, rho1=rho, rho2=rho), "adaptive-eso", omega,
                            mimo_delay=not quick)
         rho_rows.append({"rho": rho} | m)
     lat_rows = []
-    for lat in (LATENCIES_MS if not quick else (0.0, 2.0, 5.0)):
+    for lat in (LATENCIES_MS if not quick else (0.0, 5.0)):
         m, _ = _margin_set(sc, "adaptive-eso", omega, latency=lat * 1e-3, mimo_delay=False)
         lat_rows.append({"latency_ms": lat} | m)
 

@@ -66,7 +66,7 @@ def run_paper_study(quick: bool = False, progress=None) -> StudyOutput:
     base = paper_scenario(t_final=5.0) if quick else paper_scenario()
     variants = reproduction_variants(quick)
     periods = (10,) if quick else (1, 2, 5, 10, 20)
-    total = len(variants) + 4 + 2 + 4 * len(periods)
+    total = len(variants) + (2 if quick else 4) + 2 + 4 * len(periods)
     done = [0]
 
     def run(v, sc):
@@ -82,7 +82,7 @@ def run_paper_study(quick: bool = False, progress=None) -> StudyOutput:
 
     # How d̄ enters eq. 14: both readings, sampled 10 ms.
     reading = []
-    for dr in ("torque-rate", "voltage"):
+    for dr in (("voltage",) if quick else ("torque-rate", "voltage")):
         for ctrl in ("backstepping", "adaptive-eso"):
             rec = run(Variant(f"{ctrl} · d̄ read as {dr}", ctrl, "sampled",
                               scenario=dict(d_reading=dr)), base)
@@ -193,6 +193,7 @@ RK4 plant steps of at most 1 ms).
 ## How d̄ enters eq. 14
 
 {chr(10).join(reading_lines)}
+{"(Quick mode: only the voltage reading here; the torque-rate reading is the table above.)" if quick else ""}
 
 Read as the torque-rate disturbance d itself, the standard backstepping error matches the
 paper's 49 px; read as a voltage disturbance (d = −K2·d̄, 86 times larger) it does not. Neither
