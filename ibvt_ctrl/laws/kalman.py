@@ -66,7 +66,9 @@ class KalmanVSEParams:
     pixel_noise_px : float
         Standard deviation of the image measurement noise the filter assumes [px].
     s0_std_px : float
-        Initial standard deviation of ŝ [px].
+        Standard deviation of ŝ before the first frame [px]: diffuse by default, so that
+        the first update (with the measurement the prior is centred on) does not count
+        that measurement twice.
     theta0_std : float
         Initial standard deviation of θ̂ [m/s] (and of the rate θ̇ [m/s²] in the
         constant-velocity model).
@@ -82,7 +84,7 @@ class KalmanVSEParams:
     model: str = "random-walk"
     q_theta: float = 100.0
     pixel_noise_px: float = 0.5
-    s0_std_px: float = 1.0
+    s0_std_px: float = 1000.0
     theta0_std: float = 3.0
     disturbance_observer: str = "eso"
     do_noise: tuple = (1e-4, 1e-4)
