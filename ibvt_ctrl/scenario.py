@@ -12,9 +12,9 @@ from functools import cached_property
 
 import numpy as np
 
-from .model.camera import check_image_point, in_field_of_view
+from .model.camera import check_image_point
 from .model.motor import torque_rate_disturbance
-from .model.world import project, target_velocity_in_camera, world_to_camera
+from .model.world import project, world_to_camera
 from .params import Parameters, paper_parameters
 from .sensing import CameraConditions
 from .signals import Constant, Exponential, Harmonic, Ramp, Signal, Step, VectorSignal

@@ -1,7 +1,6 @@
 """The ESO-versus-Kalman study's computation (the full study runs in the report)."""
 from concurrent.futures import ThreadPoolExecutor
 
-import numpy as np
 import pytest
 
 from ibvt_ctrl.analysis.comparison import (CameraCase, CaseRecord, camera_cases, run_case,

@@ -7,12 +7,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 
-import numpy as np
 
 from ..errors import IbvtError
 from ..laws.controller import ControllerOptions
-from ..params import GainParams
-from ..scenario import Scenario, paper_scenario
+from ..scenario import Scenario
 from ..sim.engines import simulate
 from ..sim.result import SimulationResult
 from .metrics import steady_state_metrics

@@ -7,7 +7,7 @@ import numpy as np
 from ..laws.controller import (CONTROLLER_INPUTS, CONTROLLER_OUTPUTS, ControllerCore,
                                ControllerOptions)
 from ..params import Parameters
-from .plant import PLANT_INPUTS, PLANT_OUTPUTS
+from .plant import PLANT_OUTPUTS
 
 __all__ = ["make_controller", "make_closed_loop", "CLOSED_LOOP_INPUTS", "CLOSED_LOOP_OUTPUTS"]
 

@@ -2,7 +2,6 @@
 values of one parameter, as a table, a figure and metrics.json."""
 from __future__ import annotations
 
-import numpy as np
 from matplotlib.figure import Figure
 
 from ..analysis.robustness import run_summary
