@@ -17,6 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import DivergenceError, SingularInteractionError, TargetLostError
+from ..kernels import kernel, stack
 from ..params import CameraParams, RobotParams
 
 __all__ = [
@@ -26,7 +27,38 @@ __all__ = [
     "image_jacobian",
     "camera_rhs",
     "in_field_of_view",
+    "interaction_entries",
+    "image_velocity",
 ]
+
+
+@kernel
+def interaction_entries(x, y, Z, lam):
+    """Entries of Φ and T (eq. 3, corrected as in DESIGN.md §2) at the image point
+    ``(x, y)`` [m] of depth ``Z`` [m], focal length ``lam`` [m] (a kernel).
+
+    Returns
+    -------
+    tuple
+        ``(Φ11, Φ12, Φ21, T11, T12, T21, T22)``; ``Φ22 = 0``.
+    """
+    x_Z = x / Z
+    y_Z = y / Z
+    return (-x_Z, lam / Z, -y_Z, x_Z, -(lam * lam + x * x) / lam, y_Z, -x * y / lam)
+
+
+@kernel
+def image_velocity(x, y, Z, lam, v, omega, theta1, theta2):
+    """``ṡ = Φθ + Tη`` (eq. 3) [m/s] in components (a kernel): η = (v, ω), θ = (θ1, θ2).
+
+    Returns
+    -------
+    tuple
+        ``(ẋ, ẏ)``.
+    """
+    p11, p12, p21, t11, t12, t21, t22 = interaction_entries(x, y, Z, lam)
+    return (p11 * theta1 + p12 * theta2 + t11 * v + t12 * omega,
+            p21 * theta1 + t21 * v + t22 * omega)
 
 
 def check_image_point(s, camera: CameraParams, fov: bool = False) -> None:
@@ -101,18 +133,10 @@ def interaction_matrices(s, camera: CameraParams, Z=None):
     lam = camera.focal_length
     x, y = s[..., 0], s[..., 1]
     Z = lam * camera.height / y if Z is None else np.asarray(Z, dtype=float)
-    Phi = np.empty(s.shape[:-1] + (2, 2))
-    T = np.empty(s.shape[:-1] + (2, 2))
-    x_Z, y_Z = x / Z, y / Z
-    Phi[..., 0, 0] = -x_Z
-    Phi[..., 0, 1] = lam / Z
-    Phi[..., 1, 0] = -y_Z
-    Phi[..., 1, 1] = 0.0
-    T[..., 0, 0] = x_Z
-    T[..., 0, 1] = -(lam**2 + x**2) / lam
-    T[..., 1, 0] = y_Z
-    T[..., 1, 1] = -x * y / lam
-    return Phi, T
+    p11, p12, p21, t11, t12, t21, t22 = interaction_entries(x, y, Z, lam)
+    Phi = stack(p11, p12, p21, 0.0)
+    T = stack(t11, t12, t21, t22)
+    return Phi.reshape(Phi.shape[:-1] + (2, 2)), T.reshape(T.shape[:-1] + (2, 2))
 
 
 def image_jacobian(s, camera: CameraParams, robot: RobotParams, Z=None):
@@ -142,11 +166,15 @@ def camera_rhs(s, eta, theta, camera: CameraParams, *, check: bool = True):
     -------
     ndarray, shape (..., 2)
     """
-    Phi, T = interaction_matrices(s, camera)
+    s = np.asarray(s, dtype=float)
+    check_image_point(s, camera)
     eta = np.asarray(eta, dtype=float)
     theta = np.asarray(theta, dtype=float)
     if check and not np.isfinite(eta.sum() + theta.sum()):
         raise DivergenceError("camera input η or θ is not finite",
                               state=np.concatenate([np.ravel(eta), np.ravel(theta)]),
                               signal="v, omega, theta1, theta2")
-    return (Phi @ theta[..., None])[..., 0] + (T @ eta[..., None])[..., 0]
+    lam = camera.focal_length
+    x, y = s[..., 0], s[..., 1]
+    return stack(*image_velocity(x, y, lam * camera.height / y, lam, eta[..., 0], eta[..., 1],
+                                 theta[..., 0], theta[..., 1]))

@@ -7,9 +7,16 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import DivergenceError
+from ..kernels import kernel
 from ..params import MotorParams
 
-__all__ = ["motor_rhs", "torque_rate_disturbance"]
+__all__ = ["motor_rhs", "torque_rate_disturbance", "torque_rate"]
+
+
+@kernel
+def torque_rate(tau, w, u, d, R, K1, K2):
+    """``τ̇ = -Rτ - K1ϖ + K2u + d`` (eq. 14) for one motor, or elementwise (a kernel)."""
+    return -R * tau - K1 * w + K2 * u + d
 
 
 def motor_rhs(tau, w, u, d, motor: MotorParams, *, check: bool = True):
@@ -43,7 +50,7 @@ def motor_rhs(tau, w, u, d, motor: MotorParams, *, check: bool = True):
                               state=np.concatenate([np.ravel(a) for a in (tau, w, u, d)]),
                               signal="tau1, tau2, w1, w2, u1, u2, d1, d2")
     R, K1, K2 = motor.diagonals
-    return -R * tau - K1 * w + K2 * u + d
+    return torque_rate(tau, w, u, d, R, K1, K2)
 
 
 def torque_rate_disturbance(d_bar, motor: MotorParams):

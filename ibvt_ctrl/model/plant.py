@@ -1,15 +1,109 @@
-"""The whole plant of eqs. 12–14 as one right-hand side (for the fast engines)."""
+"""The whole plant of eqs. 12–14 as one right-hand side (for the fast engines).
+
+:func:`plant_derivative` is the kernel (:mod:`ibvt_ctrl.kernels`) that the numpy
+:func:`plant_rhs`, the sampled and batch engines and their compiled versions all run; its
+parameters are the flat vector :func:`plant_vector` (layout :data:`PLANT_VECTOR`).
+"""
 from __future__ import annotations
 
 import numpy as np
 
 from ..errors import DivergenceError
+from ..kernels import components, kernel, stack
 from ..params import Parameters
-from .camera import camera_rhs
-from .motor import motor_rhs
-from .robot import robot_rhs, wheel_to_body
+from .camera import check_image_point, image_velocity
+from .motor import torque_rate
+from .robot import body_velocity, wheel_acceleration
+from .world import pose_rates, target_velocity_components
 
-__all__ = ["plant_rhs"]
+__all__ = ["PLANT_VECTOR", "plant_vector", "plant_derivative", "world_plant_derivative",
+           "plant_rhs"]
+
+#: Layout of :func:`plant_vector`: λ, h [m]; J̄ row-major; c; B = M̄⁻¹ row-major;
+#: the motor diagonals R [1/s], K1 [N·m·s/rad per s], K2 [N·m/(V·s)] (left, right).
+PLANT_VECTOR = ("lam", "h", "J11", "J12", "J21", "J22", "c", "B11", "B12", "B21", "B22",
+                "R1", "R2", "K1_1", "K1_2", "K2_1", "K2_2")
+
+_VECTOR_KEY = "_ibvt_plant_vector"
+
+
+def plant_vector(p) -> np.ndarray:
+    """The plant parameters of ``p`` as the flat vector of :data:`PLANT_VECTOR`.
+
+    Parameters
+    ----------
+    p : Parameters
+        (or the per-run stacks of the batch engine: then the result is
+        ``(len(PLANT_VECTOR), N)``).
+
+    Returns
+    -------
+    ndarray, shape (17,) or (17, N)
+        Read-only; cached on ``p``.
+    """
+    cached = getattr(p, "__dict__", {}).get(_VECTOR_KEY)
+    if cached is not None:
+        return cached
+    cam, rob, mot = p.camera, p.robot, p.motor
+    J = np.asarray(rob.J_bar_matrix, dtype=float)
+    B = np.asarray(rob.B_matrix, dtype=float)
+    R, K1, K2 = (np.asarray(a, dtype=float) for a in mot.diagonals)
+    parts = [cam.focal_length, cam.height, J[..., 0, 0], J[..., 0, 1], J[..., 1, 0],
+             J[..., 1, 1], rob.coriolis_coeff, B[..., 0, 0], B[..., 0, 1], B[..., 1, 0],
+             B[..., 1, 1], R[..., 0], R[..., 1], K1[..., 0], K1[..., 1], K2[..., 0], K2[..., 1]]
+    vec = np.stack(np.broadcast_arrays(*[np.asarray(a, dtype=float) for a in parts]))
+    vec.setflags(write=False)
+    if hasattr(p, "__dict__"):
+        p.__dict__[_VECTOR_KEY] = vec   # frozen dataclasses too: like functools.cached_property
+    return vec
+
+
+@kernel
+def plant_derivative(xp, u, exo, prm):
+    """``d/dt [x, y, ϖ1, ϖ2, τ1, τ2]`` (eqs. 12–14 with η = J̄ϖ, eq. 4) in components
+    (a kernel; component-first arguments, :mod:`ibvt_ctrl.kernels`).
+
+    Parameters
+    ----------
+    xp : sequence of 6 components
+        Plant state [m, m, rad/s, rad/s, N·m, N·m].
+    u : sequence of 2 components
+        Motor voltages [V].
+    exo : sequence of 6 components
+        ``[θ1, θ2, ε1, ε2, d1, d2]`` [m/s, rad/s², N·m/s].
+    prm : sequence of 17 components
+        :func:`plant_vector`.
+
+    Returns
+    -------
+    tuple of 6 components
+    """
+    lam = prm[0]
+    Z = lam * prm[1] / xp[1]
+    v, omega = body_velocity(xp[2], xp[3], (prm[2], prm[3], prm[4], prm[5]))
+    x_dot, y_dot = image_velocity(xp[0], xp[1], Z, lam, v, omega, exo[0], exo[1])
+    w1_dot, w2_dot = wheel_acceleration(xp[2], xp[3], xp[4], xp[5], exo[2], exo[3], prm[6],
+                                        (prm[7], prm[8], prm[9], prm[10]))
+    tau1_dot = torque_rate(xp[4], xp[2], u[0], exo[4], prm[11], prm[13], prm[15])
+    tau2_dot = torque_rate(xp[5], xp[3], u[1], exo[5], prm[12], prm[14], prm[16])
+    return x_dot, y_dot, w1_dot, w2_dot, tau1_dot, tau2_dot
+
+
+@kernel
+def world_plant_derivative(x, u, exo, q_dot, prm):
+    """``d/dt [plant state, p_x, p_z, ψ]`` of a world-frame scenario (a kernel): θ from
+    the target's world velocity ``q_dot`` seen along the heading ψ = ``x[8]`` (eq. 2),
+    then eqs. 12–14 (``exo[0:2]`` is ignored) and the pose kinematics.
+
+    Returns
+    -------
+    tuple of 9 components
+    """
+    theta1, theta2 = target_velocity_components(q_dot[0], q_dot[1], x[8])
+    d = plant_derivative(x, u, (theta1, theta2, exo[2], exo[3], exo[4], exo[5]), prm)
+    v, omega = body_velocity(x[2], x[3], (prm[2], prm[3], prm[4], prm[5]))
+    px_dot, pz_dot, psi_dot = pose_rates(x[8], v, omega)
+    return d[0], d[1], d[2], d[3], d[4], d[5], px_dot, pz_dot, psi_dot
 
 
 def plant_rhs(xp, u, exo, p: Parameters):
@@ -28,6 +122,13 @@ def plant_rhs(xp, u, exo, p: Parameters):
     Returns
     -------
     ndarray (..., 6)
+
+    Raises
+    ------
+    DivergenceError
+        A state or input is not finite.
+    SingularInteractionError
+        ``y <= 0`` (the depth ``Z = λh/y`` is not positive).
     """
     xp = np.asarray(xp, dtype=float)
     exo = np.asarray(exo, dtype=float)
@@ -36,8 +137,6 @@ def plant_rhs(xp, u, exo, p: Parameters):
         raise DivergenceError("plant state or input is not finite",
                               state=np.concatenate([np.ravel(xp), np.ravel(u)]),
                               signal="x, y, w1, w2, tau1, tau2, u1, u2")
-    s, w, tau = xp[..., 0:2], xp[..., 2:4], xp[..., 4:6]
-    eta = wheel_to_body(w, p.robot)
-    return np.concatenate([camera_rhs(s, eta, exo[..., 0:2], p.camera, check=False),
-                           robot_rhs(w, tau, exo[..., 2:4], p.robot, check=False),
-                           motor_rhs(tau, w, u, exo[..., 4:6], p.motor, check=False)], axis=-1)
+    check_image_point(xp[..., 0:2], p.camera)
+    return stack(*plant_derivative(components(xp), components(u), components(exo),
+                                   plant_vector(p)))

@@ -8,14 +8,45 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import DivergenceError
+from ..kernels import kernel, matrix_components, stack
 from ..params import RobotParams
 
-__all__ = ["wheel_to_body", "coriolis_matrix", "robot_rhs"]
+__all__ = ["wheel_to_body", "coriolis_matrix", "robot_rhs", "body_velocity",
+           "wheel_acceleration"]
+
+
+@kernel
+def body_velocity(w1, w2, J_bar):
+    """``η = [ν, ω] = J̄ϖ`` (eqs. 4, 5) in components (a kernel); ``J_bar`` row-major.
+
+    Returns
+    -------
+    tuple
+        ``(ν, ω)`` [m/s, rad/s].
+    """
+    return J_bar[0] * w1 + J_bar[1] * w2, J_bar[2] * w1 + J_bar[3] * w2
+
+
+@kernel
+def wheel_acceleration(w1, w2, tau1, tau2, eps1, eps2, c, B):
+    """``ϖ̇ = B(τ - C̄ϖ) + ε`` (eq. 13, B = M̄⁻¹, eq. 8) in components (a kernel), with
+    ``C̄ϖ = c(ω1 - ω2)[ω2, -ω1]``; ``B`` row-major.
+
+    Returns
+    -------
+    tuple
+        ``(ϖ̇1, ϖ̇2)`` [rad/s²].
+    """
+    k = c * (w1 - w2)
+    f1 = tau1 - k * w2
+    f2 = tau2 + k * w1
+    return B[0] * f1 + B[1] * f2 + eps1, B[2] * f1 + B[3] * f2 + eps2
 
 
 def wheel_to_body(w, robot: RobotParams):
     """Robot velocities ``η = [ν, ω] = J̄ ϖ`` (eqs. 4, 5) [m/s, rad/s]; ω > 0 turns right."""
-    return (robot.J_bar_matrix @ np.asarray(w, dtype=float)[..., None])[..., 0]
+    w = np.asarray(w, dtype=float)
+    return stack(*body_velocity(w[..., 0], w[..., 1], matrix_components(robot.J_bar_matrix)))
 
 
 def coriolis_matrix(w, robot: RobotParams):
@@ -59,7 +90,6 @@ def robot_rhs(w, tau, eps, robot: RobotParams, *, check: bool = True):
         raise DivergenceError("robot state ϖ or input τ, ε is not finite",
                               state=np.concatenate([np.ravel(w), np.ravel(tau), np.ravel(eps)]),
                               signal="w1, w2, tau1, tau2, eps1, eps2")
-    # C̄ϖ = c(ω1-ω2)[ω2, -ω1]  (same as coriolis_matrix(w) @ w, without building C̄)
-    k = robot.coriolis_coeff * (w[..., 0] - w[..., 1])
-    force = tau - np.stack([k * w[..., 1], -k * w[..., 0]], -1)
-    return force @ robot.B_matrix.T + eps
+    return stack(*wheel_acceleration(w[..., 0], w[..., 1], tau[..., 0], tau[..., 1],
+                                     eps[..., 0], eps[..., 1], robot.coriolis_coeff,
+                                     matrix_components(robot.B_matrix)))

@@ -16,6 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import TargetLostError
+from ..kernels import kernel, stack
 from ..params import CameraParams
 
 __all__ = [
@@ -26,7 +27,24 @@ __all__ = [
     "target_velocity_in_camera",
     "pose_rhs",
     "relative_motion_rhs",
+    "target_velocity_components",
+    "pose_rates",
 ]
+
+
+@kernel
+def target_velocity_components(q_dot_x, q_dot_z, psi):
+    """``θ = [q̇·z_c, q̇·x_c]`` (eq. 2) in components (a kernel), with
+    ``z_c = (sin ψ, cos ψ)`` and ``x_c = (cos ψ, -sin ψ)``."""
+    c = np.cos(psi)
+    s = np.sin(psi)
+    return q_dot_x * s + q_dot_z * c, q_dot_x * c + q_dot_z * (-s)
+
+
+@kernel
+def pose_rates(psi, v, omega):
+    """``[ṗ_x, ṗ_z, ψ̇] = [ν sinψ, ν cosψ, ω]`` (no slip) in components (a kernel)."""
+    return v * np.sin(psi), v * np.cos(psi), omega
 
 
 def camera_axes(psi):
@@ -85,16 +103,15 @@ def project(XZ, camera: CameraParams):
 
 def target_velocity_in_camera(q_dot, psi):
     """``θ = [q̇·z_c, q̇·x_c]`` [m/s]: the target's world velocity in camera axes (eq. 2)."""
-    x_c, z_c = camera_axes(psi)
     q_dot = np.asarray(q_dot, dtype=float)
-    return np.stack([np.sum(q_dot * z_c, -1), np.sum(q_dot * x_c, -1)], -1)
+    return stack(*target_velocity_components(q_dot[..., 0], q_dot[..., 1],
+                                             np.asarray(psi, dtype=float)))
 
 
 def pose_rhs(psi, eta):
     """Robot pose rates ``[ṗ_x, ṗ_z, ψ̇] = [ν sinψ, ν cosψ, ω]`` (no slip)."""
     eta = np.asarray(eta, dtype=float)
-    _, z_c = camera_axes(psi)
-    return np.concatenate([eta[..., :1] * z_c, eta[..., 1:]], -1)
+    return stack(*pose_rates(np.asarray(psi, dtype=float), eta[..., 0], eta[..., 1]))
 
 
 def relative_motion_rhs(XZ, eta, theta):

@@ -26,10 +26,11 @@ from ..blocks.plant import PLANT_STATES, make_plant
 from ..blocks.world import WORLD_STATES, make_world_plant
 from ..errors import DivergenceError, SimulationError, TargetLostError
 from ..laws.controller import CONTROLLER_OUTPUTS, ControllerCore, ControllerOptions
-from ..model.camera import in_field_of_view
-from ..model.plant import plant_rhs
+from ..kernels import components, stack
+from ..model.camera import check_image_point, in_field_of_view
+from ..model.plant import plant_rhs, plant_vector, world_plant_derivative
 from ..model.robot import wheel_to_body
-from ..model.world import pose_rhs, target_velocity_in_camera
+from ..model.world import target_velocity_in_camera
 from ..scenario import EXOGENOUS_SIGNALS, Scenario
 from ..sensing import camera_streams, frame_schedule, measured_image_px
 from .checks import check_trajectory
@@ -147,12 +148,19 @@ def _simulate_python_control(scenario: Scenario, controller: str, options: Contr
 def _world_rhs(x, u, exo, q_dot, p):
     """``d/dt [plant state, pose]`` of a world-frame scenario: θ from the target's world
     velocity ``q_dot`` [m/s] seen from the robot's heading (eq. 2), then eqs. 12–14 and
-    the pose kinematics. Shared by the sampled and batch engines."""
-    xp, pose = x[..., :6], x[..., 6:9]
-    theta = target_velocity_in_camera(q_dot, pose[..., 2])
-    exo = np.concatenate([theta, exo[..., 2:]], axis=-1)
-    eta = wheel_to_body(xp[..., 2:4], p.robot)
-    return np.concatenate([plant_rhs(xp, u, exo, p), pose_rhs(pose[..., 2], eta)], -1)
+    the pose kinematics (:func:`~ibvt_ctrl.model.plant.world_plant_derivative`). Shared
+    by the sampled and batch engines."""
+    x = np.asarray(x, dtype=float)
+    u = np.asarray(u, dtype=float)
+    exo = np.asarray(exo, dtype=float)
+    q_dot = np.asarray(q_dot, dtype=float)
+    if not np.isfinite(x.sum() + u.sum() + exo.sum() + q_dot.sum()):
+        raise DivergenceError("plant state or input is not finite",
+                              state=np.concatenate([np.ravel(x), np.ravel(u)]),
+                              signal="x, y, w1, w2, tau1, tau2, u1, u2")
+    check_image_point(x[..., 0:2], p.camera)
+    return stack(*world_plant_derivative(components(x), components(u), components(exo),
+                                         components(q_dot), plant_vector(p)))
 
 
 def _sampled_rhs(scenario: Scenario, world: bool):

@@ -1,0 +1,114 @@
+"""Equations written once, run two ways: as numpy code and compiled by numba.
+
+A *kernel* is a plain Python function of scalars-or-arrays, written component by
+component (``x[0]``, ``x[1]`` instead of ``x @ y``) with arithmetic and ``math``-free
+numpy ufuncs only. Called directly, it is ordinary numpy code: components may be arrays
+of any (broadcasting) shape, which is how the numpy functions of :mod:`ibvt_ctrl.model`
+and :mod:`ibvt_ctrl.laws` and the python-control blocks use it. :func:`compiled` gives the
+*same code object* compiled by numba in nopython mode, with every kernel it calls replaced
+by that kernel's compiled version; the compiled simulation engines
+(:mod:`ibvt_ctrl.sim.compiled`) call those. So each equation has one source, and the
+compiled and the numpy engines can be cross-checked against each other.
+
+Kernels index their vector arguments component-first: a 2-vector argument ``v`` is read
+as ``v[0]``, ``v[1]`` (a tuple of scalars, a length-2 array, or an array of shape
+``(2, ...)``), a 2 × 2 matrix ``A`` row-major as ``A[0], A[1], A[2], A[3]``. The numpy
+wrappers move the component axis of their ``(..., 2)`` / ``(..., 2, 2)`` arrays to the
+front (:func:`components`) and stack the returned components back (:func:`stack`).
+"""
+from __future__ import annotations
+
+import os
+import types
+
+import numpy as np
+
+__all__ = ["kernel", "is_kernel", "compiled", "numba_available", "components",
+           "matrix_components", "stack", "NUMBA_DISABLE_ENV"]
+
+#: Environment variable that, set to ``1``, makes :func:`numba_available` false (the
+#: engines then fall back to their numpy code).
+NUMBA_DISABLE_ENV = "IBVT_CTRL_NO_NUMBA"
+
+_COMPILED: dict = {}
+
+
+def kernel(fn):
+    """Mark ``fn`` as a kernel (see the module docstring); returns ``fn`` itself."""
+    fn.__ibvt_kernel__ = True
+    return fn
+
+
+def is_kernel(obj) -> bool:
+    """True for a function marked with :func:`kernel`."""
+    return bool(getattr(obj, "__ibvt_kernel__", False))
+
+
+def numba_available() -> bool:
+    """True if numba imports (and :data:`NUMBA_DISABLE_ENV` is not set to ``1``)."""
+    if os.environ.get(NUMBA_DISABLE_ENV, "") == "1":
+        return False
+    try:
+        import numba  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def compiled(fn, *, parallel: bool = False):
+    """The numba-compiled version of the kernel ``fn`` (cached; compiled on first call).
+
+    The compiled function runs ``fn``'s own code object, with the module globals it reads
+    copied and every kernel among them replaced by its compiled version.
+
+    Parameters
+    ----------
+    fn : function
+        A kernel.
+    parallel : bool
+        Compile with ``parallel=True`` (``numba.prange`` loops run on threads).
+
+    Raises
+    ------
+    ValueError
+        ``fn`` is not a kernel.
+    ImportError
+        numba is not installed.
+    """
+    if not is_kernel(fn):
+        raise ValueError(f"{fn!r} is not a kernel (decorate it with ibvt_ctrl.kernels.kernel)")
+    key = (fn, parallel)
+    if key in _COMPILED:
+        return _COMPILED[key]
+    import numba
+
+    namespace = dict(fn.__globals__)
+    for name in fn.__code__.co_names:
+        obj = namespace.get(name)
+        if is_kernel(obj):
+            namespace[name] = compiled(obj)
+    clone = types.FunctionType(fn.__code__, namespace, fn.__name__, fn.__defaults__,
+                               fn.__closure__)
+    clone.__qualname__ = fn.__qualname__
+    clone.__module__ = fn.__module__
+    clone.__doc__ = fn.__doc__
+    jit = numba.njit(cache=True, error_model="numpy", parallel=parallel)(clone)
+    _COMPILED[key] = jit
+    return jit
+
+
+# --------------------------------------------------------------------------- numpy side
+def components(v):
+    """An array ``(..., n)`` as its components first, ``(n, ...)`` (a view)."""
+    return np.moveaxis(np.asarray(v, dtype=float), -1, 0)
+
+
+def matrix_components(A):
+    """A matrix ``(..., 2, 2)`` as its four row-major entries first, ``(4, ...)``."""
+    A = np.asarray(A, dtype=float)
+    return np.moveaxis(A.reshape(A.shape[:-2] + (4,)), -1, 0)
+
+
+def stack(*parts):
+    """Components (scalars or broadcasting arrays) stacked on a last axis, ``(..., n)``."""
+    return np.stack(np.broadcast_arrays(*[np.asarray(p, dtype=float) for p in parts]), -1)
