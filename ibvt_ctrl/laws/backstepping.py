@@ -1,6 +1,9 @@
 """The backstepping control law of §III as pure functions (eqs. 19, 39–42).
 
 All vectors may carry leading batch axes ``(..., 2)``; matrices ``(..., 2, 2)``.
+Each equation is a kernel (:mod:`ibvt_ctrl.kernels`, the ``*_command`` / ``*_components``
+functions, written in components); the numpy functions call them, and so do the
+compiled engines.
 The three steps are kept apart so that the blocks, the engines and the analyses call the
 same functions, and so that the standard backstepping baseline is the same law with the
 compensation terms switched off (``adaptive=False``).
@@ -9,8 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..model.camera import image_jacobian
-from ..model.robot import coriolis_matrix
+from ..kernels import components, kernel, matrix_components, stack
+from ..model.camera import check_image_point, interaction_entries
 from ..params import CameraParams, GainParams, MotorParams, RobotParams
 
 __all__ = [
@@ -21,7 +24,21 @@ __all__ = [
     "voltage_law",
     "motor_zoh_rate_gain",
     "lyapunov",
+    "COMPENSATION_NONE",
+    "COMPENSATION_SGN",
+    "COMPENSATION_THETA",
+    "sign_function",
+    "bound_rate_components",
+    "wheel_speed_command",
+    "torque_command",
+    "voltage_command",
+    "observer_known_terms",
+    "lyapunov_components",
 ]
+
+#: Target-motion compensation of :func:`wheel_speed_command`: none (standard
+#: backstepping), ``Φ sgn(Φᵀe1) ⊙ δ̂`` (eq. 18), or ``Φθ̂`` (certainty equivalence).
+COMPENSATION_NONE, COMPENSATION_SGN, COMPENSATION_THETA = 0, 1, 2
 
 
 def _mv(A, v):
@@ -34,10 +51,166 @@ def _mtv(A, v):
     return (np.swapaxes(A, -1, -2) @ np.asarray(v, dtype=float)[..., None])[..., 0]
 
 
+def _scalar(a):
+    """A per-run scalar as ``()`` or ``(N,)`` (the batch engine stores some as ``(N, 1)``)."""
+    a = np.asarray(a, dtype=float)
+    return a[..., 0] if a.ndim == 2 and a.shape[-1] == 1 else a
+
+
+def _pair(a):
+    """A per-channel value (scalar, ``(2,)`` or ``(N, 2)``) as two components."""
+    a = np.asarray(a, dtype=float)
+    return (a, a) if a.ndim == 0 else components(a)
+
+
+# --------------------------------------------------------------------------- kernels
+@kernel
+def sign_function(v, width):
+    """``sgn(v)`` (``width == 0``, the paper's eq. 18) or the boundary layer
+    ``tanh(v/width)`` (a kernel)."""
+    if width == 0.0:
+        return np.sign(v)
+    return np.tanh(v / width)
+
+
+@kernel
+def bound_rate_components(Phi, e1, W_inv):
+    """``δ̂̇ = W⁻¹|Φᵀe1|`` (eq. 19) in components (a kernel); ``Phi``, ``W_inv`` row-major."""
+    q1 = np.abs(Phi[0] * e1[0] + Phi[2] * e1[1])
+    q2 = np.abs(Phi[1] * e1[0] + Phi[3] * e1[1])
+    return W_inv[0] * q1 + W_inv[1] * q2, W_inv[2] * q1 + W_inv[3] * q2
+
+
+@kernel
+def wheel_speed_command(s, sd, Z, lam, compensation, delta_hat, theta_hat, width, Gamma1,
+                        J_bar):
+    """Step 1 (eqs. 15, 17, 18, 39) in components (a kernel):
+    ``ϖ_d = -J⁻¹(Γ1 e1 + g)`` with J = T J̄ (eq. 7) and the compensation g: none, the
+    sgn·δ̂ term ``Φ sgn(Φᵀe1) ⊙ δ̂`` (eq. 18), or ``Φθ̂`` (``compensation`` = 0, 1, 2).
+
+    Returns
+    -------
+    e1 : tuple (2)
+        Image error [m].
+    Phi : tuple (4)
+        Φ row-major (Φ22 = 0).
+    J : tuple (4)
+        J = T J̄, row-major.
+    w_d : tuple (2)
+        Virtual wheel-speed command [rad/s].
+    """
+    e1x = s[0] - sd[0]
+    e1y = s[1] - sd[1]
+    p11, p12, p21, t11, t12, t21, t22 = interaction_entries(s[0], s[1], Z, lam)
+    j11 = t11 * J_bar[0] + t12 * J_bar[2]
+    j12 = t11 * J_bar[1] + t12 * J_bar[3]
+    j21 = t21 * J_bar[0] + t22 * J_bar[2]
+    j22 = t21 * J_bar[1] + t22 * J_bar[3]
+    dem1 = Gamma1[0] * e1x + Gamma1[1] * e1y
+    dem2 = Gamma1[2] * e1x + Gamma1[3] * e1y
+    if compensation == 2:
+        dem1 = dem1 + (p11 * theta_hat[0] + p12 * theta_hat[1])
+        dem2 = dem2 + p21 * theta_hat[0]
+    elif compensation == 1:
+        c1 = sign_function(p11 * e1x + p21 * e1y, width) * delta_hat[0]
+        c2 = sign_function(p12 * e1x, width) * delta_hat[1]
+        dem1 = dem1 + (p11 * c1 + p12 * c2)
+        dem2 = dem2 + p21 * c1
+    det = j11 * j22 - j12 * j21
+    w_d1 = -(j22 * dem1 - j12 * dem2) / det
+    w_d2 = -(j11 * dem2 - j21 * dem1) / det
+    return (e1x, e1y), (p11, p12, p21, 0.0), (j11, j12, j21, j22), (w_d1, w_d2)
+
+
+@kernel
+def torque_command(w, e1, J, e2, w_d_dot, eps_hat, adaptive, sigma, Gamma2, M, c):
+    """Step 2 (eqs. 22, 27, 29, 40) in components (a kernel):
+    ``τ_d = M̄(ϖ̇_d - Γ2e2 - Jᵀe1 - x̂2 - e2/(4σ)) + C̄ϖ``; without ``adaptive`` the
+    x̂2 and σ terms are dropped. ``J``, ``Gamma2``, ``M`` row-major; ``c`` of C̄.
+
+    Returns
+    -------
+    tuple (2)
+        τ_d [N·m].
+    """
+    a1 = w_d_dot[0] - (Gamma2[0] * e2[0] + Gamma2[1] * e2[1]) - (J[0] * e1[0] + J[2] * e1[1])
+    a2 = w_d_dot[1] - (Gamma2[2] * e2[0] + Gamma2[3] * e2[1]) - (J[1] * e1[0] + J[3] * e1[1])
+    if adaptive:
+        a1 = a1 - eps_hat[0] - e2[0] / (4.0 * sigma)
+        a2 = a2 - eps_hat[1] - e2[1] / (4.0 * sigma)
+    k = c * (w[0] - w[1])
+    return M[0] * a1 + M[1] * a2 + k * w[1], M[2] * a1 + M[3] * a2 - k * w[0]
+
+
+@kernel
+def voltage_command(tau, w, e2, e3, tau_d_dot, d_hat, adaptive, sigma, Gamma3, B, R, K1, K2,
+                    kappa):
+    """Step 3 (eqs. 31, 37, 41; Γ3 where eq. 41 misprints Γ2) in components (a kernel):
+    ``u = K2⁻¹(κ(τ̇_d - Γ3e3 - Bᵀe2 - ẑ2 - e3/(4σ)) + Rτ + K1ϖ)``; without ``adaptive``
+    the ẑ2 and σ terms are dropped. ``Gamma3``, ``B`` row-major; ``R``, ``K1``, ``K2``,
+    ``kappa`` per motor.
+
+    Returns
+    -------
+    tuple (2)
+        u [V].
+    """
+    r1 = tau_d_dot[0] - (Gamma3[0] * e3[0] + Gamma3[1] * e3[1]) - (B[0] * e2[0] + B[2] * e2[1])
+    r2 = tau_d_dot[1] - (Gamma3[2] * e3[0] + Gamma3[3] * e3[1]) - (B[1] * e2[0] + B[3] * e2[1])
+    if adaptive:
+        r1 = r1 - d_hat[0] - e3[0] / (4.0 * sigma)
+        r2 = r2 - d_hat[1] - e3[1] / (4.0 * sigma)
+    return ((kappa[0] * r1 + (R[0] * tau[0] + K1[0] * w[0])) / K2[0],
+            (kappa[1] * r2 + (R[1] * tau[1] + K1[1] * w[1])) / K2[1])
+
+
+@kernel
+def observer_known_terms(e1, J, e2, e3, eps_hat, d_hat, u, u_cmd, adaptive, sigma, Gamma2,
+                         Gamma3, B, K2, kappa):
+    """The known parts F of the error dynamics that the ESOs are told (a kernel):
+    ``ė2 = -Γ2e2 - Jᵀe1 + Be3 - x̂2 - e2/(4σ) + ε̃`` (eq. 24: f1 + g2) and
+    ``ė3 = -Γ3e3 - Bᵀe2 - ẑ2 - e3/(4σ) + K2(u - u_cmd)/κ + d̃`` (eq. 33: f2 + g3, plus the
+    voltage-limit shortfall, scaled by 1/κ under the motor-ZOH compensation).
+
+    Returns
+    -------
+    known1, known2 : tuple (2)
+    """
+    if adaptive:
+        damp2_1 = e2[0] / (4.0 * sigma)
+        damp2_2 = e2[1] / (4.0 * sigma)
+        damp3_1 = e3[0] / (4.0 * sigma)
+        damp3_2 = e3[1] / (4.0 * sigma)
+    else:
+        damp2_1 = damp2_2 = damp3_1 = damp3_2 = 0.0
+    k1_1 = (-(Gamma2[0] * e2[0] + Gamma2[1] * e2[1]) - (J[0] * e1[0] + J[2] * e1[1])
+            + (B[0] * e3[0] + B[1] * e3[1]) - eps_hat[0] - damp2_1)
+    k1_2 = (-(Gamma2[2] * e2[0] + Gamma2[3] * e2[1]) - (J[1] * e1[0] + J[3] * e1[1])
+            + (B[2] * e3[0] + B[3] * e3[1]) - eps_hat[1] - damp2_2)
+    k2_1 = (-(Gamma3[0] * e3[0] + Gamma3[1] * e3[1]) - (B[0] * e2[0] + B[2] * e2[1])
+            - d_hat[0] - damp3_1 + K2[0] * (u[0] - u_cmd[0]) / kappa[0])
+    k2_2 = (-(Gamma3[2] * e3[0] + Gamma3[3] * e3[1]) - (B[1] * e2[0] + B[3] * e2[1])
+            - d_hat[1] - damp3_2 + K2[1] * (u[1] - u_cmd[1]) / kappa[1])
+    return (k1_1, k1_2), (k2_1, k2_2)
+
+
+@kernel
+def lyapunov_components(e1, e2, e3, delta_tilde, W, with_delta):
+    """``V = ½(e1ᵀe1 + δ̃ᵀWδ̃ + e2ᵀe2 + e3ᵀe3)`` (eq. 42) from components (a kernel);
+    the δ̃ term only ``with_delta``."""
+    V = 0.5 * ((e1[0] * e1[0] + e1[1] * e1[1]) + (e2[0] * e2[0] + e2[1] * e2[1])
+               + (e3[0] * e3[0] + e3[1] * e3[1]))
+    if with_delta:
+        Wd1 = W[0] * delta_tilde[0] + W[1] * delta_tilde[1]
+        Wd2 = W[2] * delta_tilde[0] + W[3] * delta_tilde[1]
+        V = V + 0.5 * (delta_tilde[0] * Wd1 + delta_tilde[1] * Wd2)
+    return V
+
+
+# --------------------------------------------------------------------------- numpy
 def smooth_sign(v, width: float):
     """``sgn(v)`` (``width == 0``, the paper's eq. 18) or the boundary layer ``tanh(v/width)``."""
-    v = np.asarray(v, dtype=float)
-    return np.sign(v) if width == 0.0 else np.tanh(v / width)
+    return sign_function(np.asarray(v, dtype=float), width)
 
 
 def bound_rate(Phi, e1, W_inv):
@@ -52,7 +225,14 @@ def bound_rate(Phi, e1, W_inv):
     W_inv : ndarray, shape (2, 2)
         Inverse adaptation gain W⁻¹ [1/s²].
     """
-    return _mv(W_inv, np.abs(_mtv(Phi, e1)))
+    return stack(*bound_rate_components(matrix_components(Phi), components(e1),
+                                        matrix_components(W_inv)))
+
+
+def _expand(Phi4, J4):
+    Phi = stack(*Phi4)
+    J = stack(*J4)
+    return Phi.reshape(Phi.shape[:-1] + (2, 2)), J.reshape(J.shape[:-1] + (2, 2))
 
 
 def virtual_wheel_speed(s, sd, delta_hat, camera: CameraParams, robot: RobotParams,
@@ -62,6 +242,7 @@ def virtual_wheel_speed(s, sd, delta_hat, camera: CameraParams, robot: RobotPara
     ``ϖ_d = -J⁻¹(Γ1 e1 + Φ sgn(Φᵀe1) ⊙ δ̂)``; without ``adaptive``, ``ϖ_d = -J⁻¹Γ1 e1``;
     with an estimate ``theta_hat`` of θ (the Kalman VSE), the certainty-equivalence
     feed-forward ``ϖ_d = -J⁻¹(Γ1 e1 + Φθ̂)`` in place of the sgn·δ̂ term.
+    (:func:`wheel_speed_command` in components.)
 
     Parameters
     ----------
@@ -87,18 +268,31 @@ def virtual_wheel_speed(s, sd, delta_hat, camera: CameraParams, robot: RobotPara
         Φ and J = T J̄ at ``s``.
     w_d : ndarray (..., 2)
         Virtual wheel-speed command [rad/s].
+
+    Raises
+    ------
+    numpy.linalg.LinAlgError
+        J is singular (det J = 0).
     """
     s = np.asarray(s, dtype=float)
-    e1 = s - np.asarray(sd, dtype=float)
-    Phi, J = image_jacobian(s, camera, robot, Z)
-    demand = _mv(gains.matrix("Gamma1"), e1)
+    check_image_point(s, camera)
+    lam = camera.focal_length
+    Z = lam * camera.height / s[..., 1] if Z is None else np.asarray(Z, dtype=float)
     if theta_hat is not None:
-        demand = demand + _mv(Phi, np.asarray(theta_hat, dtype=float))
-    elif adaptive:
-        sgn = smooth_sign(_mtv(Phi, e1), gains.sgn_boundary_layer)
-        demand = demand + _mv(Phi, sgn * np.asarray(delta_hat, dtype=float))
-    w_d = -np.linalg.solve(J, demand[..., None])[..., 0]
-    return e1, Phi, J, w_d
+        mode, th = COMPENSATION_THETA, components(theta_hat)
+    else:
+        mode, th = (COMPENSATION_SGN if adaptive else COMPENSATION_NONE), (0.0, 0.0)
+    dh = components(delta_hat) if mode == COMPENSATION_SGN else (0.0, 0.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        e1, Phi4, J4, w_d = wheel_speed_command(
+            components(s), components(sd), Z, lam, mode, dh, th,
+            gains.sgn_boundary_layer, matrix_components(gains.matrix("Gamma1")),
+            matrix_components(robot.J_bar_matrix))
+    det = J4[0] * J4[3] - J4[1] * J4[2]
+    if np.any(det == 0.0):
+        raise np.linalg.LinAlgError("Singular matrix: J = T J̄ (det J = 0)")
+    Phi, J = _expand(Phi4, J4)
+    return stack(*e1), Phi, J, stack(*w_d)
 
 
 def virtual_torque(w, e1, J, e2, w_d_dot, eps_hat, robot: RobotParams, gains: GainParams,
@@ -107,7 +301,7 @@ def virtual_torque(w, e1, J, e2, w_d_dot, eps_hat, robot: RobotParams, gains: Ga
 
     ``τ_d = B⁻¹(ϖ̇_d + Cϖ - Γ2e2 - Jᵀe1 - x̂2 - e2/(4σ))`` with ``B⁻¹ = M̄`` and
     ``B⁻¹C = C̄`` (eq. 8); without ``adaptive`` the ESO estimate x̂2 and the damping term
-    are dropped.
+    are dropped (:func:`torque_command` in components).
 
     Parameters
     ----------
@@ -127,12 +321,11 @@ def virtual_torque(w, e1, J, e2, w_d_dot, eps_hat, robot: RobotParams, gains: Ga
     ndarray (..., 2)
         τ_d [N·m].
     """
-    w = np.asarray(w, dtype=float)
-    accel = (np.asarray(w_d_dot, dtype=float) - _mv(gains.matrix("Gamma2"), e2)
-             - _mtv(J, e1))
-    if adaptive:
-        accel = accel - np.asarray(eps_hat, dtype=float) - np.asarray(e2) / (4.0 * gains.sigma)
-    return _mv(robot.M_matrix, accel) + _mv(coriolis_matrix(w, robot), w)
+    return stack(*torque_command(
+        components(w), components(e1), matrix_components(J), components(e2),
+        components(w_d_dot), components(eps_hat), adaptive, _scalar(gains.sigma),
+        matrix_components(gains.matrix("Gamma2")), matrix_components(robot.M_matrix),
+        _scalar(robot.coriolis_coeff)))
 
 
 def voltage_law(tau, w, e2, e3, tau_d_dot, d_hat, robot: RobotParams, motor: MotorParams,
@@ -140,7 +333,8 @@ def voltage_law(tau, w, e2, e3, tau_d_dot, d_hat, robot: RobotParams, motor: Mot
     """Step 3: the motor voltages (eqs. 31, 37, 41; Γ3 where eq. 41 misprints Γ2).
 
     ``u = K2⁻¹(κ(τ̇_d - Γ3e3 - Bᵀe2 - ẑ2 - e3/(4σ)) + Rτ + K1ϖ)``; without
-    ``adaptive`` the ESO estimate ẑ2 and the damping term are dropped.
+    ``adaptive`` the ESO estimate ẑ2 and the damping term are dropped
+    (:func:`voltage_command` in components).
 
     Parameters
     ----------
@@ -155,12 +349,12 @@ def voltage_law(tau, w, e2, e3, tau_d_dot, d_hat, robot: RobotParams, motor: Mot
     ndarray (..., 2)
         u [V].
     """
-    rate = (np.asarray(tau_d_dot, dtype=float) - _mv(gains.matrix("Gamma3"), e3)
-            - _mtv(robot.B_matrix, e2))
-    if adaptive:
-        rate = rate - np.asarray(d_hat, dtype=float) - np.asarray(e3) / (4.0 * gains.sigma)
-    cancel = np.asarray(motor.R) * tau + np.asarray(motor.K1) * w
-    return (np.asarray(rate_gain) * rate + cancel) / np.asarray(motor.K2)
+    R, K1, K2 = motor.diagonals
+    return stack(*voltage_command(
+        components(tau), components(w), components(e2), components(e3),
+        components(tau_d_dot), components(d_hat), adaptive, _scalar(gains.sigma),
+        matrix_components(gains.matrix("Gamma3")), matrix_components(robot.B_matrix),
+        _pair(R), _pair(K1), _pair(K2), _pair(rate_gain)))
 
 
 def motor_zoh_rate_gain(motor: MotorParams, period: float) -> np.ndarray:
@@ -176,8 +370,8 @@ def lyapunov(e1, e2, e3, delta_tilde=None, W=None):
 
     Without ``delta_tilde`` the δ̃ term is left out (the controller does not know δ).
     """
-    V = 0.5 * sum(np.sum(np.asarray(e, dtype=float) ** 2, axis=-1) for e in (e1, e2, e3))
-    if delta_tilde is not None:
-        dt = np.asarray(delta_tilde, dtype=float)
-        V = V + 0.5 * np.sum(dt * _mv(W, dt), axis=-1)
-    return V
+    with_delta = delta_tilde is not None
+    dt = components(delta_tilde) if with_delta else (0.0, 0.0)
+    Wc = matrix_components(W) if with_delta else (0.0, 0.0, 0.0, 0.0)
+    return lyapunov_components(components(e1), components(e2), components(e3), dt, Wc,
+                               with_delta)

@@ -33,8 +33,9 @@ from typing import NamedTuple
 import numpy as np
 
 from ..params import Parameters
-from .backstepping import (bound_rate, lyapunov, motor_zoh_rate_gain, virtual_torque,
-                           virtual_wheel_speed, voltage_law, _mtv, _mv)
+from ..kernels import components, matrix_components, stack
+from .backstepping import (bound_rate, lyapunov, motor_zoh_rate_gain, observer_known_terms,
+                           virtual_torque, virtual_wheel_speed, voltage_law, _pair, _scalar)
 from .eso import ESO_FORMS, DiscreteESO, eso_rhs
 from .kalman import (KalmanDisturbanceObserver, KalmanVSEParams, vse_dim, vse_initial,
                      vse_predict, vse_update)
@@ -362,15 +363,16 @@ class ControllerCore:
                             adaptive=adaptive, rate_gain=self._rate_gain)
         lim = self.options.voltage_limit
         u = u_cmd if lim is None else np.clip(u_cmd, -lim, lim)
-        B = p.robot.B_matrix
-        damping2 = e2 / (4.0 * g.sigma) if adaptive else 0.0
-        damping3 = e3 / (4.0 * g.sigma) if adaptive else 0.0
-        known1 = (-_mv(g.matrix("Gamma2"), e2) - _mtv(J, e1) + _mv(B, e3) - x2 - damping2)
         # Under the motor-ZOH compensation a held voltage moves τ by Ts/κ per unit rate, so
         # the saturation shortfall enters the ESO's model divided by κ (and the ESO's ẑ2
         # estimates d/κ; the law applies κẑ2 = d̂, see outputs()).
-        known2 = (-_mv(g.matrix("Gamma3"), e3) - _mtv(B, e2) - z2 - damping3
-                  + p.motor.diagonals[2] * (u - u_cmd) / self._rate_gain)
+        known1, known2 = observer_known_terms(
+            components(e1), matrix_components(J), components(e2), components(e3),
+            components(x2), components(z2), components(u), components(u_cmd), adaptive,
+            _scalar(g.sigma), matrix_components(g.matrix("Gamma2")),
+            matrix_components(g.matrix("Gamma3")), matrix_components(p.robot.B_matrix),
+            _pair(p.motor.diagonals[2]), _pair(self._rate_gain))
+        known1, known2 = stack(*known1), stack(*known2)
         return LawTerms(e1, Phi, J, w_d, w_d_dot, e2, x2, x1, tau_d, tau_d_dot, e3, z2, z1,
                         u_cmd, u, known1, known2, vse_x, vse_P, cov1, cov2)
 

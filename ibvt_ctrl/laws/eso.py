@@ -28,13 +28,41 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import expm
 
+from ..kernels import kernel
+
 __all__ = [
     "ESO_FORMS",
     "eso_rhs",
     "DiscreteESO",
     "robot_eso_rhs",
     "motor_eso_rhs",
+    "eso_correct",
+    "eso_predict_current",
+    "eso_predict_linear",
 ]
+
+
+@kernel
+def eso_correct(x1_prior, x2_prior, y, l1, l2_per_s):
+    """Current-form correction ``x̂ += [l1, l2/Ts](y - x̂1)`` (a kernel, elementwise);
+    ``l2_per_s`` is ``l2 / Ts`` [1/s]."""
+    innov = y - x1_prior
+    return x1_prior + l1 * innov, x2_prior + l2_per_s * innov
+
+
+@kernel
+def eso_predict_current(x1, x2, known, step):
+    """Current-form prediction over ``step`` [s]: ``x̂1 += step (F + x̂2)``, x̂2 held
+    (a kernel, elementwise)."""
+    return x1 + step * (known + x2), x2
+
+
+@kernel
+def eso_predict_linear(x1, x2, y, known, Ad, Bd):
+    """``x̂[k+1] = Ad x̂[k] + Bd [F, y]`` of the ``"zoh"`` / ``"euler"`` forms (a kernel,
+    elementwise; ``Ad``, ``Bd`` row-major 2 × 2)."""
+    return (Ad[0] * x1 + Ad[1] * x2 + Bd[0] * known + Bd[1] * y,
+            Ad[2] * x1 + Ad[3] * x2 + Bd[2] * known + Bd[3] * y)
 
 ESO_FORMS = ("current", "zoh", "euler")
 
@@ -119,8 +147,8 @@ class DiscreteESO:
         forms return the prior unchanged."""
         if self.form != "current":
             return x1_prior, x2_prior
-        innov = np.asarray(y, dtype=float) - x1_prior
-        return x1_prior + self.l1 * innov, x2_prior + (self.l2 / self.period) * innov
+        return eso_correct(x1_prior, x2_prior, np.asarray(y, dtype=float), self.l1,
+                           self.l2 / self.period)
 
     def predict(self, x1, x2, y, known, dt: float | None = None):
         """Estimate at the next sample from this sample's (corrected) estimate.
@@ -131,12 +159,12 @@ class DiscreteESO:
         """
         if self.form == "current":
             step = self.period if dt is None else dt
-            return x1 + step * (np.asarray(known, dtype=float) + x2), x2
+            return eso_predict_current(x1, x2, np.asarray(known, dtype=float), step)
         Ad, Bd = self.Ad, self.Bd
-        known = np.asarray(known, dtype=float)
-        y = np.asarray(y, dtype=float)
-        return (Ad[0, 0] * x1 + Ad[0, 1] * x2 + Bd[0, 0] * known + Bd[0, 1] * y,
-                Ad[1, 0] * x1 + Ad[1, 1] * x2 + Bd[1, 0] * known + Bd[1, 1] * y)
+        return eso_predict_linear(x1, x2, np.asarray(y, dtype=float),
+                                  np.asarray(known, dtype=float),
+                                  (Ad[0, 0], Ad[0, 1], Ad[1, 0], Ad[1, 1]),
+                                  (Bd[0, 0], Bd[0, 1], Bd[1, 0], Bd[1, 1]))
 
 
 def robot_eso_rhs(w_hat, eps_hat, w, tau, robot, rho: float):
