@@ -24,7 +24,11 @@ import types
 import numpy as np
 
 __all__ = ["kernel", "is_kernel", "compiled", "numba_available", "components",
-           "matrix_components", "stack", "NUMBA_DISABLE_ENV"]
+           "matrix_components", "stack", "prange", "NUMBA_DISABLE_ENV"]
+
+#: ``range`` in a kernel run as Python; ``numba.prange`` (threads) in a kernel compiled
+#: with ``parallel=True``.
+prange = range
 
 #: Environment variable that, set to ``1``, makes :func:`numba_available` false (the
 #: engines then fall back to their numpy code).
@@ -87,6 +91,8 @@ def compiled(fn, *, parallel: bool = False):
         obj = namespace.get(name)
         if is_kernel(obj):
             namespace[name] = compiled(obj)
+        elif obj is prange:
+            namespace[name] = numba.prange
     clone = types.FunctionType(fn.__code__, namespace, fn.__name__, fn.__defaults__,
                                fn.__closure__)
     clone.__qualname__ = fn.__qualname__
