@@ -63,7 +63,8 @@ def compiled(fn, *, parallel: bool = False):
     """The numba-compiled version of the kernel ``fn`` (cached; compiled on first call).
 
     The compiled function runs ``fn``'s own code object, with the module globals it reads
-    copied and every kernel among them replaced by its compiled version.
+    copied and every kernel among them replaced by its compiled version. It releases the
+    GIL (threads of a thread pool run side by side) and is cached on disk by numba.
 
     Parameters
     ----------
@@ -86,6 +87,11 @@ def compiled(fn, *, parallel: bool = False):
         return _COMPILED[key]
     import numba
 
+    if parallel and "NUMBA_THREADING_LAYER" not in os.environ:
+        # GNU OpenMP, numba's first choice where it is installed, aborts a process that
+        # forks after using it (a process pool, run_sweep): take a fork-safe layer.
+        numba.config.THREADING_LAYER = "forksafe"
+
     namespace = dict(fn.__globals__)
     for name in fn.__code__.co_names:
         obj = namespace.get(name)
@@ -98,7 +104,7 @@ def compiled(fn, *, parallel: bool = False):
     clone.__qualname__ = fn.__qualname__
     clone.__module__ = fn.__module__
     clone.__doc__ = fn.__doc__
-    jit = numba.njit(cache=True, error_model="numpy", parallel=parallel)(clone)
+    jit = numba.njit(cache=True, error_model="numpy", parallel=parallel, nogil=True)(clone)
     _COMPILED[key] = jit
     return jit
 

@@ -1,5 +1,8 @@
 """The batch engine: a batch of one is the sampled engine, a batch of different runs is
-those runs one by one, failures stay in their run, memory modes, bad input.
+those runs one by one, failures stay in their run, memory modes, bad input — for both
+backends: compiled (numba, each run by the compiled loop) against the compiled sampled
+engine, numpy (vectorized) against the numpy sampled engine. tests/test_compiled.py
+cross-checks the two backends against each other.
 
 Horizons are short (1–2 s of the paper scenario) to keep the suite fast.
 """
@@ -12,6 +15,7 @@ from ibvt_ctrl.signals import Harmonic, Signal, VectorSignal
 from ibvt_ctrl.sim.batch import BATCH_METRICS, simulate_batch
 
 CONTROLLERS = ("backstepping", "adaptive-eso")
+BACKENDS = ("compiled", "numpy")
 # The issue's requirement: a batch equals the sampled engine to 1e-9 relative. (It is in
 # fact bit-identical for a batch of one; stacked parameters may change the last bits of
 # the small matrix products.)
@@ -47,17 +51,20 @@ def short():
 
 @pytest.fixture(scope="module")
 def sampled(short):
-    return {c: ib.simulate(short, c, "sampled") for c in CONTROLLERS}
+    return {(c, be): ib.simulate(short, c, "sampled", backend=be)
+            for c in CONTROLLERS for be in BACKENDS}
 
 
+@pytest.mark.parametrize("backend", BACKENDS)
 @pytest.mark.parametrize("controller", CONTROLLERS)
-def test_batch_of_one_equals_sampled(short, sampled, controller):
-    res = ib.simulate(short, controller, engine="batch")
+def test_batch_of_one_equals_sampled(short, sampled, controller, backend):
+    res = ib.simulate(short, controller, engine="batch", backend=backend)
     assert isinstance(res, ib.SimulationResult) and res.engine == "batch"
-    assert_same_run(res, sampled[controller])
-    b = simulate_batch(short, controller)
+    assert res.info["backend"] == backend
+    assert_same_run(res, sampled[controller, backend])
+    b = simulate_batch(short, controller, backend=backend)
     assert b.status.tolist() == ["ok"] and b.failures == (None,)
-    assert_metrics_match(b, 0, sampled[controller])
+    assert_metrics_match(b, 0, sampled[controller, backend])
 
 
 def different_runs(rng):
@@ -83,29 +90,36 @@ def different_runs(rng):
     return runs
 
 
+@pytest.mark.parametrize("backend", BACKENDS)
 @pytest.mark.parametrize("controller", CONTROLLERS)
-def test_batch_of_different_runs_equals_runs_one_by_one(rng, controller):
+def test_batch_of_different_runs_equals_runs_one_by_one(rng, controller, backend):
     runs = different_runs(rng)
-    b = simulate_batch(runs, controller, keep="traces")
-    assert b.info["groups"] == 2  # two sgn boundary layers
+    # Compiled: two runs per chunk (a run's traces, 151 samples of 6 + 17 signals, and its
+    # exogenous inputs, 3001 half steps of 8 values), so the runs are split across chunks
+    # and threads.
+    b = simulate_batch(runs, controller, keep="traces", backend=backend,
+                       chunk_bytes=2 * (151 * 23 + 3001 * 8) * 8 + 1)
+    if backend == "numpy":
+        assert b.info["groups"] == 2  # two sgn boundary layers
     assert b.ok.all(), [str(f) for f in b.failures if f]
     for i, sc in enumerate(runs):
-        ref = ib.simulate(sc, controller, "sampled")
+        ref = ib.simulate(sc, controller, "sampled", backend=backend)
         assert_same_run(b.run(i), ref)
         assert_metrics_match(b, i, ref)
 
 
-def test_failures_stay_in_their_run_with_time_and_signal():
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_failures_stay_in_their_run_with_time_and_signal(backend):
     base = ib.paper_scenario(t_final=1.0)
     unstable = base.replace(params=base.params.replace(gains=ib.GainParams(Gamma3=300.0)))
     lost = base.replace(fov_check=True)  # the baseline's image point leaves the image
     other = base.replace(s0_px=(-100.0, 150.0))
     runs = [base, unstable, lost, other]
-    b = simulate_batch(runs, "backstepping", keep="traces")
+    b = simulate_batch(runs, "backstepping", keep="traces", backend=backend)
     assert b.status.tolist() == ["ok", "diverged", "target_lost", "ok"]
     for i in (1, 2):
         with pytest.raises(ib.SimulationError) as exc_info:
-            ib.simulate(runs[i], "backstepping", "sampled")
+            ib.simulate(runs[i], "backstepping", "sampled", backend="numpy")
         ref, fail = exc_info.value, b.failures[i]
         assert fail.error_type == type(ref).__name__
         assert (fail.t, fail.signal, fail.condition) == (ref.t, ref.signal, ref.condition)
@@ -120,20 +134,24 @@ def test_failures_stay_in_their_run_with_time_and_signal():
     assert np.isnan(b.fail_time_s[[0, 3]]).all()
     # The other runs are untouched by their neighbours' failures.
     for i in (0, 3):
-        assert_same_run(b.run(i), ib.simulate(runs[i], "backstepping", "sampled"))
-    # simulate(engine="batch") raises what the sampled engine raises.
-    with pytest.raises(ib.TargetLostError, match=r"target left the 512×512 image .* at t = 0\.0[5-9]"):
-        ib.simulate(lost, "backstepping", "batch")
+        assert_same_run(b.run(i), ib.simulate(runs[i], "backstepping", "sampled",
+                                              backend=backend))
+    # simulate(engine="batch") and the sampled engine raise what the numpy loop raises.
+    for engine in ("batch", "sampled"):
+        with pytest.raises(ib.TargetLostError,
+                           match=r"target left the 512×512 image .* at t = 0\.0[5-9]"):
+            ib.simulate(lost, "backstepping", engine, backend=backend)
 
 
-def test_metrics_only_by_default_and_decimated_traces(short, sampled):
-    b = simulate_batch([short, short], "adaptive-eso")
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_metrics_only_by_default_and_decimated_traces(short, sampled, backend):
+    b = simulate_batch([short, short], "adaptive-eso", backend=backend)
     assert b.states is None and b.outputs is None and b.t is None
     assert set(b.metrics) == set(BATCH_METRICS) and b.metrics["rms_error_px_x"].shape == (2,)
     with pytest.raises(ValueError, match=r"kept metrics only \(keep='metrics'\)"):
         b.run(0)
-    d = simulate_batch([short], "adaptive-eso", keep="traces", decimate=10)
-    ref = sampled["adaptive-eso"]
+    d = simulate_batch([short], "adaptive-eso", keep="traces", decimate=10, backend=backend)
+    ref = sampled["adaptive-eso", backend]
     np.testing.assert_allclose(d.t, ref.t[::10], rtol=1e-15)
     assert d.states.shape == (21, 1, 6) and d.outputs.shape == (21, 1, 17)
     np.testing.assert_array_equal(d.run(0)["x"], ref["x"][::10])
@@ -144,13 +162,14 @@ def test_metrics_only_by_default_and_decimated_traces(short, sampled):
         assert d.metrics[k][0] == pytest.approx(b.metrics[k][0], rel=RTOL)
 
 
-def test_world_frame_batch_equals_sampled():
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_world_frame_batch_equals_sampled(backend):
     sc = ib.world_line_scenario(t_final=1.0)
     other = ib.world_line_scenario(t_final=1.0,
                                    target=ib.WorldTarget.straight((0.3, 4.0), (0.2, 0.1)))
-    b = simulate_batch([sc, other], "adaptive-eso", keep="traces")
+    b = simulate_batch([sc, other], "adaptive-eso", keep="traces", backend=backend)
     for i, s in enumerate((sc, other)):
-        assert_same_run(b.run(i), ib.simulate(s, "adaptive-eso", "sampled"))
+        assert_same_run(b.run(i), ib.simulate(s, "adaptive-eso", "sampled", backend=backend))
 
 
 def test_batch_input_errors(short):
@@ -180,19 +199,20 @@ def test_batch_input_errors(short):
         b.run_metrics(1)
 
 
-def test_controller_failure_at_start_is_a_run_failure():
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_controller_failure_at_start_is_a_run_failure(backend):
     # y = 1e-300 px: inside the image, but J = T J̄ is numerically singular (T's first
     # column underflows to 0); the sampled engine stops with numpy's LinAlgError, the
     # batch marks that run and simulates the others.
     base = ib.paper_scenario(t_final=0.3)
     degenerate = base.replace(s0_px=(0.0, 1e-300))
-    b = simulate_batch([base, degenerate], "adaptive-eso", keep="traces")
+    b = simulate_batch([base, degenerate], "adaptive-eso", keep="traces", backend=backend)
     assert b.status.tolist() == ["ok", "target_lost"]
     fail = b.failures[1]
     assert (fail.error_type, fail.t, fail.signal) == ("SingularInteractionError", 0.0, "x, y")
     assert "J = T J̄ singular" in fail.condition
-    assert_same_run(b.run(0), ib.simulate(base, "adaptive-eso", "sampled"))
-    alone = simulate_batch(degenerate, "backstepping")  # every run of the batch failed
+    assert_same_run(b.run(0), ib.simulate(base, "adaptive-eso", "sampled", backend=backend))
+    alone = simulate_batch(degenerate, "backstepping", backend=backend)  # all runs failed
     assert alone.status.tolist() == ["target_lost"] and np.isnan(alone.metrics["rms_error_px_x"][0])
 
 

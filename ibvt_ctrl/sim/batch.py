@@ -24,6 +24,7 @@ limit, the target lost) is taken out of the batch at that moment and reported in
 from __future__ import annotations
 
 import math
+import threading
 import time
 from dataclasses import dataclass, field
 from types import SimpleNamespace
@@ -39,9 +40,13 @@ from ..model.camera import in_field_of_view
 from ..model.plant import plant_rhs
 from ..params import CameraParams, Parameters
 from ..scenario import Scenario
+from ..kernels import compiled
+from ..model.plant import plant_vector
+from . import compiled as _compiled
 from .engines import (DIVERGENCE_IMAGE_FACTOR, _between_samples, _check_controller_state,
-                      _check_sample, _delta_bound, _sampled_setup, _sampled_signals,
-                      _world_rhs, measurement, register_engine)
+                      _check_sample, _delta_bound, _half_step_inputs, _resolve_backend,
+                      _sampled_setup, _sampled_signals, _world_rhs, compiled_backend_reason,
+                      compiled_failure, measurement, register_engine)
 from ..blocks.plant import PLANT_STATES
 from ..blocks.world import WORLD_STATES
 from .result import SimulationResult
@@ -61,6 +66,8 @@ RUN_STATUSES = ("ok", "diverged", "target_lost")
 BATCH_METRICS = ("max_abs_error_px_x", "max_abs_error_px_y", "rms_error_px_x",
                  "rms_error_px_y", "max_abs_voltage_V", "max_abs_voltage_ss_V",
                  "voltage_total_variation_V", "steady_state_from_s")
+
+_PARALLEL_LOCK = threading.Lock()
 
 #: Default memory budget [bytes] of the block of exogenous samples held at a time.
 DEFAULT_CHUNK_BYTES = 64 * 2**20
@@ -737,6 +744,177 @@ def _simulate_group(scenarios, controller, opts, n_sub, keep, decimate, progress
     return wall
 
 
+def _trace_metrics(t, states, outs, t_ss, sd_px, pitch):
+    """:data:`BATCH_METRICS` of runs from their sample-time traces (the definitions of
+    :func:`~ibvt_ctrl.analysis.metrics.steady_state_metrics`).
+
+    Parameters
+    ----------
+    t : ndarray (n_t,)
+    states : ndarray (R, n_t, nx)
+    outs : ndarray (R, n_t, N_OUTPUTS)
+    t_ss : ndarray (R,)
+        Start of each run's steady-state window [s].
+    sd_px : ndarray (R, 2)
+    pitch : ndarray (R,)
+        Pixel pitch of each run's camera [m/px].
+
+    Returns
+    -------
+    dict of str to ndarray (R,)
+    """
+    e = states[:, :, 0:2] / pitch[:, None, None] - sd_px[:, None, :]
+    u = outs[:, :, 0:2]
+    absu = np.max(np.abs(u), axis=2)
+    win = t[None, :] >= t_ss[:, None] - 1e-12
+    cnt = np.count_nonzero(win, axis=1)
+    ew = np.where(win[:, :, None], e, 0.0)
+    both = win[:, 1:] & win[:, :-1]
+    tv = np.sum(np.where(both, np.sum(np.abs(np.diff(u, axis=1)), axis=2), 0.0), axis=1)
+    return {"max_abs_error_px_x": np.max(np.abs(ew[:, :, 0]), axis=1),
+            "max_abs_error_px_y": np.max(np.abs(ew[:, :, 1]), axis=1),
+            "rms_error_px_x": np.sqrt(np.sum(ew[:, :, 0] ** 2, axis=1) / cnt),
+            "rms_error_px_y": np.sqrt(np.sum(ew[:, :, 1] ** 2, axis=1) / cnt),
+            "max_abs_voltage_V": np.max(absu, axis=1),
+            "max_abs_voltage_ss_V": np.max(np.where(win, absu, 0.0), axis=1),
+            "voltage_total_variation_V": tv}
+
+
+def _controller_failure(exc, state) -> SimulationError:
+    """A controller that raised at t = 0, as a run failure."""
+    if isinstance(exc, SimulationError):
+        return type(exc)(exc.condition, t=0.0, state=state, signal=exc.signal)
+    return SingularInteractionError(f"controller: {exc} (J = T J̄ singular)", t=0.0,
+                                    state=state, signal="x, y")
+
+
+def _simulate_compiled(runs, controller, opts, n_sub, keep, decimate, progress, chunk_bytes,
+                       failures, metrics, traces, threads):
+    """All runs by the compiled loop (:func:`.compiled.batch_loop`), in chunks of runs
+    that fit ``chunk_bytes``, the runs of a chunk spread over numba's threads. Fills
+    ``failures``, ``metrics`` and ``traces`` in place; returns the wall time [s]."""
+    import numba
+
+    sc0 = runs[0]
+    Ts = sc0.dt
+    n = int(round(sc0.t_final / Ts))
+    N = len(runs)
+    world = sc0.target is not None
+    nx = 9 if world else 6
+    n_half = 2 * n * n_sub + 1
+    cores, vectors = {}, {}
+    for sc in runs:
+        key = (sc.controller_params, None if _delta_bound(sc) is None
+               else tuple(np.asarray(_delta_bound(sc), dtype=float)))
+        if key not in cores:
+            cores[key] = ControllerCore(controller, sc.controller_params, opts,
+                                        delta_bound=_delta_bound(sc))
+            vectors[key] = _compiled.controller_vectors(cores[key])
+    n_c = len(next(iter(cores.values())).state_names)
+    trace_bytes = (n + 1) * (nx + _compiled.N_OUTPUTS) * 8
+    exo_bytes = n_half * 8 * 8
+    per_chunk = int(max(1, min(N, chunk_bytes // (trace_bytes + exo_bytes))))
+    t = np.arange(n + 1) * Ts
+    # numba's thread pool takes one caller at a time: a batch that finds it busy (another
+    # thread of a thread-pool sweep) or is asked for one thread runs its runs in turn.
+    parallel = threads != 1 and _PARALLEL_LOCK.acquire(blocking=False)
+    loop = compiled(_compiled.batch_loop, parallel=parallel)
+    old_threads = numba.get_num_threads()
+    if parallel and threads is not None:
+        numba.set_num_threads(int(threads))
+    wall = 0.0
+    try:
+        for lo in range(0, N, per_chunk):
+            chunk = list(range(lo, min(N, lo + per_chunk)))
+            R = len(chunk)
+            x0 = np.zeros((R, nx))
+            xc0 = np.zeros((R, n_c))
+            flags = np.zeros((R, len(_compiled.CONTROLLER_FLAGS)), dtype=np.int64)
+            cv = np.zeros((R, vectors[next(iter(vectors))][1].size))
+            prm = np.zeros((R, 17))
+            sd = np.zeros((R, 2))
+            fov = np.zeros(R, dtype=np.bool_)
+            half = np.zeros((R, 2))
+            started = np.ones(R, dtype=bool)
+            exo_keys, exo_idx = _distinct([_exo_key(runs[i]) for i in chunk])
+            if world:
+                tgt_keys, q_idx = _distinct([runs[i].target for i in chunk])
+            else:
+                tgt_keys, q_idx = [0], np.zeros(R, dtype=np.int64)
+            exo_all = np.empty((len(exo_keys), n_half, 6))
+            q_all = np.zeros((len(tgt_keys), n_half, 2))
+            for a, rep in enumerate(exo_keys):
+                exo_all[a], q = _half_step_inputs(runs[chunk[rep]], n, n_sub)
+            if world:
+                for a, rep in enumerate(tgt_keys):
+                    q_all[a] = _half_step_inputs(runs[chunk[rep]], n, n_sub)[1]
+            for r, i in enumerate(chunk):
+                sc = runs[i]
+                key = (sc.controller_params, None if _delta_bound(sc) is None
+                       else tuple(np.asarray(_delta_bound(sc), dtype=float)))
+                x0[r] = np.concatenate([sc.initial_plant_state(), sc.pose0 if world else []])
+                try:
+                    xc0[r] = cores[key].initial_state(measurement(x0[r, :6], sc))
+                except (SimulationError, np.linalg.LinAlgError) as exc:
+                    failures[i] = RunFailure.from_exception(_controller_failure(exc, x0[r]))
+                    started[r] = False
+                flags[r], cv[r] = vectors[key]
+                prm[r] = plant_vector(sc.params)
+                sd[r] = sc.sd
+                fov[r] = sc.fov_check
+                half[r] = sc.params.camera.half_extent
+            states = np.full((R, n + 1, nx), np.nan)
+            outs = np.full((R, n + 1, _compiled.N_OUTPUTS), np.nan)
+            fail_x, fail_xc, fail_u = np.zeros((R, 9)), np.zeros((R, n_c)), np.zeros((R, 2))
+            result = np.zeros((R, 3), dtype=np.int64)
+            sel = np.flatnonzero(started)
+            start = time.perf_counter()
+            if sel.size:
+                sub = lambda a: np.ascontiguousarray(a[sel])
+                st_s, ou_s = sub(states), sub(outs)
+                fx_s, fxc_s, fu_s, res_s = sub(fail_x), sub(fail_xc), sub(fail_u), sub(result)
+                loop(sub(x0), sub(xc0), exo_all, sub(exo_idx.astype(np.int64)), q_all,
+                     sub(np.asarray(q_idx, dtype=np.int64)), n, n_sub, Ts, sub(prm), sub(flags),
+                     sub(cv), sub(sd), sub(fov), sub(half[:, 0]), sub(half[:, 1]),
+                     DIVERGENCE_IMAGE_FACTOR, world, st_s, ou_s, fx_s, fxc_s, fu_s, res_s)
+                states[sel], outs[sel] = st_s, ou_s
+                fail_x[sel], fail_xc[sel], fail_u[sel], result[sel] = fx_s, fxc_s, fu_s, res_s
+            wall += time.perf_counter() - start
+            ok = started.copy()
+            for r, i in enumerate(chunk):
+                code, kf, jf = (int(v) for v in result[r])
+                if not started[r] or code == 0:
+                    continue
+                ok[r] = False
+                sc = runs[i]
+                key = (sc.controller_params, None if _delta_bound(sc) is None
+                       else tuple(np.asarray(_delta_bound(sc), dtype=float)))
+                exo_half, q_half = exo_all[exo_idx[r]], q_all[q_idx[r]]
+                failures[i] = RunFailure.from_exception(compiled_failure(
+                    code, kf, jf, fail_x[r], fail_xc[r], fail_u[r], sc, cores[key], n_sub,
+                    exo_half, q_half))
+            pos = np.asarray(chunk)
+            if ok.any():
+                okr = np.flatnonzero(ok)
+                m = _trace_metrics(t, states[okr], outs[okr],
+                                   np.array([runs[i].steady_state_start for i in pos[okr]]),
+                                   np.array([runs[i].sd_px for i in pos[okr]]),
+                                   np.array([runs[i].params.camera.pixel_pitch
+                                             for i in pos[okr]]))
+                for name, values in m.items():
+                    metrics[name][pos[okr]] = values
+            if traces is not None:
+                traces["states"][:, pos] = np.swapaxes(states[:, ::decimate], 0, 1)
+                traces["outputs"][:, pos] = np.swapaxes(outs[:, ::decimate], 0, 1)
+            if progress is not None:
+                progress(int(n * (chunk[-1] + 1) // N), n)
+    finally:
+        if parallel:
+            numba.set_num_threads(old_threads)
+            _PARALLEL_LOCK.release()
+    return wall
+
+
 def _check_batch(scenarios) -> list:
     if isinstance(scenarios, Scenario):
         return [scenarios]
@@ -773,7 +951,8 @@ def simulate_batch(scenarios: Sequence[Scenario] | Scenario, controller: str = "
                    *, options: ControllerOptions | None = None, keep: str = "metrics",
                    decimate: int = 1, substeps: int | None = None, max_substep: float = 1e-3,
                    progress: Callable[[int, int], None] | None = None,
-                   chunk_bytes: int = DEFAULT_CHUNK_BYTES) -> BatchResult:
+                   chunk_bytes: int = DEFAULT_CHUNK_BYTES, backend: str = "auto",
+                   threads: int | None = None) -> BatchResult:
     """Simulate N sampled-data closed-loop runs at once (the ``"sampled"`` engine's loop,
     vectorized along a leading axis).
 
@@ -797,7 +976,14 @@ def simulate_batch(scenarios: Sequence[Scenario] | Scenario, controller: str = "
     progress : callable ``(steps_done, steps_total)``, optional
         Called from time to time with the number of controller periods simulated.
     chunk_bytes : int
-        Memory budget [bytes] of the exogenous samples held at a time.
+        Memory budget [bytes] of the exogenous samples (and, compiled, the full-rate
+        traces of the runs of one chunk) held at a time.
+    backend : {"auto", "compiled", "numpy"}
+        ``"compiled"``: each run by the compiled loop (:mod:`.compiled`, numba), the runs
+        spread over threads; ``"numpy"``: the runs vectorized in numpy along a leading
+        axis; ``"auto"`` (default): compiled when numba is installed.
+    threads : int, optional
+        Threads of the compiled backend (default: numba's, one per CPU).
 
     Returns
     -------
@@ -836,14 +1022,24 @@ def simulate_batch(scenarios: Sequence[Scenario] | Scenario, controller: str = "
         nx = 9 if world else 6
         traces = {"states": np.full((n_t, N, nx), np.nan),
                   "outputs": np.full((n_t, N, len(CONTROLLER_OUTPUTS)), np.nan)}
-    # Groups: runs whose controllers share the sgn boundary layer (eq. 18 branches on it).
-    _, group_of = _distinct([sc.controller_params.gains.sgn_boundary_layer for sc in runs])
-    start = time.perf_counter()
-    for gid in range(int(group_of.max()) + 1):
-        positions = np.flatnonzero(group_of == gid)
-        _simulate_group([runs[i] for i in positions], controller, opts, n_sub, keep, decimate,
-                        progress, chunk_bytes, failures, metrics, traces, positions)
-    wall = time.perf_counter() - start
+    if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int)
+                                or threads < 1):
+        raise ValueError(f"threads = {threads!r} must be None or an integer >= 1")
+    use_compiled = _resolve_backend(backend, [compiled_backend_reason(runs[0], controller)])
+    group_of = np.zeros(N, dtype=int)
+    if use_compiled:
+        wall = _simulate_compiled(runs, controller, opts, n_sub, keep, decimate, progress,
+                                  chunk_bytes, failures, metrics, traces, threads)
+    else:
+        # Groups: runs whose controllers share the sgn boundary layer (eq. 18 branches on it).
+        _, group_of = _distinct([sc.controller_params.gains.sgn_boundary_layer for sc in runs])
+        start = time.perf_counter()
+        for gid in range(int(group_of.max()) + 1):
+            positions = np.flatnonzero(group_of == gid)
+            _simulate_group([runs[i] for i in positions], controller, opts, n_sub, keep,
+                            decimate, progress, chunk_bytes, failures, metrics, traces,
+                            positions)
+        wall = time.perf_counter() - start
     status = np.array(["ok" if f is None else f.status for f in failures], dtype="<U11")
     return BatchResult(
         scenarios=tuple(runs), controller=controller, status=status, failures=tuple(failures),
@@ -854,7 +1050,8 @@ def simulate_batch(scenarios: Sequence[Scenario] | Scenario, controller: str = "
         wall_time_s=wall,
         info=dict(period=Ts, substeps=n_sub, decimate=decimate, keep=keep,
                   groups=int(group_of.max()) + 1, eso_form=opts.eso_form,
-                  derivative=opts.derivative or "backward"))
+                  derivative=opts.derivative or "backward",
+                  backend="compiled" if use_compiled else "numpy"))
 
 
 def _simulate_batch_engine(scenario: Scenario, controller: str, options: ControllerOptions,

@@ -9,6 +9,9 @@
     and the continuous plant is integrated between samples by classical fourth-order
     Runge–Kutta with ``substeps`` equal steps per period (default: steps of at most
     1 ms, i.e. 10 per 10 ms sample; the motor pole R = 135 /s then has h·R ≤ 0.14).
+    ``backend="compiled"`` runs the loop compiled by numba (:mod:`.compiled`, the same
+    kernels), ``"numpy"`` the loop below; ``"auto"`` (default) compiles where it can: the
+    ideal camera and a controller other than ``"kalman-vse"``.
 
 Further engines register with :func:`register_engine` (the batch engine does).
 """
@@ -26,17 +29,22 @@ from ..blocks.plant import PLANT_STATES, make_plant
 from ..blocks.world import WORLD_STATES, make_world_plant
 from ..errors import DivergenceError, SimulationError, TargetLostError
 from ..laws.controller import CONTROLLER_OUTPUTS, ControllerCore, ControllerOptions
-from ..kernels import components, stack
+from ..kernels import compiled, components, numba_available, stack
 from ..model.camera import check_image_point, in_field_of_view
 from ..model.plant import plant_rhs, plant_vector, world_plant_derivative
 from ..model.robot import wheel_to_body
 from ..model.world import target_velocity_in_camera
 from ..scenario import EXOGENOUS_SIGNALS, Scenario
 from ..sensing import camera_streams, frame_schedule, measured_image_px
+from . import compiled as _compiled
 from .checks import check_trajectory
 from .result import SimulationResult
 
-__all__ = ["ENGINES", "register_engine", "simulate", "measurement"]
+__all__ = ["ENGINES", "BACKENDS", "register_engine", "simulate", "measurement",
+           "compiled_backend_reason"]
+
+#: Backends of the sampled and batch engines.
+BACKENDS = ("auto", "compiled", "numpy")
 
 ENGINES: dict = {}
 
@@ -267,12 +275,125 @@ def _sampled_signals(t, states, outs, scenario: Scenario, output_names=CONTROLLE
     return signals
 
 
+def compiled_backend_reason(scenario: Scenario, controller: str) -> str | None:
+    """Why ``scenario`` with ``controller`` cannot run compiled (None: it can)."""
+    if not numba_available():
+        return "numba is not installed (or IBVT_CTRL_NO_NUMBA=1)"
+    if controller == "kalman-vse":
+        return "the kalman-vse controller's filter (filterpy) is not compiled"
+    if not scenario.camera_conditions.ideal:
+        return "camera conditions other than the ideal camera run in numpy"
+    return None
+
+
+def _resolve_backend(backend: str, reasons) -> bool:
+    """True to run compiled. ``reasons``: why not, per run (None where it can)."""
+    if backend not in BACKENDS:
+        raise ValueError(f"backend = {backend!r} must be one of {BACKENDS}")
+    why = next((r for r in reasons if r is not None), None)
+    if backend == "compiled" and why is not None:
+        raise ValueError(f"backend = 'compiled' is not available: {why}; use "
+                         f"backend='numpy' or 'auto'")
+    return backend != "numpy" and why is None
+
+
+def _half_step_inputs(scenario: Scenario, n: int, n_sub: int):
+    """Exogenous inputs (and, world-frame, the target's velocity) on the uniform RK4
+    half-step grid of ``n`` frames with ``n_sub`` substeps."""
+    grid = np.arange(2 * n * n_sub + 1) * (scenario.dt / n_sub / 2)
+    exo = scenario.exogenous(grid)
+    if scenario.target is None:
+        return exo, np.zeros((1, 2))
+    return exo, np.asarray(scenario.target.velocity(grid), dtype=float)
+
+
+def compiled_failure(code: int, k: int, j: int, x, xc, u, scenario: Scenario, core,
+                     n_sub: int, exo_half, q_half) -> SimulationError:
+    """The exception the numpy sampled engine raises for a compiled run that stopped
+    with status ``code`` at frame ``k``, substep ``j`` (:data:`.compiled.STATUS_NAMES`):
+    the failing check re-run in numpy on the state the compiled loop reported."""
+    Ts = scenario.dt
+    tk = k * Ts
+    world = scenario.target is not None
+    names = PLANT_STATES + (WORLD_STATES if world else ())
+    x = np.asarray(x, dtype=float)[:len(names)]
+    try:
+        if code in (1, 2, 3):
+            _check_sample(tk, x, names, scenario.params.camera, scenario.fov_check)
+        elif code == 4:
+            _check_controller_state(tk, xc, core.state_names)
+        elif code == 5:
+            h = Ts / n_sub
+            t0 = tk + j * h
+            p = scenario.params
+            i = 2 * n_sub * k + 2 * j
+            q = (lambda m: q_half[i + m]) if world else (lambda m: None)
+            f = ((lambda y, m: _world_rhs(y, u, exo_half[i + m], q(m), p)) if world
+                 else (lambda y, m: plant_rhs(y, u, exo_half[i + m], p)))
+            try:
+                with np.errstate(over="ignore", invalid="ignore"):
+                    k1 = f(x, 0)
+                    k2 = f(x + (h / 2) * k1, 1)
+                    k3 = f(x + (h / 2) * k2, 1)
+                    f(x + h * k3, 2)
+            except SimulationError as exc:
+                return _between_samples(exc, t0, x)
+            return DivergenceError(_compiled.STATUS_NAMES[code], t=t0, state=x,
+                                   signal="x, y, w1, w2, tau1, tau2, u1, u2")
+    except SimulationError as exc:
+        return exc
+    return DivergenceError(_compiled.STATUS_NAMES[code], t=tk, state=x)
+
+
+def _simulate_sampled_compiled(scenario: Scenario, controller: str, core, n_sub: int):
+    """The sampled loop compiled (:func:`.compiled.sampled_loop`): sample times, states,
+    controller outputs, wall time; raises the numpy engine's exception on a failure."""
+    Ts = scenario.dt
+    n = int(round(scenario.t_final / Ts))
+    world = scenario.target is not None
+    x0 = np.concatenate([scenario.initial_plant_state(), scenario.pose0 if world else []])
+    xc0 = core.initial_state(measurement(x0[:6], scenario))
+    flags, cv = _compiled.controller_vectors(core)
+    exo_half, q_half = _half_step_inputs(scenario, n, n_sub)
+    q_arg = q_half if world else np.zeros((exo_half.shape[0], 2))
+    cam = scenario.params.camera
+    half = cam.half_extent
+    states = np.empty((n + 1, x0.size))
+    outs = np.empty((n + 1, _compiled.N_OUTPUTS))
+    fail_x, fail_xc, fail_u = np.zeros(9), np.zeros(xc0.size), np.zeros(2)
+    loop = compiled(_compiled.sampled_loop)
+    start = time.perf_counter()
+    code, k, j = loop(x0, xc0, exo_half, q_arg, n, n_sub, Ts,
+                      np.array(plant_vector(scenario.params)), flags, cv,
+                      np.asarray(scenario.sd, dtype=float), bool(scenario.fov_check),
+                      float(half[0]), float(half[1]), DIVERGENCE_IMAGE_FACTOR, world, states,
+                      outs, fail_x, fail_xc, fail_u)
+    wall = time.perf_counter() - start
+    if code != 0:
+        raise compiled_failure(int(code), int(k), int(j), fail_x, fail_xc, fail_u, scenario,
+                               core, n_sub, exo_half, q_half)
+    return np.arange(n + 1) * Ts, states, outs, wall
+
+
 def _simulate_sampled(scenario: Scenario, controller: str, options: ControllerOptions, *,
-                      substeps: int | None = None, max_substep: float = 1e-3):
+                      substeps: int | None = None, max_substep: float = 1e-3,
+                      backend: str = "auto"):
     Ts = scenario.dt
     opts, n_sub1 = _sampled_setup(scenario, options, substeps, max_substep)
     core = ControllerCore(controller, scenario.controller_params, opts,
                           delta_bound=_delta_bound(scenario))
+    if _resolve_backend(backend, [compiled_backend_reason(scenario, controller)]):
+        t, states, outs, wall = _simulate_sampled_compiled(scenario, controller, core, n_sub1)
+        signals = _sampled_signals(t, states, outs, scenario, core.output_names)
+        s_px = scenario.params.camera.to_px(states[:, 0:2])
+        signals["x_meas_px"], signals["y_meas_px"] = s_px[:, 0], s_px[:, 1]
+        signals["image_ok"] = np.ones(len(t))
+        info = dict(period=Ts, substeps=n_sub1, derivative=core.derivative_estimate,
+                    eso_form=opts.eso_form, camera_ideal=True, frames=len(t), frames_lost=0,
+                    frames_rejected=0, backend="compiled")
+        return SimulationResult(t=t, signals=signals, scenario=scenario,
+                                controller=controller, engine="sampled", wall_time_s=wall,
+                                info=info)
     world = scenario.target is not None
     rhs = _sampled_rhs(scenario, world)
     names = PLANT_STATES + (WORLD_STATES if world else ())
@@ -362,7 +483,8 @@ def _simulate_sampled(scenario: Scenario, controller: str, options: ControllerOp
     info = dict(period=Ts, substeps=int(n_sub.max()) if n else 0,
                 derivative=core.derivative_estimate, eso_form=opts.eso_form,
                 camera_ideal=ideal, frames=n + 1,
-                frames_lost=int(np.count_nonzero(~delivered)), frames_rejected=n_rejected)
+                frames_lost=int(np.count_nonzero(~delivered)), frames_rejected=n_rejected,
+                backend="numpy")
     return SimulationResult(t=t, signals=signals, scenario=scenario, controller=controller,
                             engine="sampled", wall_time_s=wall, info=info)
 

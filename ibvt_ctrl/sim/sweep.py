@@ -62,7 +62,8 @@ def run_sweep(scenarios: Sequence[Scenario], controller: str = "adaptive-eso", *
     progress : callable ``(runs_done, runs_total)``, optional
         Called after each finished batch (in the caller's process).
     options, keep, decimate, **batch_kwargs
-        Passed to :func:`~ibvt_ctrl.sim.batch.simulate_batch`.
+        Passed to :func:`~ibvt_ctrl.sim.batch.simulate_batch`; ``threads`` defaults to 1
+        (the executor's workers are the parallelism).
 
     Returns
     -------
@@ -77,6 +78,7 @@ def run_sweep(scenarios: Sequence[Scenario], controller: str = "adaptive-eso", *
     if executor is not None and not callable(getattr(executor, "submit", None)):
         raise ValueError(f"executor = {executor!r} has no submit(); pass a "
                          f"concurrent.futures.Executor (or None for a process pool)")
+    batch_kwargs.setdefault("threads", 1)
     own = executor is None
     if own:
         executor = cf.ProcessPoolExecutor(max_workers=os.cpu_count())
