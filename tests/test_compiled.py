@@ -1,0 +1,148 @@
+"""The compiled backend (numba) against the numpy code it is compiled from.
+
+The kernels are the numpy functions' own equations (ibvt_ctrl.kernels), so the compiled
+engines must agree with the numpy engines to rounding: different summation orders and
+the 2 × 2 solve change the last bits only. Tolerance 1e-9 relative, the issue's
+requirement for the batch engine; over the whole 20 s paper run the two agree to ~1e-15.
+"""
+import numpy as np
+import pytest
+
+import ibvt_ctrl as ib
+from ibvt_ctrl.laws.controller import ControllerCore
+from ibvt_ctrl.kernels import (NUMBA_DISABLE_ENV, compiled, components, is_kernel, kernel,
+                               stack)
+from ibvt_ctrl.model.plant import plant_derivative, plant_rhs, plant_vector
+from ibvt_ctrl.sim import compiled as C
+from ibvt_ctrl.sim.engines import DIVERGENCE_IMAGE_FACTOR, _sampled_setup, measurement
+
+RTOL = 1e-9
+
+
+def assert_same(res, ref, rtol=RTOL):
+    np.testing.assert_array_equal(res.t, ref.t)
+    assert set(res.signals) == set(ref.signals)
+    for name in ref.signals:
+        a, b = ref[name], res[name]
+        np.testing.assert_allclose(b, a, rtol=rtol, atol=rtol * max(np.max(np.abs(a)), 1e-300),
+                                   err_msg=name)
+
+
+@pytest.mark.parametrize("controller", ["backstepping", "adaptive-eso"])
+def test_compiled_equals_numpy_over_the_paper_run(controller):
+    sc = ib.paper_scenario()
+    fast = ib.simulate(sc, controller, "sampled", backend="compiled")
+    ref = ib.simulate(sc, controller, "sampled", backend="numpy")
+    assert (fast.info["backend"], ref.info["backend"]) == ("compiled", "numpy")
+    assert_same(fast, ref)
+
+
+@pytest.mark.parametrize("options", [
+    ib.ControllerOptions(derivative="filter"),
+    ib.ControllerOptions(eso_form="zoh"),
+    ib.ControllerOptions(eso_form="euler"),
+    ib.ControllerOptions(voltage_limit=12.0),
+    ib.ControllerOptions(motor_zoh_compensation=False),
+], ids=["filter", "zoh", "euler", "limit", "no-kappa"])
+def test_compiled_equals_numpy_for_every_option(options):
+    sc = ib.paper_scenario(t_final=2.0)
+    fast = ib.simulate(sc, "adaptive-eso", "sampled", options=options, backend="compiled")
+    ref = ib.simulate(sc, "adaptive-eso", "sampled", options=options, backend="numpy")
+    assert_same(fast, ref)
+    if options.voltage_limit is not None:  # the limit was active, so the branch ran
+        assert np.max(np.abs(ref["u1"])) == pytest.approx(12.0)
+        assert np.max(np.abs(ref["u_cmd1"])) > 12.0
+
+
+def test_compiled_equals_numpy_with_exact_sgn_mismatch_and_world_frame():
+    base = ib.paper_scenario(t_final=0.5)
+    exact = base.replace(params=base.params.replace(gains=ib.GainParams(sgn_boundary_layer=0.0)))
+    mismatch = base.replace(model_params=base.params.replace(
+        motor=ib.MotorParams(R=120.0), camera=ib.CameraParams(height=0.11)))
+    world = ib.world_line_scenario(t_final=2.0)
+    for sc in (exact, mismatch, world):
+        assert_same(ib.simulate(sc, "adaptive-eso", "sampled", backend="compiled"),
+                    ib.simulate(sc, "adaptive-eso", "sampled", backend="numpy"))
+
+
+def _loop_arguments(sc, controller):
+    opts, n_sub = _sampled_setup(sc, ib.ControllerOptions(), None, 1e-3)
+    core = ControllerCore(controller, sc.controller_params, opts,
+                          delta_bound=sc.theta.bound())
+    n = int(round(sc.t_final / sc.dt))
+    x0 = sc.initial_plant_state()
+    xc0 = core.initial_state(measurement(x0, sc))
+    exo = sc.exogenous(np.arange(2 * n * n_sub + 1) * (sc.dt / n_sub / 2))
+    flags, cv = C.controller_vectors(core)
+    half = sc.params.camera.half_extent
+    return [x0, xc0, exo, np.zeros((exo.shape[0], 2)), n, n_sub, sc.dt,
+            np.array(plant_vector(sc.params)), flags, cv, sc.sd, False, half[0], half[1],
+            DIVERGENCE_IMAGE_FACTOR, False, np.empty((n + 1, 6)), np.empty((n + 1, 17)),
+            np.zeros(9), np.zeros(xc0.size), np.zeros(2)]
+
+
+def test_the_loop_kernel_run_as_python_equals_its_compiled_version():
+    sc = ib.paper_scenario(t_final=0.2)
+    py, jit = _loop_arguments(sc, "adaptive-eso"), _loop_arguments(sc, "adaptive-eso")
+    assert C.sampled_loop(*py) == (0, 20, 0)
+    assert compiled(C.sampled_loop)(*jit) == (0, 20, 0)
+    np.testing.assert_allclose(jit[16], py[16], rtol=1e-13, atol=1e-300)  # states
+    np.testing.assert_allclose(jit[17], py[17], rtol=1e-13, atol=1e-18)   # outputs
+
+
+def test_plant_kernel_compiled_equals_numpy_rhs(rng, p):
+    f = compiled(plant_derivative)
+    prm = np.array(plant_vector(p))
+    for _ in range(20):
+        xp = np.concatenate([rng.uniform([-0.015, 1e-4], [0.015, 0.015]), rng.normal(0, 5, 2),
+                             rng.normal(0, 0.2, 2)])
+        u, exo = rng.normal(0, 10, 2), rng.normal(0, 1, 6)
+        np.testing.assert_allclose(np.array(f(xp, u, exo, prm)), plant_rhs(xp, u, exo, p),
+                                   rtol=1e-14, atol=1e-300)
+    # The numpy side broadcasts: a batch of states with one parameter vector.
+    X = np.stack([xp, xp * 1.1])
+    np.testing.assert_allclose(stack(*plant_derivative(components(X), components(u[None]),
+                                                        components(exo[None]), prm)),
+                               plant_rhs(X, u, exo, p), rtol=0)
+
+
+def test_compiled_backend_refuses_what_it_cannot_compile():
+    from ibvt_ctrl.sensing import CameraConditions
+
+    sc = ib.paper_scenario(t_final=0.1)
+    with pytest.raises(ValueError, match=r"backend = 'compiled' is not available: the "
+                                         r"kalman-vse controller's filter \(filterpy\)"):
+        ib.simulate(sc, "kalman-vse", "sampled", backend="compiled")
+    noisy = sc.replace(camera_conditions=CameraConditions(noise_px=1.0))
+    with pytest.raises(ValueError, match=r"camera conditions other than the ideal camera"):
+        ib.simulate(noisy, "adaptive-eso", "sampled", backend="compiled")
+    assert ib.simulate(noisy, "adaptive-eso", "sampled").info["backend"] == "numpy"
+    with pytest.raises(ValueError, match=r"backend = 'gpu' must be one of "
+                                         r"\('auto', 'compiled', 'numpy'\)"):
+        ib.simulate(sc, "adaptive-eso", "sampled", backend="gpu")
+    with pytest.raises(ValueError, match=r"threads = 0 must be None or an integer >= 1"):
+        ib.simulate_batch(sc, "adaptive-eso", threads=0)
+    with pytest.raises(ValueError, match=r"is not a kernel"):
+        compiled(np.sin)
+
+
+def test_without_numba_the_engines_fall_back_to_numpy(monkeypatch):
+    monkeypatch.setenv(NUMBA_DISABLE_ENV, "1")
+    sc = ib.paper_scenario(t_final=0.1)
+    assert ib.simulate(sc, "adaptive-eso", "sampled").info["backend"] == "numpy"
+    assert ib.simulate_batch(sc, "adaptive-eso").info["backend"] == "numpy"
+    with pytest.raises(ValueError, match=r"numba is not installed \(or IBVT_CTRL_NO_NUMBA=1\)"):
+        ib.simulate(sc, "adaptive-eso", "sampled", backend="compiled")
+
+
+def test_a_kernel_compiles_with_the_compiled_versions_of_the_kernels_it_calls():
+    from ibvt_ctrl.laws import backstepping
+
+    assert compiled(C.sampled_loop) is compiled(C.sampled_loop)  # one compilation
+    namespace = compiled(C.sampled_loop).py_func.__globals__
+    assert namespace["wheel_speed_command"] is compiled(backstepping.wheel_speed_command)
+    # ... while the module's own name still refers to the Python kernel.
+    assert C.wheel_speed_command is backstepping.wheel_speed_command
+    square = kernel(lambda v: v * v)
+    assert is_kernel(square) and not is_kernel(np.sin)
+    assert compiled(square)(3.0) == 9.0
