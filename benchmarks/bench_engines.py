@@ -1,8 +1,12 @@
 """Benchmark of the simulation engines on the paper scenario (issue 6).
 
 For both controllers: wall time per run of the ``"python-control"``, ``"sampled"`` and
-``"batch"`` engines, the ratio to python-control, runs per second of the batch engine
-for N = 1, 100, 1000, a 1000-run sweep over a process pool, and peak memory.
+``"batch"`` engines (the sampled and batch engines with their compiled and numpy
+backends), the ratio to python-control, runs per second of the batch engine for
+N = 1, 100, 1000 (compiled: on all cores and on one thread), a 1000-run sweep over a
+process pool, the one-off cost of numba's compilation (cold, empty cache) and of loading
+the cached machine code (warm), and peak memory. The timed calls come after a warm-up
+call in the same process, whose time is reported as ``first_call_s``.
 
 Every measurement runs in a fresh (spawned) process, so that its peak resident memory
 (VmHWM, :func:`peak_rss_mb`) is its own; the import baseline is reported beside it. Speed is measured here, never asserted in the tests.
@@ -79,10 +83,30 @@ def _measure(job: dict) -> dict:
     base_rss = peak_rss_mb()
     kind, controller, t_final = job["kind"], job["controller"], job["t_final"]
     exact = job.get("exact_sgn", False)
+    backend = job.get("backend")
     out = dict(job)
+    if kind == "compile":
+        # The first compiled run in a process: numba compiles (empty cache) or loads the
+        # cached machine code; the 0.1 s horizon makes the simulation itself negligible.
+        sc = monte_carlo_runs(1, 0.1, exact)[0]
+        start = time.perf_counter()
+        ib.simulate(sc, controller, "sampled", backend="compiled")
+        single = time.perf_counter() - start
+        start = time.perf_counter()
+        ib.simulate_batch([sc, sc], controller, backend="compiled")
+        batch = time.perf_counter() - start
+        out.update(n=1, wall_s=single + batch, per_run_s=single + batch, runs_per_s=0.0,
+                   sampled_first_s=single, batch_first_s=batch, ok=1)
+        out.update(peak_rss_MB=peak_rss_mb(), import_rss_MB=base_rss)
+        return out
     if kind in ("python-control", "sampled"):
         sc = monte_carlo_runs(1, t_final, exact)[0]
         kw = {"method": job["method"]} if "method" in job else {}
+        if backend is not None:
+            kw["backend"] = backend
+            start = time.perf_counter()
+            ib.simulate(sc.replace(t_final=0.1), controller, kind, **kw)   # warm-up
+            out["first_call_s"] = time.perf_counter() - start
         start = time.perf_counter()
         res = ib.simulate(sc, controller, kind, **kw)
         wall = time.perf_counter() - start
@@ -107,6 +131,14 @@ def _measure(job: dict) -> dict:
             except ImportError:
                 pass
         kw = dict(keep=job.get("keep", "metrics"), decimate=job.get("decimate", 1))
+        if backend is not None:
+            kw["backend"] = backend
+        if job.get("threads") is not None:
+            kw["threads"] = job["threads"]
+        if kind == "batch":
+            start = time.perf_counter()
+            ib.simulate_batch([r.replace(t_final=0.1) for r in runs[:2]], controller, **kw)
+            out["first_call_s"] = time.perf_counter() - start
         start = time.perf_counter()
         if kind == "batch":
             res = ib.simulate_batch(runs, controller, progress=progress, **kw)
@@ -126,6 +158,8 @@ def _measure(job: dict) -> dict:
 
 
 def _child(job, conn):
+    if job.get("cache_dir"):          # before numba is imported: an empty cache, a cold compile
+        os.environ["NUMBA_CACHE_DIR"] = job["cache_dir"]
     try:
         conn.send(_measure(job))
     except BaseException as exc:  # report, do not hang the parent
@@ -162,6 +196,11 @@ def machine_info() -> dict:
                 numpy=numpy.__version__, scipy=scipy.__version__, control=control.__version__,
                 ibvt_ctrl=ibvt_ctrl.__version__)
     try:
+        import numba
+        info["numba"] = numba.__version__
+    except ImportError:
+        info["numba"] = None
+    try:
         with open("/proc/cpuinfo") as f:
             names = [ln.split(":", 1)[1].strip() for ln in f if ln.startswith("model name")]
         if names:
@@ -181,6 +220,10 @@ def fmt_table(rows) -> list[str]:
         engine = r["kind"] + (f" ({r['workers']} proc)" if r["kind"] == "sweep" else "")
         if r["kind"] == "python-control":
             engine += f" ({r['method']})"
+        if r.get("backend"):
+            engine += f", {r['backend']}"
+        if r.get("threads"):
+            engine += f", {r['threads']} thread"
         if r.get("keep") == "traces":
             engine += f", traces /{r['decimate']}"
         lines.append("| " + " | ".join([
@@ -202,6 +245,8 @@ def main(argv=None) -> int:
                     help="also the adaptive-eso with the exact sgn (python-control: ~50 s)")
     ap.add_argument("--no-sweep", action="store_true", help="skip the process-pool sweep")
     ap.add_argument("--no-traces", action="store_true", help="skip the traces-memory run")
+    ap.add_argument("--no-numpy-batch", action="store_true",
+                    help="skip the numpy backend of the batch engine (N = 100)")
     ap.add_argument("--no-progress", action="store_true", help="no progress bars")
     ap.add_argument("--pc-methods", nargs="+", default=["LSODA", "RK45"],
                     help="solve_ivp methods of the python-control engine (LSODA: its default)")
@@ -215,18 +260,32 @@ def main(argv=None) -> int:
     if args.exact_sgn and "adaptive-eso" in args.controllers:
         variants.append(("adaptive-eso", True))
     big = max(args.sizes)
+    import tempfile
+    cold_dir = tempfile.mkdtemp(prefix="ibvt-numba-cold-")
     for c, exact in variants:
         common = dict(controller=c, t_final=T, exact_sgn=exact, progress=not args.no_progress)
+        if not exact:
+            # Cold: an empty numba cache (compiles); warm: the cache the cold run filled.
+            jobs.append(dict(common, kind="compile", cache="cold",
+                             cache_dir=os.path.join(cold_dir, c)))
+            jobs.append(dict(common, kind="compile", cache="warm",
+                             cache_dir=os.path.join(cold_dir, c)))
         for method in args.pc_methods:
             jobs.append(dict(common, kind="python-control", method=method))
-        jobs.append(dict(common, kind="sampled"))
+        for backend in ("compiled", "numpy"):
+            jobs.append(dict(common, kind="sampled", backend=backend))
         for n in args.sizes:
-            jobs.append(dict(common, kind="batch", n=n))
+            jobs.append(dict(common, kind="batch", n=n, backend="compiled"))
+        jobs.append(dict(common, kind="batch", n=big, backend="compiled", threads=1))
+        if not args.no_numpy_batch:
+            jobs.append(dict(common, kind="batch", n=min(big, 100), backend="numpy"))
         if not args.no_sweep:
-            jobs.append(dict(common, kind="sweep", n=big, workers=args.workers))
+            jobs.append(dict(common, kind="sweep", n=big, workers=args.workers,
+                             backend="compiled"))
     if not args.no_traces:
         jobs.append(dict(controller=args.controllers[-1], t_final=T, kind="batch", n=big,
-                         keep="traces", decimate=10, progress=not args.no_progress))
+                         keep="traces", decimate=10, progress=not args.no_progress,
+                         backend="compiled"))
     rows, failed = [], []
     for job in jobs:
         print(f"[{time.strftime('%H:%M:%S')}] {job['kind']} {job['controller']}"
@@ -240,6 +299,8 @@ def main(argv=None) -> int:
         rows.append(r)
         print(f"    {r['wall_s']:.2f} s, {r['runs_per_s']:.3g} runs/s, peak {r['peak_rss_MB']:.0f} MB",
               file=sys.stderr, flush=True)
+    compile_rows = [r for r in rows if r["kind"] == "compile"]
+    rows = [r for r in rows if r["kind"] != "compile"]
     for r in rows:
         # Against the fastest python-control method measured for this controller.
         refs = [q for q in rows if q["kind"] == "python-control"
@@ -257,7 +318,7 @@ def main(argv=None) -> int:
     for c, exact in variants:
         label = c + (" (exact sgn)" if exact else "")
         samp = next((r for r in rows if r["kind"] == "sampled" and r["controller"] == c
-                     and r["exact_sgn"] == exact), None)
+                     and r["exact_sgn"] == exact and r.get("backend") == "compiled"), None)
         ratio = None if samp is None else samp["speedup_vs_python_control"]
         if ratio is None:
             targets.append(f"- sampled ≥ 30× faster than python-control, {label}: not measured")
@@ -267,11 +328,18 @@ def main(argv=None) -> int:
         for r in rows:
             if r["controller"] == c and r.get("exact_sgn", False) == exact and r["n"] == 1000 \
                     and r.get("keep", "metrics") == "metrics" and r["kind"] in ("batch", "sweep"):
-                how = "one process" if r["kind"] == "batch" else f"sweep, {r['workers']} processes"
+                how = ("one process" + (", one thread" if r.get("threads") == 1 else
+                                        f", {info['cpu_count']} threads")
+                       if r["kind"] == "batch" else f"sweep, {r['workers']} processes")
                 targets.append(f"- 1000 runs of {T:g} s in ≤ 20 s, {label}, {how}: "
                                f"{r['wall_s']:.1f} s — {'met' if r['wall_s'] <= 20 else 'NOT met'}")
     table = fmt_table(rows)
+    compile_lines = ["| controller | numba cache | first compiled run, sampled [s] | "
+                     "first compiled batch [s] |", "|---|---|---|---|"]
+    compile_lines += [f"| {r['controller']} | {r['cache']} | {r['sampled_first_s']:.2f} | "
+                      f"{r['batch_first_s']:.2f} |" for r in compile_rows]
     print("\n".join(table))
+    print("\n".join(compile_lines))
     print("\n".join(targets))
 
     out = Path(args.out)
@@ -280,6 +348,7 @@ def main(argv=None) -> int:
     md = [f"# Engine benchmark (paper scenario, {T:g} s)", "",
           f"Measured {info['date_utc']} on {info.get('cpu_model', info['processor'])}, "
           f"{info['cpu_count']} cores; Python {info['python']}, numpy {info['numpy']}, "
+          f"numba {info.get('numba')}, "
           f"scipy {info['scipy']}, python-control {info['control']}; load average at start "
           f"{info.get('load_average_start')}, at end {info.get('load_average_end')}.", "",
           f"Command: `{cmd.strip()}`", "",
@@ -288,10 +357,18 @@ def main(argv=None) -> int:
           "motor R, K2 ±5 %, Coriolis coefficient ±10 %, nominal controller model. Each "
           "measurement runs in a fresh process; peak RSS is that process's high-water mark "
           "(VmHWM; the imports alone take the `import_rss_MB` of metrics.json; a sweep's "
-          "worker processes are not included).", "", *table, "", "## Targets", "", *targets, ""]
+          "worker processes are not included). The sampled and batch rows are timed after a "
+          "warm-up call in the same process (its time, which includes loading or compiling "
+          "the numba code, is `first_call_s` in metrics.json).", "", *table, "",
+          "## One-off cost of the compiled backend", "",
+          "The first compiled call of a process compiles the kernels (cold: empty numba "
+          "cache) or loads their machine code from numba's on-disk cache (warm); a 0.1 s "
+          "run, then a batch of two.", "", *compile_lines, "",
+          "## Targets", "", *targets, ""]
     (out / "report.md").write_text("\n".join(md), encoding="utf-8")
     (out / "metrics.json").write_text(json.dumps(dict(machine=info, command=cmd.strip(),
-                                                      results=rows, failed=failed), indent=2, default=str),
+                                                      results=rows, compile=compile_rows,
+                                                      failed=failed), indent=2, default=str),
                                       encoding="utf-8")
     print(f"wrote {out / 'report.md'} and {out / 'metrics.json'}", file=sys.stderr)
     return 0

@@ -19,7 +19,7 @@ __all__ = ["main", "build_parser"]
 
 def build_parser() -> argparse.ArgumentParser:
     from .report import STUDIES
-    from .sim.engines import ENGINES
+    from .sim.engines import BACKENDS, ENGINES
 
     parser = argparse.ArgumentParser(
         prog="ibvt-ctrl",
@@ -56,6 +56,9 @@ def build_parser() -> argparse.ArgumentParser:
                           "tables [camera], [robot], [motor], [gains]) (default: %(default)s)")
     sim.add_argument("--engine", default="sampled", choices=sorted(ENGINES),
                      help="simulation engine (default: %(default)s)")
+    sim.add_argument("--backend", default="auto", choices=BACKENDS,
+                     help="sampled and batch engines: compiled (numba) or numpy code; auto "
+                          "compiles where it can (default: %(default)s)")
     sim.add_argument("--json", type=Path, default=None, metavar="FILE",
                      help="write controller, scenario, engine, metrics and wall time as JSON")
     sim.add_argument("--plot", type=Path, default=None, metavar="FILE",
@@ -116,12 +119,15 @@ def _simulate(args) -> int:
     from .sim.engines import simulate
 
     sc = _load_scenario(args.scenario)
-    res = simulate(sc, args.controller, args.engine)
+    kw = {} if args.engine == "python-control" else {"backend": args.backend}
+    res = simulate(sc, args.controller, args.engine, **kw)
     m = steady_state_metrics(res)
     metrics = {k: m[k] for k in ("max_abs_error_px", "rms_error_px", "max_abs_voltage_V",
                                  "steady_state_from_s")}
-    print(f"{args.controller} on scenario {sc.name!r}, {args.engine} engine: "
-          f"{res.t[-1]:g} s simulated in {res.wall_time_s:.2f} s")
+    backend = res.info.get("backend")
+    print(f"{args.controller} on scenario {sc.name!r}, {args.engine} engine"
+          f"{f' ({backend})' if backend else ''}: "
+          f"{res.t[-1]:g} s simulated in {res.wall_time_s:.3g} s")
     print(f"  max |e1| for t >= {m['steady_state_from_s']:g} s: "
           f"x {m['max_abs_error_px']['x']:.3f} px, y {m['max_abs_error_px']['y']:.3f} px")
     print(f"  RMS  e1 for t >= {m['steady_state_from_s']:g} s: "

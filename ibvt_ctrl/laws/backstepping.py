@@ -41,16 +41,6 @@ __all__ = [
 COMPENSATION_NONE, COMPENSATION_SGN, COMPENSATION_THETA = 0, 1, 2
 
 
-def _mv(A, v):
-    """Matrix–vector product on the last axes, batch-broadcasting."""
-    return (A @ np.asarray(v, dtype=float)[..., None])[..., 0]
-
-
-def _mtv(A, v):
-    """Aᵀ v on the last axes."""
-    return (np.swapaxes(A, -1, -2) @ np.asarray(v, dtype=float)[..., None])[..., 0]
-
-
 def _scalar(a):
     """A per-run scalar as ``()`` or ``(N,)`` (the batch engine stores some as ``(N, 1)``)."""
     a = np.asarray(a, dtype=float)

@@ -43,7 +43,7 @@ from ..scenario import Scenario
 from ..kernels import compiled
 from ..model.plant import plant_vector
 from . import compiled as _compiled
-from .engines import (DIVERGENCE_IMAGE_FACTOR, _between_samples, _check_controller_state,
+from .engines import (DIVERGENCE_IMAGE_FACTOR, _between_samples, _jit_warm_up, _check_controller_state,
                       _check_sample, _delta_bound, _half_step_inputs, _resolve_backend,
                       _sampled_setup, _sampled_signals, _world_rhs, compiled_backend_reason,
                       compiled_failure, measurement, register_engine)
@@ -282,32 +282,6 @@ def _all_same(values) -> bool:
     return all(_same(v, values[0]) for v in values[1:])
 
 
-class _TransposedStack:
-    """``Aᵀ`` of a stack of matrices, for the right-hand product ``v @ A.T`` of a stack of
-    row vectors ``v`` (N, n) (the form eq. 13 is written in, :func:`robot_rhs`)."""
-
-    __array_ufunc__ = None  # numpy defers ``ndarray @ self`` to __rmatmul__
-
-    def __init__(self, a_t):
-        self._a_t = a_t
-
-    def __rmatmul__(self, v):
-        return (np.asarray(v)[..., None, :] @ self._a_t)[..., 0, :]
-
-
-class _MatrixStack(np.ndarray):
-    """A stack of matrices (N, n, n) that also supports ``v @ A.T`` for rows ``v`` (N, n);
-    the results of arithmetic on it are plain arrays."""
-
-    def __array_ufunc__(self, ufunc, method, *inputs, **kwargs):
-        inputs = tuple(a.view(np.ndarray) if isinstance(a, _MatrixStack) else a for a in inputs)
-        return getattr(ufunc, method)(*inputs, **kwargs)
-
-    @property
-    def T(self):
-        return _TransposedStack(np.swapaxes(self.view(np.ndarray), -1, -2))
-
-
 def _per_run(values, column: bool = False):
     """Per-run values along a leading axis: ``(N,)`` (``(N, 1)`` with ``column``) for
     scalars, ``(N, ...)`` for arrays; the common value itself where every run has the
@@ -339,8 +313,7 @@ class _RobotStack:
 
     def __init__(self, robots):
         self.M_matrix = _per_run([r.M_matrix for r in robots])
-        B = _per_run([r.B_matrix for r in robots])
-        self.B_matrix = B.view(_MatrixStack) if B.ndim == 3 else B
+        self.B_matrix = _per_run([r.B_matrix for r in robots])
         self.J_bar_matrix = _per_run([r.J_bar_matrix for r in robots])
         self.coriolis_coeff = _per_run([r.coriolis_coeff for r in robots])
         self.wheel_radius = _per_run([r.wheel_radius for r in robots])
@@ -822,7 +795,7 @@ def _simulate_compiled(runs, controller, opts, n_sub, keep, decimate, progress, 
     old_threads = numba.get_num_threads()
     if parallel and threads is not None:
         numba.set_num_threads(int(threads))
-    wall = 0.0
+    wall = jit = 0.0
     try:
         for lo in range(0, N, per_chunk):
             chunk = list(range(lo, min(N, lo + per_chunk)))
@@ -873,10 +846,14 @@ def _simulate_compiled(runs, controller, opts, n_sub, keep, decimate, progress, 
                 sub = lambda a: np.ascontiguousarray(a[sel])
                 st_s, ou_s = sub(states), sub(outs)
                 fx_s, fxc_s, fu_s, res_s = sub(fail_x), sub(fail_xc), sub(fail_u), sub(result)
-                loop(sub(x0), sub(xc0), exo_all, sub(exo_idx.astype(np.int64)), q_all,
-                     sub(np.asarray(q_idx, dtype=np.int64)), n, n_sub, Ts, sub(prm), sub(flags),
-                     sub(cv), sub(sd), sub(fov), sub(half[:, 0]), sub(half[:, 1]),
-                     DIVERGENCE_IMAGE_FACTOR, world, st_s, ou_s, fx_s, fxc_s, fu_s, res_s)
+                head = (sub(x0), sub(xc0), exo_all, sub(exo_idx.astype(np.int64)), q_all,
+                        sub(np.asarray(q_idx, dtype=np.int64)))
+                tail = (n_sub, Ts, sub(prm), sub(flags), sub(cv), sub(sd), sub(fov),
+                        sub(half[:, 0]), sub(half[:, 1]), DIVERGENCE_IMAGE_FACTOR, world, st_s,
+                        ou_s, fx_s, fxc_s, fu_s, res_s)
+                jit += _jit_warm_up(loop, lambda: loop(*head, 0, *tail))
+                start = time.perf_counter()
+                loop(*head, n, *tail)
                 states[sel], outs[sel] = st_s, ou_s
                 fail_x[sel], fail_xc[sel], fail_u[sel], result[sel] = fx_s, fxc_s, fu_s, res_s
             wall += time.perf_counter() - start
@@ -912,7 +889,7 @@ def _simulate_compiled(runs, controller, opts, n_sub, keep, decimate, progress, 
         if parallel:
             numba.set_num_threads(old_threads)
             _PARALLEL_LOCK.release()
-    return wall
+    return wall, jit
 
 
 def _check_batch(scenarios) -> list:
@@ -1027,8 +1004,9 @@ def simulate_batch(scenarios: Sequence[Scenario] | Scenario, controller: str = "
         raise ValueError(f"threads = {threads!r} must be None or an integer >= 1")
     use_compiled = _resolve_backend(backend, [compiled_backend_reason(runs[0], controller)])
     group_of = np.zeros(N, dtype=int)
+    jit = 0.0
     if use_compiled:
-        wall = _simulate_compiled(runs, controller, opts, n_sub, keep, decimate, progress,
+        wall, jit = _simulate_compiled(runs, controller, opts, n_sub, keep, decimate, progress,
                                   chunk_bytes, failures, metrics, traces, threads)
     else:
         # Groups: runs whose controllers share the sgn boundary layer (eq. 18 branches on it).
@@ -1051,7 +1029,7 @@ def simulate_batch(scenarios: Sequence[Scenario] | Scenario, controller: str = "
         info=dict(period=Ts, substeps=n_sub, decimate=decimate, keep=keep,
                   groups=int(group_of.max()) + 1, eso_form=opts.eso_form,
                   derivative=opts.derivative or "backward",
-                  backend="compiled" if use_compiled else "numpy"))
+                  backend="compiled" if use_compiled else "numpy", jit_s=jit))
 
 
 def _simulate_batch_engine(scenario: Scenario, controller: str, options: ControllerOptions,

@@ -290,7 +290,6 @@ def sampled_loop(x0, xc0, exo_half, q_half, n, n_sub, Ts, prm, flags, cv, sd, fo
     if bound:
         off = 2
     for k in range(n + 1):
-        tk = k * Ts
         code = _sample_status(x, fov, half_x, half_y, factor)
         if code != 0:
             fail_x[:nx] = x

@@ -362,17 +362,29 @@ def _simulate_sampled_compiled(scenario: Scenario, controller: str, core, n_sub:
     outs = np.empty((n + 1, _compiled.N_OUTPUTS))
     fail_x, fail_xc, fail_u = np.zeros(9), np.zeros(xc0.size), np.zeros(2)
     loop = compiled(_compiled.sampled_loop)
+    args = (np.array(plant_vector(scenario.params)), flags, cv,
+            np.asarray(scenario.sd, dtype=float), bool(scenario.fov_check), float(half[0]),
+            float(half[1]), DIVERGENCE_IMAGE_FACTOR, world, states, outs, fail_x, fail_xc,
+            fail_u)
+    jit = _jit_warm_up(loop, lambda: loop(x0, xc0, exo_half, q_arg, 0, n_sub, Ts, *args))
     start = time.perf_counter()
-    code, k, j = loop(x0, xc0, exo_half, q_arg, n, n_sub, Ts,
-                      np.array(plant_vector(scenario.params)), flags, cv,
-                      np.asarray(scenario.sd, dtype=float), bool(scenario.fov_check),
-                      float(half[0]), float(half[1]), DIVERGENCE_IMAGE_FACTOR, world, states,
-                      outs, fail_x, fail_xc, fail_u)
+    code, k, j = loop(x0, xc0, exo_half, q_arg, n, n_sub, Ts, *args)
     wall = time.perf_counter() - start
     if code != 0:
         raise compiled_failure(int(code), int(k), int(j), fail_x, fail_xc, fail_u, scenario,
                                core, n_sub, exo_half, q_half)
-    return np.arange(n + 1) * Ts, states, outs, wall
+    return np.arange(n + 1) * Ts, states, outs, wall, jit
+
+
+def _jit_warm_up(dispatcher, call) -> float:
+    """Time [s] of ``call()`` (a zero-frame run) if ``dispatcher`` has not run yet in this
+    process: numba compiles it, or loads it from its cache, on the first call. Keeps that
+    one-off cost out of the engines' wall times; 0 when already compiled."""
+    if dispatcher.signatures:
+        return 0.0
+    start = time.perf_counter()
+    call()
+    return time.perf_counter() - start
 
 
 def _simulate_sampled(scenario: Scenario, controller: str, options: ControllerOptions, *,
@@ -383,14 +395,15 @@ def _simulate_sampled(scenario: Scenario, controller: str, options: ControllerOp
     core = ControllerCore(controller, scenario.controller_params, opts,
                           delta_bound=_delta_bound(scenario))
     if _resolve_backend(backend, [compiled_backend_reason(scenario, controller)]):
-        t, states, outs, wall = _simulate_sampled_compiled(scenario, controller, core, n_sub1)
+        t, states, outs, wall, jit = _simulate_sampled_compiled(scenario, controller, core,
+                                                                n_sub1)
         signals = _sampled_signals(t, states, outs, scenario, core.output_names)
         s_px = scenario.params.camera.to_px(states[:, 0:2])
         signals["x_meas_px"], signals["y_meas_px"] = s_px[:, 0], s_px[:, 1]
         signals["image_ok"] = np.ones(len(t))
         info = dict(period=Ts, substeps=n_sub1, derivative=core.derivative_estimate,
                     eso_form=opts.eso_form, camera_ideal=True, frames=len(t), frames_lost=0,
-                    frames_rejected=0, backend="compiled")
+                    frames_rejected=0, backend="compiled", jit_s=jit)
         return SimulationResult(t=t, signals=signals, scenario=scenario,
                                 controller=controller, engine="sampled", wall_time_s=wall,
                                 info=info)
