@@ -18,13 +18,15 @@ front (:func:`components`) and stack the returned components back (:func:`stack`
 """
 from __future__ import annotations
 
+import hashlib
+import inspect
 import os
 import types
 
 import numpy as np
 
-__all__ = ["kernel", "is_kernel", "compiled", "numba_available", "components",
-           "matrix_components", "stack", "prange", "NUMBA_DISABLE_ENV"]
+__all__ = ["kernel", "is_kernel", "compiled", "numba_available", "source_digest",
+           "components", "matrix_components", "stack", "prange", "NUMBA_DISABLE_ENV"]
 
 #: ``range`` in a kernel run as Python; ``numba.prange`` (threads) in a kernel compiled
 #: with ``parallel=True``.
@@ -101,12 +103,41 @@ def compiled(fn, *, parallel: bool = False):
             namespace[name] = numba.prange
     clone = types.FunctionType(fn.__code__, namespace, fn.__name__, fn.__defaults__,
                                fn.__closure__)
-    clone.__qualname__ = fn.__qualname__
+    # numba's on-disk cache is invalidated by edits of the function's own source file
+    # only, not of the kernels it calls from other modules (which it compiles in): a
+    # digest of every source file the kernel's code comes from, in the name numba files
+    # the cache under, makes an edited callee a new cache entry instead of a stale hit.
+    clone.__qualname__ = f"{fn.__qualname__}_src{source_digest(fn)}"
     clone.__module__ = fn.__module__
     clone.__doc__ = fn.__doc__
     jit = numba.njit(cache=True, error_model="numpy", parallel=parallel, nogil=True)(clone)
     _COMPILED[key] = jit
     return jit
+
+
+def _kernel_closure(fn, seen) -> set:
+    """``fn`` and every kernel it calls, transitively (through module globals)."""
+    seen.add(fn)
+    for name in fn.__code__.co_names:
+        obj = fn.__globals__.get(name)
+        if is_kernel(obj) and obj not in seen:
+            _kernel_closure(obj, seen)
+    return seen
+
+
+def source_digest(fn) -> str:
+    """Short digest of the source files of the kernel ``fn`` and of every kernel it calls
+    (transitively): it changes whenever one of those files does."""
+    files = sorted({inspect.getsourcefile(k) or "" for k in _kernel_closure(fn, set())})
+    h = hashlib.sha1()
+    for path in files:
+        h.update(path.encode())
+        try:
+            with open(path, "rb") as f:
+                h.update(f.read())
+        except OSError:
+            h.update(b"?")
+    return h.hexdigest()[:12]
 
 
 # --------------------------------------------------------------------------- numpy side

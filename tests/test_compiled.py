@@ -146,3 +146,28 @@ def test_a_kernel_compiles_with_the_compiled_versions_of_the_kernels_it_calls():
     square = kernel(lambda v: v * v)
     assert is_kernel(square) and not is_kernel(np.sin)
     assert compiled(square)(3.0) == 9.0
+
+
+def test_the_cache_name_changes_when_a_called_kernel_in_another_file_changes(tmp_path,
+                                                                             monkeypatch):
+    # numba invalidates a cached function when its own file changes, not when a kernel
+    # it calls from another module does: the digest in the cached name covers both.
+    import importlib
+    import sys
+
+    from ibvt_ctrl.kernels import source_digest
+
+    (tmp_path / "leafmod.py").write_text(
+        "from ibvt_ctrl.kernels import kernel\n@kernel\ndef leaf(v):\n    return 2.0 * v\n")
+    (tmp_path / "topmod.py").write_text(
+        "from ibvt_ctrl.kernels import kernel\nfrom leafmod import leaf\n"
+        "@kernel\ndef top(v):\n    return leaf(v) + 1.0\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    top = importlib.import_module("topmod").top
+    before = source_digest(top)
+    assert top(3.0) == 7.0 and source_digest(top) == before   # deterministic
+    (tmp_path / "leafmod.py").write_text(
+        "from ibvt_ctrl.kernels import kernel\n@kernel\ndef leaf(v):\n    return 3.0 * v\n")
+    assert source_digest(top) != before
+    for name in ("topmod", "leafmod"):
+        sys.modules.pop(name, None)
