@@ -119,6 +119,9 @@ def _simulate(args) -> int:
     from .sim.engines import simulate
 
     sc = _load_scenario(args.scenario)
+    if args.engine == "python-control" and args.backend != "auto":
+        raise ValueError(f"--backend {args.backend} applies to the sampled and batch "
+                         f"engines, not to --engine python-control")
     kw = {} if args.engine == "python-control" else {"backend": args.backend}
     res = simulate(sc, args.controller, args.engine, **kw)
     m = steady_state_metrics(res)

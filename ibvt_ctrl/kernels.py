@@ -19,13 +19,14 @@ front (:func:`components`) and stack the returned components back (:func:`stack`
 from __future__ import annotations
 
 import hashlib
-import inspect
+import marshal
 import os
+import threading
 import types
 
 import numpy as np
 
-__all__ = ["kernel", "is_kernel", "compiled", "numba_available", "source_digest",
+__all__ = ["kernel", "is_kernel", "compiled", "numba_available", "code_digest",
            "components", "matrix_components", "stack", "prange", "NUMBA_DISABLE_ENV"]
 
 #: ``range`` in a kernel run as Python; ``numba.prange`` (threads) in a kernel compiled
@@ -37,6 +38,7 @@ prange = range
 NUMBA_DISABLE_ENV = "IBVT_CTRL_NO_NUMBA"
 
 _COMPILED: dict = {}
+_LOCK = threading.RLock()
 
 
 def kernel(fn):
@@ -61,12 +63,27 @@ def numba_available() -> bool:
     return True
 
 
+def _numba():
+    """numba, with a fork-safe threading layer chosen before its first parallel launch."""
+    import numba
+
+    if "NUMBA_THREADING_LAYER" not in os.environ and numba.config.THREADING_LAYER == "default":
+        # GNU OpenMP, numba's first choice where it is installed, aborts a process that
+        # forks after using it (a process pool: run_sweep): take a fork-safe layer. This
+        # applies to the whole process (numba has one layer); NUMBA_THREADING_LAYER
+        # overrides it.
+        numba.config.THREADING_LAYER = "forksafe"
+    return numba
+
+
 def compiled(fn, *, parallel: bool = False):
     """The numba-compiled version of the kernel ``fn`` (cached; compiled on first call).
 
     The compiled function runs ``fn``'s own code object, with the module globals it reads
     copied and every kernel among them replaced by its compiled version. It releases the
-    GIL (threads of a thread pool run side by side) and is cached on disk by numba.
+    GIL (threads of a thread pool run side by side) and is cached on disk by numba under a
+    name that carries :func:`code_digest` (so that neither an edited callee nor the other
+    ``parallel`` variant is taken for it).
 
     Parameters
     ----------
@@ -84,35 +101,31 @@ def compiled(fn, *, parallel: bool = False):
     """
     if not is_kernel(fn):
         raise ValueError(f"{fn!r} is not a kernel (decorate it with ibvt_ctrl.kernels.kernel)")
-    key = (fn, parallel)
-    if key in _COMPILED:
-        return _COMPILED[key]
-    import numba
-
-    if parallel and "NUMBA_THREADING_LAYER" not in os.environ:
-        # GNU OpenMP, numba's first choice where it is installed, aborts a process that
-        # forks after using it (a process pool, run_sweep): take a fork-safe layer.
-        numba.config.THREADING_LAYER = "forksafe"
-
-    namespace = dict(fn.__globals__)
-    for name in fn.__code__.co_names:
-        obj = namespace.get(name)
-        if is_kernel(obj):
-            namespace[name] = compiled(obj)
-        elif obj is prange:
-            namespace[name] = numba.prange
-    clone = types.FunctionType(fn.__code__, namespace, fn.__name__, fn.__defaults__,
-                               fn.__closure__)
-    # numba's on-disk cache is invalidated by edits of the function's own source file
-    # only, not of the kernels it calls from other modules (which it compiles in): a
-    # digest of every source file the kernel's code comes from, in the name numba files
-    # the cache under, makes an edited callee a new cache entry instead of a stale hit.
-    clone.__qualname__ = f"{fn.__qualname__}_src{source_digest(fn)}"
-    clone.__module__ = fn.__module__
-    clone.__doc__ = fn.__doc__
-    jit = numba.njit(cache=True, error_model="numpy", parallel=parallel, nogil=True)(clone)
-    _COMPILED[key] = jit
-    return jit
+    key = (fn, bool(parallel))
+    with _LOCK:
+        if key in _COMPILED:
+            return _COMPILED[key]
+        numba = _numba()
+        namespace = dict(fn.__globals__)
+        for name in fn.__code__.co_names:
+            obj = namespace.get(name)
+            if is_kernel(obj):
+                namespace[name] = compiled(obj)
+            elif obj is prange:
+                namespace[name] = numba.prange
+        clone = types.FunctionType(fn.__code__, namespace, fn.__name__, fn.__defaults__,
+                                   fn.__closure__)
+        # numba's on-disk cache checks the function's own source file only, not the
+        # kernels it calls from other modules (which it compiles in), and its index does
+        # not tell parallel=True from False (numba issue 6845): both go into the name it
+        # files the cache under.
+        variant = "par" if parallel else "ser"
+        clone.__qualname__ = f"{fn.__qualname__}_{variant}{code_digest(fn)}"
+        clone.__module__ = fn.__module__
+        clone.__doc__ = fn.__doc__
+        jit = numba.njit(cache=True, error_model="numpy", parallel=parallel, nogil=True)(clone)
+        _COMPILED[key] = jit
+        return jit
 
 
 def _kernel_closure(fn, seen) -> set:
@@ -125,18 +138,19 @@ def _kernel_closure(fn, seen) -> set:
     return seen
 
 
-def source_digest(fn) -> str:
-    """Short digest of the source files of the kernel ``fn`` and of every kernel it calls
-    (transitively): it changes whenever one of those files does."""
-    files = sorted({inspect.getsourcefile(k) or "" for k in _kernel_closure(fn, set())})
+def code_digest(fn) -> str:
+    """Short digest of the code the compiled ``fn`` is made of: the code objects of ``fn``
+    and of every kernel it calls (transitively), and the values of the constant globals
+    they read (numba freezes those into the machine code). It is what is loaded, not
+    what is on disk, so an edit made after the import cannot be filed under this code."""
     h = hashlib.sha1()
-    for path in files:
-        h.update(path.encode())
-        try:
-            with open(path, "rb") as f:
-                h.update(f.read())
-        except OSError:
-            h.update(b"?")
+    for k in sorted(_kernel_closure(fn, set()), key=lambda f: (f.__module__, f.__qualname__)):
+        h.update(f"{k.__module__}.{k.__qualname__}".encode())
+        h.update(marshal.dumps(k.__code__))
+        for name in k.__code__.co_names:
+            value = k.__globals__.get(name)
+            if isinstance(value, (bool, int, float, str, tuple)):
+                h.update(f"{name}={value!r}".encode())
     return h.hexdigest()[:12]
 
 

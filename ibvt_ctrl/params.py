@@ -149,7 +149,9 @@ class CameraParams:
 
     def depth(self, y):
         """Depth ``Z = λ h / y`` of the target point [m] from its image row ``y`` [m]."""
-        return self.focal_length * self.height / np.asarray(y, dtype=float)
+        from .model.camera import depth_of_row   # local: the model layer imports this one
+
+        return depth_of_row(np.asarray(y, dtype=float), self.focal_length, self.height)
 
 
 # --------------------------------------------------------------------------- robot

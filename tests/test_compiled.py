@@ -148,26 +148,40 @@ def test_a_kernel_compiles_with_the_compiled_versions_of_the_kernels_it_calls():
     assert compiled(square)(3.0) == 9.0
 
 
-def test_the_cache_name_changes_when_a_called_kernel_in_another_file_changes(tmp_path,
-                                                                             monkeypatch):
-    # numba invalidates a cached function when its own file changes, not when a kernel
-    # it calls from another module does: the digest in the cached name covers both.
+def test_the_cache_name_changes_when_a_called_kernel_changes_and_per_variant(tmp_path,
+                                                                            monkeypatch):
+    # numba invalidates a cached function when its own file changes, not when a kernel it
+    # calls from another module does, and its index does not tell parallel=True from
+    # False: the cached name carries a digest of the loaded code and the variant.
     import importlib
     import sys
 
-    from ibvt_ctrl.kernels import source_digest
+    from ibvt_ctrl.kernels import code_digest
 
-    (tmp_path / "leafmod.py").write_text(
-        "from ibvt_ctrl.kernels import kernel\n@kernel\ndef leaf(v):\n    return 2.0 * v\n")
-    (tmp_path / "topmod.py").write_text(
-        "from ibvt_ctrl.kernels import kernel\nfrom leafmod import leaf\n"
-        "@kernel\ndef top(v):\n    return leaf(v) + 1.0\n")
+    def load(factor):
+        (tmp_path / "leafmod.py").write_text(
+            f"from ibvt_ctrl.kernels import kernel\n@kernel\ndef leaf(v):\n"
+            f"    return {factor} * v\n")
+        (tmp_path / "topmod.py").write_text(
+            "from ibvt_ctrl.kernels import kernel, prange\nfrom leafmod import leaf\n"
+            "@kernel\ndef top(v):\n    s = 0.0\n    for i in prange(2):\n"
+            "        s += leaf(v)\n    return s\n")
+        for name in ("topmod", "leafmod"):
+            sys.modules.pop(name, None)
+        return importlib.import_module("topmod").top
+
     monkeypatch.syspath_prepend(str(tmp_path))
-    top = importlib.import_module("topmod").top
-    before = source_digest(top)
-    assert top(3.0) == 7.0 and source_digest(top) == before   # deterministic
-    (tmp_path / "leafmod.py").write_text(
-        "from ibvt_ctrl.kernels import kernel\n@kernel\ndef leaf(v):\n    return 3.0 * v\n")
-    assert source_digest(top) != before
+    top = load(2.0)
+    before = code_digest(top)
+    assert code_digest(top) == before                             # deterministic
+    (tmp_path / "leafmod.py").write_text("# edited on disk after the import\n")
+    assert code_digest(top) == before                             # the loaded code counts
+    assert compiled(top)(3.0) == 12.0
+    serial, parallel = compiled(top), compiled(top, parallel=True)
+    assert serial is not parallel
+    assert serial.py_func.__qualname__ != parallel.py_func.__qualname__
+    assert parallel(3.0) == 12.0
+    edited = load(3.0)
+    assert code_digest(edited) != before and compiled(edited)(3.0) == 18.0
     for name in ("topmod", "leafmod"):
         sys.modules.pop(name, None)

@@ -31,6 +31,7 @@ from ..blocks.controllers import make_closed_loop
 from ..blocks.plant import make_camera, make_motor, make_plant, make_robot
 from ..laws.controller import (CONTROLLER_INPUTS, CONTROLLER_OUTPUTS, ControllerCore,
                                ControllerOptions)
+from ..model.camera import depth_of_row
 from ..params import Parameters
 from ..scenario import Scenario, still_scenario
 
@@ -273,7 +274,7 @@ def linear_blocks(scenario: Scenario | None = None, controller: str = "adaptive-
     cam, rob, mot = make_camera(p.camera, fov_check=False), make_robot(p.robot), make_motor(p.motor)
     ctrl = frozen_delta_controller(controller, scenario.controller_params, delta_hat, options)
     sd = scenario.sd
-    meas0 = np.concatenate([sd, [p.camera.focal_length * p.camera.height / sd[1]],
+    meas0 = np.concatenate([sd, [depth_of_row(sd[1], p.camera.focal_length, p.camera.height)],
                             np.zeros(4), sd])
     points = {"camera": (cam, sd, np.zeros(4)), "robot": (rob, np.zeros(2), np.zeros(4)),
               "motor": (mot, np.zeros(2), np.zeros(6)),

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..kernels import components, kernel, matrix_components, stack
-from ..model.camera import check_image_point, interaction_entries
+from ..model.camera import check_image_point, depth_of_row, interaction_entries
 from ..params import CameraParams, GainParams, MotorParams, RobotParams
 
 __all__ = [
@@ -267,7 +267,7 @@ def virtual_wheel_speed(s, sd, delta_hat, camera: CameraParams, robot: RobotPara
     s = np.asarray(s, dtype=float)
     check_image_point(s, camera)
     lam = camera.focal_length
-    Z = lam * camera.height / s[..., 1] if Z is None else np.asarray(Z, dtype=float)
+    Z = depth_of_row(s[..., 1], lam, camera.height) if Z is None else np.asarray(Z, dtype=float)
     if theta_hat is not None:
         mode, th = COMPENSATION_THETA, components(theta_hat)
     else:
@@ -280,7 +280,7 @@ def virtual_wheel_speed(s, sd, delta_hat, camera: CameraParams, robot: RobotPara
             matrix_components(robot.J_bar_matrix))
     det = J4[0] * J4[3] - J4[1] * J4[2]
     if np.any(det == 0.0):
-        raise np.linalg.LinAlgError("Singular matrix: J = T J̄ (det J = 0)")
+        raise np.linalg.LinAlgError("Singular matrix")   # numpy's words, as solve() said
     Phi, J = _expand(Phi4, J4)
     return stack(*e1), Phi, J, stack(*w_d)
 

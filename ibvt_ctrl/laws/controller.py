@@ -33,7 +33,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..params import Parameters
-from ..kernels import components, matrix_components, stack
+from ..kernels import components, kernel, matrix_components, stack
 from .backstepping import (bound_rate, lyapunov, motor_zoh_rate_gain, observer_known_terms,
                            virtual_torque, virtual_wheel_speed, voltage_law, _pair, _scalar)
 from .eso import ESO_FORMS, DiscreteESO, eso_rhs
@@ -50,8 +50,42 @@ __all__ = [
     "ControllerOptions",
     "ControllerCore",
     "LawTerms",
+    "command_rate",
+    "next_command_memory",
+    "saturate",
+    "bound_estimate_step",
 ]
 
+
+
+@kernel
+def command_rate(command, memory, gain):
+    """Estimate of ϖ̇_d or τ̇_d, ``(c - m)·gain`` (a kernel, elementwise): the command
+    filter ``ṁ = (c - m)/T_f`` (gain 1/T_f) or the backward difference (memory: the last
+    command, gain 1/Δt)."""
+    return (command - memory) * gain
+
+
+@kernel
+def next_command_memory(command, memory, keep, filtered):
+    """The memory at the next frame (a kernel, elementwise): the command filter held
+    over the interval, ``keep·m + (1 - keep)·c`` with ``keep = exp(-Δt/T_f)`` (ZOH-exact),
+    or (backward difference) the command itself."""
+    if filtered:
+        return keep * memory + (1.0 - keep) * command
+    return command
+
+
+@kernel
+def saturate(u, limit):
+    """The symmetric voltage limit, ``min(max(u, -limit), limit)`` (a kernel, elementwise)."""
+    return np.minimum(np.maximum(u, -limit), limit)
+
+
+@kernel
+def bound_estimate_step(delta_hat, rate, dt):
+    """δ̂ at the next frame, ``δ̂ + Δt·δ̂̇`` (eq. 19 by forward Euler; a kernel)."""
+    return delta_hat + dt * rate
 
 
 @dataclass(frozen=True)
@@ -316,6 +350,13 @@ class ControllerCore:
             return 1.0 / self._tc
         return 1.0 / (self.options.period if elapsed is None else elapsed)
 
+    def _memory_keep(self, dt: float) -> float:
+        """``exp(-Δt/T_f)`` of the command filter over ``dt`` [s] (0 for the backward
+        difference, whose memory is the last command)."""
+        if self.derivative_estimate == "filter":
+            return np.exp(-dt / self._tc)
+        return 0.0
+
     # ----------------------------------------------------------------- evaluation
     def evaluate(self, state, meas, *, elapsed: float | None = None,
                  image: bool = True) -> LawTerms:
@@ -344,7 +385,7 @@ class ControllerCore:
                                               adaptive=self.bound, Z=Z, theta_hat=theta_hat)
         gain = self._deriv_gain(elapsed)
         e2 = w - w_d
-        w_d_dot = (w_d - w_mem) * gain
+        w_d_dot = command_rate(w_d, w_mem, gain)
         cov1 = cov2 = None
         if adaptive and self.sampled:
             if self._kdo:
@@ -353,7 +394,7 @@ class ControllerCore:
                 x1, x2 = self._eso1.correct(x1, x2, e2)
         tau_d = virtual_torque(w, e1, J, e2, w_d_dot, x2, p.robot, g, adaptive=adaptive)
         e3 = tau - tau_d
-        tau_d_dot = (tau_d - tau_mem) * gain
+        tau_d_dot = command_rate(tau_d, tau_mem, gain)
         if adaptive and self.sampled:
             if self._kdo:
                 z1, z2, cov2 = self._eso2.correct(z1, z2, e3, ex["cov2"])
@@ -362,7 +403,7 @@ class ControllerCore:
         u_cmd = voltage_law(tau, w, e2, e3, tau_d_dot, z2, p.robot, p.motor, g,
                             adaptive=adaptive, rate_gain=self._rate_gain)
         lim = self.options.voltage_limit
-        u = u_cmd if lim is None else np.clip(u_cmd, -lim, lim)
+        u = u_cmd if lim is None else saturate(u_cmd, lim)
         # Under the motor-ZOH compensation a held voltage moves τ by Ts/κ per unit rate, so
         # the saturation shortfall enters the ESO's model divided by κ (and the ESO's ẑ2
         # estimates d/κ; the law applies κẑ2 = d̂, see outputs()).
@@ -416,8 +457,8 @@ class ControllerCore:
         t = self.evaluate(state, meas) if terms is None else terms
         (_, _, _, _, _, w_mem, tau_mem), _ = self._split(state)
         gain = self._deriv_gain(None)
-        w_mem_dot = (t.w_d - w_mem) * gain
-        tau_mem_dot = (t.tau_d - tau_mem) * gain
+        w_mem_dot = command_rate(t.w_d, w_mem, gain)
+        tau_mem_dot = command_rate(t.tau_d, tau_mem, gain)
         if not self.adaptive:
             return self._join(None, None, None, None, None, w_mem_dot, tau_mem_dot)
         g = self.params.gains
@@ -439,16 +480,13 @@ class ControllerCore:
                              "whether the frame had an image); next_state cannot re-evaluate")
         t = self.evaluate(state, meas) if terms is None else terms
         (delta, _, _, _, _, w_mem, tau_mem), _ = self._split(state)
-        if self.derivative_estimate == "filter":
-            keep = np.exp(-dt / self._tc)
-            w_mem = keep * w_mem + (1.0 - keep) * t.w_d
-            tau_mem = keep * tau_mem + (1.0 - keep) * t.tau_d
-        else:
-            w_mem, tau_mem = t.w_d, t.tau_d
+        filtered, keep = self.derivative_estimate == "filter", self._memory_keep(dt)
+        w_mem = next_command_memory(t.w_d, w_mem, keep, filtered)
+        tau_mem = next_command_memory(t.tau_d, tau_mem, keep, filtered)
         if not self.adaptive:
             return self._join(None, None, None, None, None, w_mem, tau_mem)
         if self.bound:
-            delta = delta + dt * bound_rate(t.Phi, t.e1, self._W_inv)
+            delta = bound_estimate_step(delta, bound_rate(t.Phi, t.e1, self._W_inv), dt)
         ex = {}
         if self.vse:
             w = np.asarray(meas, dtype=float)[3:5]

@@ -29,7 +29,15 @@ __all__ = [
     "in_field_of_view",
     "interaction_entries",
     "image_velocity",
+    "depth_of_row",
 ]
+
+
+@kernel
+def depth_of_row(y, lam, h):
+    """Depth ``Z = λh/y`` [m] of the target point from its image row ``y`` [m] (DESIGN.md
+    §1; a kernel, elementwise)."""
+    return lam * h / y
 
 
 @kernel
@@ -108,7 +116,7 @@ def in_field_of_view(s, camera: CameraParams):
 
 def depth(s, camera: CameraParams):
     """Depth ``Z = λ h / y`` [m] of the target point (DESIGN.md §1); shape ``(...)``."""
-    return camera.focal_length * camera.height / np.asarray(s, dtype=float)[..., 1]
+    return depth_of_row(np.asarray(s, dtype=float)[..., 1], camera.focal_length, camera.height)
 
 
 def interaction_matrices(s, camera: CameraParams, Z=None):
@@ -132,7 +140,7 @@ def interaction_matrices(s, camera: CameraParams, Z=None):
     check_image_point(s, camera)
     lam = camera.focal_length
     x, y = s[..., 0], s[..., 1]
-    Z = lam * camera.height / y if Z is None else np.asarray(Z, dtype=float)
+    Z = depth_of_row(y, lam, camera.height) if Z is None else np.asarray(Z, dtype=float)
     p11, p12, p21, t11, t12, t21, t22 = interaction_entries(x, y, Z, lam)
     Phi = stack(p11, p12, p21, 0.0)
     T = stack(t11, t12, t21, t22)
@@ -176,5 +184,5 @@ def camera_rhs(s, eta, theta, camera: CameraParams, *, check: bool = True):
                               signal="v, omega, theta1, theta2")
     lam = camera.focal_length
     x, y = s[..., 0], s[..., 1]
-    return stack(*image_velocity(x, y, lam * camera.height / y, lam, eta[..., 0], eta[..., 1],
-                                 theta[..., 0], theta[..., 1]))
+    return stack(*image_velocity(x, y, depth_of_row(y, lam, camera.height), lam, eta[..., 0],
+                                 eta[..., 1], theta[..., 0], theta[..., 1]))

@@ -11,7 +11,7 @@ import numpy as np
 from ..errors import DivergenceError
 from ..kernels import components, kernel, stack
 from ..params import Parameters
-from .camera import check_image_point, image_velocity
+from .camera import check_image_point, depth_of_row, image_velocity
 from .motor import torque_rate
 from .robot import body_velocity, wheel_acceleration
 from .world import pose_rates, target_velocity_components
@@ -79,7 +79,7 @@ def plant_derivative(xp, u, exo, prm):
     tuple of 6 components
     """
     lam = prm[0]
-    Z = lam * prm[1] / xp[1]
+    Z = depth_of_row(xp[1], lam, prm[1])
     v, omega = body_velocity(xp[2], xp[3], (prm[2], prm[3], prm[4], prm[5]))
     x_dot, y_dot = image_velocity(xp[0], xp[1], Z, lam, v, omega, exo[0], exo[1])
     w1_dot, w2_dot = wheel_acceleration(xp[2], xp[3], xp[4], xp[5], exo[2], exo[3], prm[6],

@@ -40,9 +40,10 @@ from ..model.camera import in_field_of_view
 from ..model.plant import plant_rhs
 from ..params import CameraParams, Parameters
 from ..scenario import Scenario
-from ..kernels import compiled
+from ..kernels import _numba, compiled, numba_available
 from ..model.plant import plant_vector
 from . import compiled as _compiled
+from .integrators import rk4_stage_point, rk4_update
 from .engines import (DIVERGENCE_IMAGE_FACTOR, _between_samples, _jit_warm_up, _check_controller_state,
                       _check_sample, _delta_bound, _half_step_inputs, _resolve_backend,
                       _sampled_setup, _sampled_signals, _world_rhs, compiled_backend_reason,
@@ -436,10 +437,10 @@ def _rk4(f, x, u, stage_inputs, h):
     the start, middle and end of the step (the same arithmetic as the sampled engine)."""
     a, m, b = stage_inputs
     k1 = f(x, u, a)
-    k2 = f(x + (h / 2) * k1, u, m)
-    k3 = f(x + (h / 2) * k2, u, m)
-    k4 = f(x + h * k3, u, b)
-    return x + (h / 6) * (k1 + 2 * k2 + 2 * k3 + k4)
+    k2 = f(rk4_stage_point(x, k1, h / 2), u, m)
+    k3 = f(rk4_stage_point(x, k2, h / 2), u, m)
+    k4 = f(rk4_stage_point(x, k3, h), u, b)
+    return rk4_update(x, k1, k2, k3, k4, h)
 
 
 class _Group:
@@ -543,11 +544,7 @@ def _simulate_group(scenarios, controller, opts, n_sub, keep, decimate, progress
         exo = exo_u[:, exo_idx[g.active]]
         return exo, (q_u[:, tgt_idx[g.active]] if world else None)
 
-    def as_failure(exc, t, state) -> SimulationError:
-        if isinstance(exc, SimulationError):
-            return type(exc)(exc.condition, t=t, state=state, signal=exc.signal)
-        return SingularInteractionError(f"controller: {exc} (J = T J̄ singular)", t=t,
-                                        state=state, signal="x, y")
+    as_failure = _controller_failure
 
     def controller_failures(tk, x, row_call):
         """After the stacked controller raised: call ``row_call(core, r)`` with each
@@ -753,20 +750,29 @@ def _trace_metrics(t, states, outs, t_ss, sd_px, pitch):
             "voltage_total_variation_V": tv}
 
 
-def _controller_failure(exc, state) -> SimulationError:
-    """A controller that raised at t = 0, as a run failure."""
+def _controller_failure(exc, t, state) -> SimulationError:
+    """What the controller raised at ``t`` [s] (a SimulationError, or numpy's
+    LinAlgError for a singular J), as the failure of the run at plant state ``state``."""
     if isinstance(exc, SimulationError):
-        return type(exc)(exc.condition, t=0.0, state=state, signal=exc.signal)
-    return SingularInteractionError(f"controller: {exc} (J = T J̄ singular)", t=0.0,
+        return type(exc)(exc.condition, t=t, state=state, signal=exc.signal)
+    return SingularInteractionError(f"controller: {exc} (J = T J̄ singular)", t=t,
                                     state=state, signal="x, y")
+
+
+def _core_key(sc: Scenario):
+    """Runs with equal keys share one ControllerCore: the model and the true δ bound."""
+    bound = _delta_bound(sc)
+    return (sc.controller_params, None if bound is None
+            else tuple(np.asarray(bound, dtype=float)))
 
 
 def _simulate_compiled(runs, controller, opts, n_sub, keep, decimate, progress, chunk_bytes,
                        failures, metrics, traces, threads):
     """All runs by the compiled loop (:func:`.compiled.batch_loop`), in chunks of runs
     that fit ``chunk_bytes``, the runs of a chunk spread over numba's threads. Fills
-    ``failures``, ``metrics`` and ``traces`` in place; returns the wall time [s]."""
-    import numba
+    ``failures``, ``metrics`` and ``traces`` in place; returns the wall time and the
+    one-off compile (or cache load) time [s]."""
+    numba = _numba()
 
     sc0 = runs[0]
     Ts = sc0.dt
@@ -777,8 +783,7 @@ def _simulate_compiled(runs, controller, opts, n_sub, keep, decimate, progress, 
     n_half = 2 * n * n_sub + 1
     cores, vectors = {}, {}
     for sc in runs:
-        key = (sc.controller_params, None if _delta_bound(sc) is None
-               else tuple(np.asarray(_delta_bound(sc), dtype=float)))
+        key = _core_key(sc)
         if key not in cores:
             cores[key] = ControllerCore(controller, sc.controller_params, opts,
                                         delta_bound=_delta_bound(sc))
@@ -791,12 +796,13 @@ def _simulate_compiled(runs, controller, opts, n_sub, keep, decimate, progress, 
     # numba's thread pool takes one caller at a time: a batch that finds it busy (another
     # thread of a thread-pool sweep) or is asked for one thread runs its runs in turn.
     parallel = threads != 1 and _PARALLEL_LOCK.acquire(blocking=False)
-    loop = compiled(_compiled.batch_loop, parallel=parallel)
-    old_threads = numba.get_num_threads()
-    if parallel and threads is not None:
-        numba.set_num_threads(int(threads))
     wall = jit = 0.0
+    old_threads = None
     try:
+        loop = compiled(_compiled.batch_loop, parallel=parallel)
+        if parallel and threads is not None:
+            old_threads = numba.get_num_threads()
+            numba.set_num_threads(int(threads))
         for lo in range(0, N, per_chunk):
             chunk = list(range(lo, min(N, lo + per_chunk)))
             R = len(chunk)
@@ -823,13 +829,12 @@ def _simulate_compiled(runs, controller, opts, n_sub, keep, decimate, progress, 
                     q_all[a] = _half_step_inputs(runs[chunk[rep]], n, n_sub)[1]
             for r, i in enumerate(chunk):
                 sc = runs[i]
-                key = (sc.controller_params, None if _delta_bound(sc) is None
-                       else tuple(np.asarray(_delta_bound(sc), dtype=float)))
+                key = _core_key(sc)
                 x0[r] = np.concatenate([sc.initial_plant_state(), sc.pose0 if world else []])
                 try:
                     xc0[r] = cores[key].initial_state(measurement(x0[r, :6], sc))
                 except (SimulationError, np.linalg.LinAlgError) as exc:
-                    failures[i] = RunFailure.from_exception(_controller_failure(exc, x0[r]))
+                    failures[i] = RunFailure.from_exception(_controller_failure(exc, 0.0, x0[r]))
                     started[r] = False
                 flags[r], cv[r] = vectors[key]
                 prm[r] = plant_vector(sc.params)
@@ -843,7 +848,9 @@ def _simulate_compiled(runs, controller, opts, n_sub, keep, decimate, progress, 
             sel = np.flatnonzero(started)
             start = time.perf_counter()
             if sel.size:
-                sub = lambda a: np.ascontiguousarray(a[sel])
+                # (every run started, the usual case: the arrays themselves, no copies)
+                sub = ((lambda a: a) if sel.size == R
+                       else (lambda a: np.ascontiguousarray(a[sel])))
                 st_s, ou_s = sub(states), sub(outs)
                 fx_s, fxc_s, fu_s, res_s = sub(fail_x), sub(fail_xc), sub(fail_u), sub(result)
                 head = (sub(x0), sub(xc0), exo_all, sub(exo_idx.astype(np.int64)), q_all,
@@ -854,8 +861,10 @@ def _simulate_compiled(runs, controller, opts, n_sub, keep, decimate, progress, 
                 jit += _jit_warm_up(loop, lambda: loop(*head, 0, *tail))
                 start = time.perf_counter()
                 loop(*head, n, *tail)
-                states[sel], outs[sel] = st_s, ou_s
-                fail_x[sel], fail_xc[sel], fail_u[sel], result[sel] = fx_s, fxc_s, fu_s, res_s
+                if sel.size != R:
+                    states[sel], outs[sel] = st_s, ou_s
+                    fail_x[sel], fail_xc[sel], fail_u[sel] = fx_s, fxc_s, fu_s
+                    result[sel] = res_s
             wall += time.perf_counter() - start
             ok = started.copy()
             for r, i in enumerate(chunk):
@@ -864,12 +873,13 @@ def _simulate_compiled(runs, controller, opts, n_sub, keep, decimate, progress, 
                     continue
                 ok[r] = False
                 sc = runs[i]
-                key = (sc.controller_params, None if _delta_bound(sc) is None
-                       else tuple(np.asarray(_delta_bound(sc), dtype=float)))
+                key = _core_key(sc)
                 exo_half, q_half = exo_all[exo_idx[r]], q_all[q_idx[r]]
-                failures[i] = RunFailure.from_exception(compiled_failure(
-                    code, kf, jf, fail_x[r], fail_xc[r], fail_u[r], sc, cores[key], n_sub,
-                    exo_half, q_half))
+                exc = compiled_failure(code, kf, jf, fail_x[r], fail_xc[r], fail_u[r], sc,
+                                       cores[key], n_sub, exo_half, q_half)
+                if not isinstance(exc, SimulationError):   # numpy's LinAlgError
+                    exc = _controller_failure(exc, kf * Ts, fail_x[r, :nx])
+                failures[i] = RunFailure.from_exception(exc)
             pos = np.asarray(chunk)
             if ok.any():
                 okr = np.flatnonzero(ok)
@@ -887,7 +897,8 @@ def _simulate_compiled(runs, controller, opts, n_sub, keep, decimate, progress, 
                 progress(int(n * (chunk[-1] + 1) // N), n)
     finally:
         if parallel:
-            numba.set_num_threads(old_threads)
+            if old_threads is not None:
+                numba.set_num_threads(old_threads)
             _PARALLEL_LOCK.release()
     return wall, jit
 
@@ -1002,6 +1013,13 @@ def simulate_batch(scenarios: Sequence[Scenario] | Scenario, controller: str = "
     if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int)
                                 or threads < 1):
         raise ValueError(f"threads = {threads!r} must be None or an integer >= 1")
+    if threads is not None and threads > 1 and numba_available():
+        import numba
+
+        if threads > numba.config.NUMBA_NUM_THREADS:
+            raise ValueError(f"threads = {threads!r} must be at most "
+                             f"{numba.config.NUMBA_NUM_THREADS} (numba's threads on this "
+                             f"machine, NUMBA_NUM_THREADS)")
     use_compiled = _resolve_backend(backend, [compiled_backend_reason(runs[0], controller)])
     group_of = np.zeros(N, dtype=int)
     jit = 0.0

@@ -29,11 +29,15 @@ from ..kernels import kernel, prange
 from ..laws.backstepping import (COMPENSATION_NONE, COMPENSATION_SGN, bound_rate_components,
                                  lyapunov_components, observer_known_terms, torque_command,
                                  voltage_command, wheel_speed_command)
+from ..laws.controller import (CONTROLLER_OUTPUTS, bound_estimate_step, command_rate,
+                               next_command_memory, saturate)
 from ..laws.eso import eso_correct, eso_predict_current, eso_predict_linear
+from ..model.camera import depth_of_row
 from ..model.plant import plant_derivative, world_plant_derivative
+from .integrators import rk4_stage_point, rk4_update
 
 __all__ = ["CONTROLLER_FLAGS", "CONTROLLER_VECTOR", "STATUS_NAMES", "controller_vectors",
-           "sampled_loop", "batch_loop", "N_OUTPUTS"]
+           "sample_status", "sampled_loop", "batch_loop", "N_OUTPUTS"]
 
 #: Integer flags of the controller: δ̂ and the sgn·δ̂ term; ESOs and σ terms; ESO form
 #: (0 current, 1 zoh/euler); derivative estimate (0 backward, 1 filter); voltage limit;
@@ -61,13 +65,13 @@ CONTROLLER_VECTOR = (
     ("Ad2", 4), ("Bd2", 4), ("deriv_gain", 1), ("keep", 1), ("limit", 1), ("delta", 2))
 _C, _NC = _layout(CONTROLLER_VECTOR)
 
-#: Number of controller outputs (``CONTROLLER_OUTPUTS``).
-N_OUTPUTS = 17
+#: Number of controller outputs (``CONTROLLER_OUTPUTS``; the loop writes them in that order).
+N_OUTPUTS = len(CONTROLLER_OUTPUTS)
 
 #: Status codes of a run.
 STATUS_NAMES = ("ok", "state not finite", "image point beyond the divergence limit",
-                "target lost", "controller state not finite", "between samples")
-_OK, _NONFINITE, _BEYOND, _LOST, _CTRL, _STAGE = range(6)
+                "target lost", "controller state not finite", "between samples",
+                "J = T J̄ singular")
 
 # Indices into the float vector (module constants: numba freezes them into the code).
 _LAM, _H, _PITCH, _JB, _M, _B, _CC = (_C[k] for k in ("lam", "h", "pixel_pitch", "J_bar", "M",
@@ -136,12 +140,8 @@ def controller_vectors(core):
         put("Bd1", e1.Bd)
         put("Ad2", e2.Ad)
         put("Bd2", e2.Bd)
-    Ts = o.period
-    if core.derivative_estimate == "filter":
-        put("deriv_gain", 1.0 / core._tc)
-        put("keep", np.exp(-Ts / core._tc))
-    else:
-        put("deriv_gain", 1.0 / Ts)
+    put("deriv_gain", core._deriv_gain(None))
+    put("keep", core._memory_keep(o.period))
     put("limit", np.inf if o.voltage_limit is None else o.voltage_limit)
     if core.delta_bound is not None:
         put("delta", core.delta_bound)
@@ -186,7 +186,10 @@ def _stage_ok(x, u, exo, q, world):
 
 
 @kernel
-def _sample_status(x, fov, half_x, half_y, factor):
+def sample_status(x, fov, half_x, half_y, factor):
+    """What a sample state ``x`` violates, as a status code (:data:`STATUS_NAMES`): 1 not
+    finite; 2 (field-of-view check off) the image point beyond ``factor`` image
+    half-widths; 3 the target lost: y <= 0, or (``fov``) outside the image; 0 none."""
     for i in range(x.shape[0]):
         if not np.isfinite(x[i]):
             return 1
@@ -284,13 +287,12 @@ def sampled_loop(x0, xc0, exo_half, q_half, n, n_sub, Ts, prm, flags, cv, sd, fo
     Bd1 = _mat(cv, _BD1)
     Ad2 = _mat(cv, _AD2)
     Bd2 = _mat(cv, _BD2)
-    lam_h = prm[0] * prm[1]
     h = Ts / n_sub
     off = 0
     if bound:
         off = 2
     for k in range(n + 1):
-        code = _sample_status(x, fov, half_x, half_y, factor)
+        code = sample_status(x, fov, half_x, half_y, factor)
         if code != 0:
             fail_x[:nx] = x
             return code, k, 0
@@ -298,7 +300,7 @@ def sampled_loop(x0, xc0, exo_half, q_half, n, n_sub, Ts, prm, flags, cv, sd, fo
             states[k, i] = x[i]
         # ---- controller (ControllerCore.evaluate)
         s = (x[0], x[1])
-        Z = lam_h / x[1]
+        Z = depth_of_row(x[1], prm[0], prm[1])   # the depth the camera gives
         w = (x[2], x[3])
         tau = (x[4], x[5])
         if bound:
@@ -318,8 +320,12 @@ def sampled_loop(x0, xc0, exo_half, q_half, n, n_sub, Ts, prm, flags, cv, sd, fo
         tau_mem = (xc[mem + 2], xc[mem + 3])
         e1, Phi, J, w_d = wheel_speed_command(s, sd, Z, lam_c, mode, delta, (0.0, 0.0), width,
                                               G1, Jb)
+        if J[0] * J[3] - J[1] * J[2] == 0.0:   # numpy's solve raises here
+            fail_x[:nx] = x
+            fail_xc[:xc.shape[0]] = xc
+            return 6, k, 0
         e2 = (w[0] - w_d[0], w[1] - w_d[1])
-        w_d_dot = ((w_d[0] - w_mem[0]) * gain, (w_d[1] - w_mem[1]) * gain)
+        w_d_dot = (command_rate(w_d[0], w_mem[0], gain), command_rate(w_d[1], w_mem[1], gain))
         if adaptive and not eso_linear:
             a, b = eso_correct(x1[0], x2[0], e2[0], cv[_E1L1], cv[_E1L2])
             c_, d_ = eso_correct(x1[1], x2[1], e2[1], cv[_E1L1], cv[_E1L2])
@@ -327,7 +333,8 @@ def sampled_loop(x0, xc0, exo_half, q_half, n, n_sub, Ts, prm, flags, cv, sd, fo
             x2 = (b, d_)
         tau_d = torque_command(w, e1, J, e2, w_d_dot, x2, adaptive, sigma, G2, Mc, cc)
         e3 = (tau[0] - tau_d[0], tau[1] - tau_d[1])
-        tau_d_dot = ((tau_d[0] - tau_mem[0]) * gain, (tau_d[1] - tau_mem[1]) * gain)
+        tau_d_dot = (command_rate(tau_d[0], tau_mem[0], gain),
+                     command_rate(tau_d[1], tau_mem[1], gain))
         if adaptive and not eso_linear:
             a, b = eso_correct(z1[0], z2[0], e3[0], cv[_E2L1], cv[_E2L2])
             c_, d_ = eso_correct(z1[1], z2[1], e3[1], cv[_E2L1], cv[_E2L2])
@@ -336,8 +343,8 @@ def sampled_loop(x0, xc0, exo_half, q_half, n, n_sub, Ts, prm, flags, cv, sd, fo
         u_cmd = voltage_command(tau, w, e2, e3, tau_d_dot, z2, adaptive, sigma, G3, Bc, Rc,
                                 K1c, K2c, kap)
         if has_limit:
-            u[0] = min(max(u_cmd[0], -lim), lim)
-            u[1] = min(max(u_cmd[1], -lim), lim)
+            u[0] = saturate(u_cmd[0], lim)
+            u[1] = saturate(u_cmd[1], lim)
         else:
             u[0] = u_cmd[0]
             u[1] = u_cmd[1]
@@ -353,7 +360,7 @@ def sampled_loop(x0, xc0, exo_half, q_half, n, n_sub, Ts, prm, flags, cv, sd, fo
         row = (u[0], u[1], e1[0] / pitch, e1[1] / pitch, e2[0], e2[1], e3[0], e3[1],
                delta[0], delta[1], x2[0], x2[1], kap[0] * z2[0], kap[1] * z2[1], V,
                u_cmd[0], u_cmd[1])
-        for i in range(17):
+        for i in range(N_OUTPUTS):
             outs[k, i] = row[i]
         if k == n:
             break
@@ -363,21 +370,14 @@ def sampled_loop(x0, xc0, exo_half, q_half, n, n_sub, Ts, prm, flags, cv, sd, fo
                 fail_xc[:xc.shape[0]] = xc
                 return 4, k, 0
         # ---- controller state update (ControllerCore.next_state)
-        if deriv_filter:
-            xc[mem] = keep * w_mem[0] + (1.0 - keep) * w_d[0]
-            xc[mem + 1] = keep * w_mem[1] + (1.0 - keep) * w_d[1]
-            xc[mem + 2] = keep * tau_mem[0] + (1.0 - keep) * tau_d[0]
-            xc[mem + 3] = keep * tau_mem[1] + (1.0 - keep) * tau_d[1]
-        else:
-            xc[mem] = w_d[0]
-            xc[mem + 1] = w_d[1]
-            xc[mem + 2] = tau_d[0]
-            xc[mem + 3] = tau_d[1]
+        for ch in range(2):
+            xc[mem + ch] = next_command_memory(w_d[ch], w_mem[ch], keep, deriv_filter)
+            xc[mem + 2 + ch] = next_command_memory(tau_d[ch], tau_mem[ch], keep, deriv_filter)
         if adaptive:
             if bound:
                 r1, r2 = bound_rate_components(Phi, e1, Wi)
-                xc[0] = delta[0] + Ts * r1
-                xc[1] = delta[1] + Ts * r2
+                xc[0] = bound_estimate_step(delta[0], r1, Ts)
+                xc[1] = bound_estimate_step(delta[1], r2, Ts)
             for ch in range(2):
                 if eso_linear:
                     a, b = eso_predict_linear(x1[ch], x2[ch], e2[ch], known1[ch], Ad1, Bd1)
@@ -400,7 +400,7 @@ def sampled_loop(x0, xc0, exo_half, q_half, n, n_sub, Ts, prm, flags, cv, sd, fo
                 return 5, k, j
             _stage(x, u, exo_half[i0], q_half[i0], prm, world, k1)
             for i in range(nx):
-                xs[i] = x[i] + (h / 2) * k1[i]
+                xs[i] = rk4_stage_point(x[i], k1[i], h / 2)
             if not _stage_ok(xs, u, exo_half[i0 + 1], q_half[i0 + 1], world):
                 fail_x[:nx] = x
                 fail_u[0] = u[0]
@@ -408,7 +408,7 @@ def sampled_loop(x0, xc0, exo_half, q_half, n, n_sub, Ts, prm, flags, cv, sd, fo
                 return 5, k, j
             _stage(xs, u, exo_half[i0 + 1], q_half[i0 + 1], prm, world, k2)
             for i in range(nx):
-                xs[i] = x[i] + (h / 2) * k2[i]
+                xs[i] = rk4_stage_point(x[i], k2[i], h / 2)
             if not _stage_ok(xs, u, exo_half[i0 + 1], q_half[i0 + 1], world):
                 fail_x[:nx] = x
                 fail_u[0] = u[0]
@@ -416,7 +416,7 @@ def sampled_loop(x0, xc0, exo_half, q_half, n, n_sub, Ts, prm, flags, cv, sd, fo
                 return 5, k, j
             _stage(xs, u, exo_half[i0 + 1], q_half[i0 + 1], prm, world, k3)
             for i in range(nx):
-                xs[i] = x[i] + h * k3[i]
+                xs[i] = rk4_stage_point(x[i], k3[i], h)
             if not _stage_ok(xs, u, exo_half[i0 + 2], q_half[i0 + 2], world):
                 fail_x[:nx] = x
                 fail_u[0] = u[0]
@@ -424,7 +424,7 @@ def sampled_loop(x0, xc0, exo_half, q_half, n, n_sub, Ts, prm, flags, cv, sd, fo
                 return 5, k, j
             _stage(xs, u, exo_half[i0 + 2], q_half[i0 + 2], prm, world, k4)
             for i in range(nx):
-                x[i] = x[i] + (h / 6) * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i])
+                x[i] = rk4_update(x[i], k1[i], k2[i], k3[i], k4[i], h)
     return 0, n, 0
 
 

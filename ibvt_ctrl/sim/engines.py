@@ -30,13 +30,14 @@ from ..blocks.world import WORLD_STATES, make_world_plant
 from ..errors import DivergenceError, SimulationError, TargetLostError
 from ..laws.controller import CONTROLLER_OUTPUTS, ControllerCore, ControllerOptions
 from ..kernels import compiled, components, numba_available, stack
-from ..model.camera import check_image_point, in_field_of_view
+from ..model.camera import check_image_point, depth_of_row
 from ..model.plant import plant_rhs, plant_vector, world_plant_derivative
 from ..model.robot import wheel_to_body
 from ..model.world import target_velocity_in_camera
 from ..scenario import EXOGENOUS_SIGNALS, Scenario
 from ..sensing import camera_streams, frame_schedule, measured_image_px
 from . import compiled as _compiled
+from .integrators import rk4_stage_point, rk4_update
 from .checks import check_trajectory
 from .result import SimulationResult
 
@@ -64,7 +65,7 @@ def measurement(xp, scenario: Scenario) -> np.ndarray:
     the image point, the depth ``Z = λh/y`` the camera gives, ϖ, τ and the reference."""
     xp = np.asarray(xp, dtype=float)
     cam = scenario.params.camera
-    Z = cam.focal_length * cam.height / xp[..., 1]
+    Z = depth_of_row(xp[..., 1], cam.focal_length, cam.height)
     sd = np.broadcast_to(scenario.sd, xp.shape[:-1] + (2,))
     return np.concatenate([xp[..., 0:2], Z[..., None], xp[..., 2:6], sd], axis=-1)
 
@@ -190,15 +191,23 @@ DIVERGENCE_IMAGE_FACTOR = 100.0
 
 
 def _check_sample(t, x, names, camera, fov):
-    if not np.all(np.isfinite(x)):
+    """Raise what a sample state ``x`` violates (:func:`.compiled.sample_status`, the
+    decision the compiled loop makes too): not finite, beyond the divergence limit, or
+    the target lost (y <= 0, or outside the image with the field-of-view check)."""
+    half = camera.half_extent
+    code = _compiled.sample_status(np.asarray(x, dtype=float), bool(fov), float(half[0]),
+                                   float(half[1]), DIVERGENCE_IMAGE_FACTOR)
+    if code == 0:
+        return
+    if code == 1:
         col = int(np.argmin(np.isfinite(x)))
         raise DivergenceError("state is not finite", t=t, state=x, signal=names[col])
     s = x[0:2]
-    if not fov and np.any(np.abs(s) > DIVERGENCE_IMAGE_FACTOR * camera.half_extent):
+    if code == 2:
         raise DivergenceError(f"image point beyond {DIVERGENCE_IMAGE_FACTOR:g} image "
                               f"half-widths (field-of-view check off)", t=t, state=x,
                               signal="x, y")
-    if not (s[1] > 0.0 and (not fov or in_field_of_view(s, camera))):
+    if code == 3:
         px = camera.to_px(s)
         raise TargetLostError(f"target left the {camera.resolution[0]}×{camera.resolution[1]} "
                               f"image at s = [{px[0]:.1f}, {px[1]:.1f}] px", t=t, state=x,
@@ -263,7 +272,7 @@ def _sampled_signals(t, states, outs, scenario: Scenario, output_names=CONTROLLE
     names = PLANT_STATES + (WORLD_STATES if world else ())
     cam = scenario.params.camera
     signals = {name: states[:, k] for k, name in enumerate(names)}
-    signals["Z"] = cam.focal_length * cam.height / signals["y"]
+    signals["Z"] = depth_of_row(signals["y"], cam.focal_length, cam.height)
     eta = wheel_to_body(states[:, 2:4], scenario.params.robot)
     signals["v"], signals["omega"] = eta[:, 0], eta[:, 1]
     signals.update({name: outs[:, k] for k, name in enumerate(output_names)})
@@ -308,10 +317,13 @@ def _half_step_inputs(scenario: Scenario, n: int, n_sub: int):
 
 
 def compiled_failure(code: int, k: int, j: int, x, xc, u, scenario: Scenario, core,
-                     n_sub: int, exo_half, q_half) -> SimulationError:
+                     n_sub: int, exo_half, q_half) -> Exception:
     """The exception the numpy sampled engine raises for a compiled run that stopped
     with status ``code`` at frame ``k``, substep ``j`` (:data:`.compiled.STATUS_NAMES`):
-    the failing check re-run in numpy on the state the compiled loop reported."""
+    the failing check re-run in numpy on the state the compiled loop reported. A
+    :class:`SimulationError`, or numpy's ``LinAlgError`` for a singular J (code 6, as the
+    numpy controller raises it); should the numpy check not fail (the two differ in the
+    last bits), a :class:`DivergenceError` named after the status."""
     Ts = scenario.dt
     tk = k * Ts
     world = scenario.target is not None
@@ -322,6 +334,11 @@ def compiled_failure(code: int, k: int, j: int, x, xc, u, scenario: Scenario, co
             _check_sample(tk, x, names, scenario.params.camera, scenario.fov_check)
         elif code == 4:
             _check_controller_state(tk, xc, core.state_names)
+        elif code == 6:   # the controller's J is singular: what its numpy evaluation raises
+            try:
+                core.evaluate(np.asarray(xc, dtype=float), measurement(x[:6], scenario))
+            except np.linalg.LinAlgError as exc:
+                return exc
         elif code == 5:
             h = Ts / n_sub
             t0 = tk + j * h
@@ -333,9 +350,9 @@ def compiled_failure(code: int, k: int, j: int, x, xc, u, scenario: Scenario, co
             try:
                 with np.errstate(over="ignore", invalid="ignore"):
                     k1 = f(x, 0)
-                    k2 = f(x + (h / 2) * k1, 1)
-                    k3 = f(x + (h / 2) * k2, 1)
-                    f(x + h * k3, 2)
+                    k2 = f(rk4_stage_point(x, k1, h / 2), 1)
+                    k3 = f(rk4_stage_point(x, k2, h / 2), 1)
+                    f(rk4_stage_point(x, k3, h), 2)
             except SimulationError as exc:
                 return _between_samples(exc, t0, x)
             return DivergenceError(_compiled.STATUS_NAMES[code], t=t0, state=x,
@@ -433,7 +450,6 @@ def _simulate_sampled(scenario: Scenario, controller: str, options: ControllerOp
     image_px = np.empty((n + 1, 2))          # the image point the controller was given
     image_ok = np.zeros(n + 1, dtype=bool)   # ... and whether it was a fresh, usable one
     outs = None
-    lam_h = cam.focal_length * cam.height
     held = meas0[0:3].copy()                 # last usable image point and depth
     n_rejected = 0
     xc = None
@@ -452,7 +468,8 @@ def _simulate_sampled(scenario: Scenario, controller: str, options: ControllerOp
             if fresh:
                 s_m = cam.from_px(s_px)
                 if s_m[1] > 0.0 and np.all(np.isfinite(s_m)):
-                    held = np.array([s_m[0], s_m[1], lam_h / s_m[1]])
+                    held = np.array([s_m[0], s_m[1],
+                                     depth_of_row(s_m[1], cam.focal_length, cam.height)])
                 else:                        # noise pushed y to or above the horizon
                     fresh = False
                     n_rejected += 1
@@ -482,10 +499,10 @@ def _simulate_sampled(scenario: Scenario, controller: str, options: ControllerOp
                     i = base + 2 * j
                     t0 = tk + j * h
                     k1 = rhs(t0, x, u, exo_half[i])
-                    k2 = rhs(t0 + h / 2, x + (h / 2) * k1, u, exo_half[i + 1])
-                    k3 = rhs(t0 + h / 2, x + (h / 2) * k2, u, exo_half[i + 1])
-                    k4 = rhs(t0 + h, x + h * k3, u, exo_half[i + 2])
-                    x = x + (h / 6) * (k1 + 2 * k2 + 2 * k3 + k4)
+                    k2 = rhs(t0 + h / 2, rk4_stage_point(x, k1, h / 2), u, exo_half[i + 1])
+                    k3 = rhs(t0 + h / 2, rk4_stage_point(x, k2, h / 2), u, exo_half[i + 1])
+                    k4 = rhs(t0 + h, rk4_stage_point(x, k3, h), u, exo_half[i + 2])
+                    x = rk4_update(x, k1, k2, k3, k4, h)
         except SimulationError as exc:  # a stage left the model's domain between samples
             raise _between_samples(exc, t0, x) from None
     wall = time.perf_counter() - start
