@@ -39,3 +39,20 @@ def test_console_script_installed():
     out = subprocess.run([sys.executable, "-m", "ibvt_ctrl.cli", "--help"], capture_output=True,
                          text=True, check=True).stdout
     assert "open-loop" in out
+
+
+def test_simulate_backend_option(tmp_path, capsys):
+    toml = tmp_path / "short.toml"
+    toml.write_text('base = "paper"\nname = "short"\nt_final = 1.0\nsteady_state_from = 0.5\n')
+    lines = {}
+    for backend in ("compiled", "numpy"):
+        assert main(["simulate", "--controller", "backstepping", "--scenario", str(toml),
+                     "--backend", backend]) == 0
+        out = capsys.readouterr().out.splitlines()
+        assert f"sampled engine ({backend})" in out[0]
+        lines[backend] = out[1:]
+    assert lines["compiled"] == lines["numpy"]   # same metrics to the printed digits
+    assert main(["simulate", "--controller", "backstepping", "--scenario", str(toml),
+                 "--engine", "python-control", "--backend", "numpy"]) == 2
+    assert ("--backend numpy applies to the sampled and batch engines, not to --engine "
+            "python-control") in capsys.readouterr().err

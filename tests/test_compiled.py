@@ -1,9 +1,13 @@
 """The compiled backend (numba) against the numpy code it is compiled from.
 
-The kernels are the numpy functions' own equations (ibvt_ctrl.kernels), so the compiled
-engines must agree with the numpy engines to rounding: different summation orders and
-the 2 × 2 solve change the last bits only. Tolerance 1e-9 relative, the issue's
-requirement for the batch engine; over the whole 20 s paper run the two agree to ~1e-15.
+The kernels are the numpy functions' own equations (ibvt_ctrl.kernels), so both backends
+run the same operations in the same order; they differ where numpy's vectorized tanh
+(SIMD) and the C library's tanh that numba calls round differently in the last bit
+(the boundary layer of eq. 18). Without tanh (backstepping) the runs are bit-identical.
+Tolerance 1e-9 relative, the issue's requirement for the batch engine: over the whole
+20 s paper run the two agree to ~1e-15. Under a saturating voltage limit the loop
+amplifies those last bits (1e-9 by 3.6 s, 1e-5 by 8 s, measured), so that case runs
+1.5 s.
 """
 import numpy as np
 import pytest
@@ -45,7 +49,7 @@ def test_compiled_equals_numpy_over_the_paper_run(controller):
     ib.ControllerOptions(motor_zoh_compensation=False),
 ], ids=["filter", "zoh", "euler", "limit", "no-kappa"])
 def test_compiled_equals_numpy_for_every_option(options):
-    sc = ib.paper_scenario(t_final=2.0)
+    sc = ib.paper_scenario(t_final=1.5 if options.voltage_limit else 2.0)
     fast = ib.simulate(sc, "adaptive-eso", "sampled", options=options, backend="compiled")
     ref = ib.simulate(sc, "adaptive-eso", "sampled", options=options, backend="numpy")
     assert_same(fast, ref)
@@ -57,12 +61,27 @@ def test_compiled_equals_numpy_for_every_option(options):
 def test_compiled_equals_numpy_with_exact_sgn_mismatch_and_world_frame():
     base = ib.paper_scenario(t_final=0.5)
     exact = base.replace(params=base.params.replace(gains=ib.GainParams(sgn_boundary_layer=0.0)))
-    mismatch = base.replace(model_params=base.params.replace(
-        motor=ib.MotorParams(R=120.0), camera=ib.CameraParams(height=0.11)))
+    # The controller's model differs from the plant in every parameter it uses (the
+    # compiled loop must take λ, pitch, J̄, M̄, B, c, R, K1, K2, κ and the gains from the
+    # model, the measured depth Z from the plant), per channel where it can.
+    model = base.params.replace(
+        camera=ib.CameraParams(focal_length=0.03, pixel_pitch=6e-5, height=0.11),
+        robot=ib.RobotParams(M_bar=((0.08, -0.02), (-0.02, 0.07)), coriolis_coeff=2e-3,
+                             wheel_radius=0.055, half_width=0.45),
+        motor=ib.MotorParams(R=(120.0, 140.0), K1=(0.9, 1.1), K2=(80.0, 90.0)),
+        gains=ib.GainParams(Gamma1=((4.0, 0.5), (0.5, 3.0)), Gamma2=(5.0, 3.0),
+                            Gamma3=((4.0, -0.3), (-0.3, 6.0)), rho1=40.0, rho2=50.0,
+                            sigma=0.25, W=((3e-5, 0.0), (0.0, 5e-5))))
+    mismatch = base.replace(model_params=model)
     world = ib.world_line_scenario(t_final=2.0)
-    for sc in (exact, mismatch, world):
-        assert_same(ib.simulate(sc, "adaptive-eso", "sampled", backend="compiled"),
-                    ib.simulate(sc, "adaptive-eso", "sampled", backend="numpy"))
+    # A circling target: θ varies along the run, so the target velocity on the RK4
+    # half-step grid is checked (the line's θ is constant).
+    circling = ib.world_line_scenario(t_final=2.0, target=ib.WorldTarget.circle(
+        (0.0, 5.0), 0.5, 1.5))
+    for sc in (exact, mismatch, world, circling):
+        for controller in ("adaptive-eso", "backstepping"):
+            assert_same(ib.simulate(sc, controller, "sampled", backend="compiled"),
+                        ib.simulate(sc, controller, "sampled", backend="numpy"))
 
 
 def _loop_arguments(sc, controller):
@@ -185,3 +204,46 @@ def test_the_cache_name_changes_when_a_called_kernel_changes_and_per_variant(tmp
     assert code_digest(edited) != before and compiled(edited)(3.0) == 18.0
     for name in ("topmod", "leafmod"):
         sys.modules.pop(name, None)
+
+
+def test_sample_status_is_the_check_both_loops_make():
+    half = 0.018
+    ok = np.array([0.001, 0.002, 0.0, 0.0, 0.0, 0.0])
+    cases = [(ok, False, 0), (ok, True, 0),
+             (np.r_[ok[:3], np.nan, ok[4:]], False, 1),
+             (np.r_[101 * half, ok[1:]], False, 2),     # beyond 100 half-widths, check off
+             (np.r_[101 * half, ok[1:]], True, 3),      # ... outside the image, check on
+             (np.r_[0.0, -1e-6, ok[2:]], False, 3),     # at the horizon: target lost
+             (np.r_[1.5 * half, ok[1:]], True, 3), (np.r_[1.5 * half, ok[1:]], False, 0)]
+    for x, fov, code in cases:
+        assert C.sample_status(x, fov, half, half, DIVERGENCE_IMAGE_FACTOR) == code
+        assert compiled(C.sample_status)(x, fov, half, half, DIVERGENCE_IMAGE_FACTOR) == code
+
+
+def test_compiled_failures_become_the_numpy_engines_exceptions():
+    from ibvt_ctrl.sim.engines import _half_step_inputs, compiled_failure
+
+    sc = ib.paper_scenario(t_final=0.1)
+    opts, n_sub = _sampled_setup(sc, ib.ControllerOptions(), None, 1e-3)
+    core = ControllerCore("adaptive-eso", sc.controller_params, opts)
+    exo, q = _half_step_inputs(sc, 10, n_sub)
+    x = sc.initial_plant_state()
+    xc = core.initial_state(measurement(x, sc))
+    far = np.r_[200 * 0.018, x[1:]]
+    e = compiled_failure(2, 3, 0, far, xc, np.zeros(2), sc, core, n_sub, exo, q)
+    assert isinstance(e, ib.DivergenceError) and e.t == pytest.approx(0.03)
+    assert "image point beyond 100 image half-widths" in str(e) and e.signal == "x, y"
+    bad_xc = xc.copy()
+    bad_xc[core.state_names.index("d_hat1")] = np.inf
+    e = compiled_failure(4, 5, 0, x, bad_xc, np.zeros(2), sc, core, n_sub, exo, q)
+    assert isinstance(e, ib.DivergenceError) and e.signal == "d_hat1"
+    assert "controller state is not finite" in str(e)
+    # A diverged voltage makes the first RK4 stage of substep 4 of frame 2 fail.
+    e = compiled_failure(5, 2, 4, x, xc, np.array([np.inf, 0.0]), sc, core, n_sub, exo, q)
+    assert isinstance(e, ib.DivergenceError) and e.signal == "x, y, w1, w2, tau1, tau2, u1, u2"
+    assert "plant state or input is not finite (between samples)" in str(e)
+    assert e.t == pytest.approx(0.02 + 4 * 0.001)
+    # J singular: what numpy's controller raises (LinAlgError), in the batch a run failure.
+    degenerate = np.r_[0.0, 1e-300, x[2:]]
+    e = compiled_failure(6, 0, 0, degenerate, xc, np.zeros(2), sc, core, n_sub, exo, q)
+    assert isinstance(e, np.linalg.LinAlgError) and str(e) == "Singular matrix"

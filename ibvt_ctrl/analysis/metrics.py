@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..sim.result import SimulationResult
+from ..sim.result import SimulationResult, window_metrics
 
 __all__ = ["steady_state_metrics", "total_variation"]
 
@@ -33,17 +33,14 @@ def steady_state_metrics(res: SimulationResult, t_from: float | None = None) -> 
         ``steady_state_from_s``.
     """
     t0 = res.scenario.steady_state_start if t_from is None else float(t_from)
-    mask = res.t >= t0 - 1e-12
-    if not mask.any():
-        raise ValueError(f"t_from = {t0!r} s is after the end of the run ({res.t[-1]} s)")
-    e = res.e1_px[mask]
-    u = res.stack(("u1", "u2"))
+    m = {k: float(v[0]) for k, v in window_metrics(res.t, res.e1_px[None],
+                                                    res.stack(("u1", "u2"))[None],
+                                                    np.array([t0])).items()}
     return {
-        "max_abs_error_px": {"x": float(np.max(np.abs(e[:, 0]))), "y": float(np.max(np.abs(e[:, 1])))},
-        "rms_error_px": {"x": float(np.sqrt(np.mean(e[:, 0] ** 2))),
-                         "y": float(np.sqrt(np.mean(e[:, 1] ** 2)))},
-        "max_abs_voltage_V": float(np.max(np.abs(u))),
-        "max_abs_voltage_ss_V": float(np.max(np.abs(u[mask]))),
-        "voltage_total_variation_V": float(np.sum(total_variation(u[mask]))),
+        "max_abs_error_px": {"x": m["max_abs_error_px_x"], "y": m["max_abs_error_px_y"]},
+        "rms_error_px": {"x": m["rms_error_px_x"], "y": m["rms_error_px_y"]},
+        "max_abs_voltage_V": m["max_abs_voltage_V"],
+        "max_abs_voltage_ss_V": m["max_abs_voltage_ss_V"],
+        "voltage_total_variation_V": m["voltage_total_variation_V"],
         "steady_state_from_s": t0,
     }

@@ -50,7 +50,7 @@ from .engines import (DIVERGENCE_IMAGE_FACTOR, _between_samples, _jit_warm_up, _
                       compiled_failure, measurement, register_engine)
 from ..blocks.plant import PLANT_STATES
 from ..blocks.world import WORLD_STATES
-from .result import SimulationResult
+from .result import SimulationResult, window_metrics
 
 __all__ = ["BATCH_METRICS", "KEEP_MODES", "RUN_STATUSES", "RunFailure", "BatchResult",
            "simulate_batch"]
@@ -714,42 +714,6 @@ def _simulate_group(scenarios, controller, opts, n_sub, keep, decimate, progress
     return wall
 
 
-def _trace_metrics(t, states, outs, t_ss, sd_px, pitch):
-    """:data:`BATCH_METRICS` of runs from their sample-time traces (the definitions of
-    :func:`~ibvt_ctrl.analysis.metrics.steady_state_metrics`).
-
-    Parameters
-    ----------
-    t : ndarray (n_t,)
-    states : ndarray (R, n_t, nx)
-    outs : ndarray (R, n_t, N_OUTPUTS)
-    t_ss : ndarray (R,)
-        Start of each run's steady-state window [s].
-    sd_px : ndarray (R, 2)
-    pitch : ndarray (R,)
-        Pixel pitch of each run's camera [m/px].
-
-    Returns
-    -------
-    dict of str to ndarray (R,)
-    """
-    e = states[:, :, 0:2] / pitch[:, None, None] - sd_px[:, None, :]
-    u = outs[:, :, 0:2]
-    absu = np.max(np.abs(u), axis=2)
-    win = t[None, :] >= t_ss[:, None] - 1e-12
-    cnt = np.count_nonzero(win, axis=1)
-    ew = np.where(win[:, :, None], e, 0.0)
-    both = win[:, 1:] & win[:, :-1]
-    tv = np.sum(np.where(both, np.sum(np.abs(np.diff(u, axis=1)), axis=2), 0.0), axis=1)
-    return {"max_abs_error_px_x": np.max(np.abs(ew[:, :, 0]), axis=1),
-            "max_abs_error_px_y": np.max(np.abs(ew[:, :, 1]), axis=1),
-            "rms_error_px_x": np.sqrt(np.sum(ew[:, :, 0] ** 2, axis=1) / cnt),
-            "rms_error_px_y": np.sqrt(np.sum(ew[:, :, 1] ** 2, axis=1) / cnt),
-            "max_abs_voltage_V": np.max(absu, axis=1),
-            "max_abs_voltage_ss_V": np.max(np.where(win, absu, 0.0), axis=1),
-            "voltage_total_variation_V": tv}
-
-
 def _controller_failure(exc, t, state) -> SimulationError:
     """What the controller raised at ``t`` [s] (a SimulationError, or numpy's
     LinAlgError for a singular J), as the failure of the run at plant state ``state``."""
@@ -883,11 +847,11 @@ def _simulate_compiled(runs, controller, opts, n_sub, keep, decimate, progress, 
             pos = np.asarray(chunk)
             if ok.any():
                 okr = np.flatnonzero(ok)
-                m = _trace_metrics(t, states[okr], outs[okr],
-                                   np.array([runs[i].steady_state_start for i in pos[okr]]),
-                                   np.array([runs[i].sd_px for i in pos[okr]]),
-                                   np.array([runs[i].params.camera.pixel_pitch
-                                             for i in pos[okr]]))
+                pitch = np.array([runs[i].params.camera.pixel_pitch for i in pos[okr]])
+                sd_px = np.array([runs[i].sd_px for i in pos[okr]])
+                e_px = states[okr][:, :, 0:2] / pitch[:, None, None] - sd_px[:, None, :]
+                m = window_metrics(t, e_px, outs[okr][:, :, 0:2],
+                                   np.array([runs[i].steady_state_start for i in pos[okr]]))
                 for name, values in m.items():
                     metrics[name][pos[okr]] = values
             if traces is not None:
