@@ -265,11 +265,14 @@ def main(argv=None) -> int:
     for c, exact in variants:
         common = dict(controller=c, t_final=T, exact_sgn=exact, progress=not args.no_progress)
         if not exact:
-            # Cold: an empty numba cache (compiles); warm: the cache the cold run filled.
+            # Cold: an empty numba cache (compiles); then two processes on the cache the
+            # cold run filled (the first of them may recompile the parallel batch loop,
+            # whose cache entry numba files against the sampled loop it compiled with).
             jobs.append(dict(common, kind="compile", cache="cold",
                              cache_dir=os.path.join(cold_dir, c)))
-            jobs.append(dict(common, kind="compile", cache="warm",
-                             cache_dir=os.path.join(cold_dir, c)))
+            for which in ("warm, 1st process", "warm, 2nd process"):
+                jobs.append(dict(common, kind="compile", cache=which,
+                                 cache_dir=os.path.join(cold_dir, c)))
         for method in args.pc_methods:
             jobs.append(dict(common, kind="python-control", method=method))
         for backend in ("compiled", "numpy"):

@@ -157,15 +157,27 @@ def code_digest(fn) -> str:
 # --------------------------------------------------------------------------- numpy side
 def components(v):
     """An array ``(..., n)`` as its components first, ``(n, ...)`` (a view)."""
-    return np.moveaxis(np.asarray(v, dtype=float), -1, 0)
+    a = np.asarray(v, dtype=float)
+    if a.ndim == 1:
+        return a
+    if a.ndim == 2:
+        return a.T
+    return np.moveaxis(a, -1, 0)
 
 
 def matrix_components(A):
     """A matrix ``(..., 2, 2)`` as its four row-major entries first, ``(4, ...)``."""
     A = np.asarray(A, dtype=float)
-    return np.moveaxis(A.reshape(A.shape[:-2] + (4,)), -1, 0)
+    if A.ndim == 2:
+        return A.reshape(4)
+    flat = A.reshape(A.shape[:-2] + (4,))
+    return flat.T if flat.ndim == 2 else np.moveaxis(flat, -1, 0)
 
 
 def stack(*parts):
     """Components (scalars or broadcasting arrays) stacked on a last axis, ``(..., n)``."""
-    return np.stack(np.broadcast_arrays(*[np.asarray(p, dtype=float) for p in parts]), -1)
+    arrs = [np.asarray(p, dtype=float) for p in parts]
+    shape = arrs[0].shape
+    if all(a.shape == shape for a in arrs):
+        return np.array(arrs) if not shape else np.stack(arrs, -1)
+    return np.stack(np.broadcast_arrays(*arrs), -1)

@@ -87,7 +87,10 @@ def simulate(scenario: Scenario, controller: str = "adaptive-eso", engine: str =
         Derivative estimate, ESO form, voltage limit. The sampled engines set the period
         to ``scenario.dt``; the python-control engine uses a continuous controller.
     **engine_kwargs
-        Passed to the engine (tolerances, method, substeps).
+        Passed to the engine: ``method``, ``rtol``, ``atol``, ``input_step``,
+        ``max_step`` (python-control); ``substeps``, ``max_substep`` and
+        ``backend`` (sampled, batch): ``"auto"`` (default: compiled by numba where it can,
+        see :func:`compiled_backend_reason`), ``"compiled"`` or ``"numpy"``.
 
     Returns
     -------
