@@ -158,6 +158,29 @@ def run_actuator_limits_study(quick: bool = False) -> StudyOutput:
                   "consistent with the larger δ̂ keeping the command saturated, and the torque-rate estimate "
                   "d̂ runs away although the ESO is told the applied voltage. " + bs_note + " Before meeting a real voltage limit the design would need "
                   "anti-windup (leakage or projection on δ̂, a bounded disturbance estimate); not tried here.")
+    # Rounding sensitivity: the same limited adaptive-eso runs on the other backend, which
+    # differs from the default (compiled) one in the last bit of tanh (docs/performance.md).
+    limited = tuple(r["limit_V"] for r in ad)
+    other = rb.actuator_limit_runs(limited, ("adaptive-eso",), base=base, engine=ENGINE,
+                                   engine_kwargs=dict(substeps=SUBSTEPS, backend="numpy"),
+                                   band_px=band) if limited else []
+    spread = []
+    for r, o in zip(ad, other):
+        a = r["summary"].max_error_px[0]
+        b = o["summary"].max_error_px[0] if o["summary"].completed else float("nan")
+        spread.append({"limit_V": r["limit_V"], "compiled_px": a, "numpy_px": b,
+                       "relative_difference": abs(a - b) / max(a, b)})
+    sensitivity = ""
+    if spread:
+        worst = max(d["relative_difference"] for d in spread)
+        sensitivity = (
+            "Under saturation the loop amplifies last-bit rounding differences: the same limited "
+            "runs with the numpy backend (identical operations, another `tanh` rounding) give steady "
+            "max |e_x| of " + ", ".join(f"{d['numpy_px']:.0f} px (±{d['limit_V']:g} V)" for d in spread)
+            + " against " + ", ".join(f"{d['compiled_px']:.0f} px" for d in spread)
+            + f" above, up to {100 * worst:.0f} % apart. Read these steady errors to that "
+            "precision; the windup and its size against the unlimited run do not depend on it. "
+            "Without a limit the two backends agree to 1e-15.")
     figures = {"actuator_limits": actuator_limits_figure(
         runs, f"Paper scenario with motor voltage limits (sampled 10 ms, {t_final:g} s)")}
     md = f"""
@@ -175,11 +198,14 @@ Settling: the first time after which ‖e1‖ stays within {band:g} px. Numbers 
 
 {windup}
 
+{sensitivity}
+
 ![actuator limits](actuator_limits.png)
 """
     metrics = {"t_final_s": t_final, "band_px": band, "engine": ENGINE, "quick": quick,
                "runs": [{"controller": r["controller"], "limit_V": r["limit_V"],
-                         **r["summary"].as_dict(), "transient": r["transient"]} for r in runs]}
+                         **r["summary"].as_dict(), "transient": r["transient"]} for r in runs],
+               "backend_sensitivity": spread}
     lim = [r for r in runs if r["controller"] == "adaptive-eso" and r["limit_V"] is not None]
     headline = "adaptive-eso steady max |e_x| with limits: " + ", ".join(
         f"±{r['limit_V']:g} V " + (f"{r['summary'].max_error_px[0]:.0f} px" if r["summary"].completed
