@@ -26,10 +26,10 @@ def _table(rows) -> str:
         if r["ok"]:
             lines.append(f"| {r['label']} | {_fmt(r['max_x_px'])} | {_fmt(r['max_y_px'], 3)} | "
                          f"{_fmt(r['rms_x_px'])} | {_fmt(r['max_u_ss_V'], 1)} | {_fmt(r['max_u_V'], 0)} | "
-                         f"{r['tv_u_V']:.0f} | {r['wall_time_s']:.1f} |")
+                         f"{r['tv_u_V']:.0f} | {r['wall_time_s']:.3g} |")
         else:
             lines.append(f"| {r['label']} | **{r['error_type']}** at t = {_fmt(r['error_time_s'], 3)} s "
-                         f"| | | | | | {r['wall_time_s']:.1f} |")
+                         f"| | | | | | {r['wall_time_s']:.3g} |")
     return "\n".join(lines)
 
 
