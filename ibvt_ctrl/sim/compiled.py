@@ -251,7 +251,10 @@ def sampled_loop(x0, xc0, exo_half, q_half, n, n_sub, Ts, prm, flags, cv, sd, fo
     nx = x0.shape[0]
     x = x0.copy()
     xc = xc0.copy()
-    K = np.empty((4, nx))     # the four RK4 stage derivatives
+    k1 = np.empty(nx)
+    k2 = np.empty(nx)
+    k3 = np.empty(nx)
+    k4 = np.empty(nx)
     xs = np.empty(nx)
     u = np.zeros(2)
     bound = flags[0] == 1
@@ -389,23 +392,39 @@ def sampled_loop(x0, xc0, exo_half, q_half, n, n_sub, Ts, prm, flags, cv, sd, fo
         # ---- plant: n_sub RK4 steps with u held
         base = 2 * n_sub * k
         for j in range(n_sub):
-            # stage st at x + a_st·k_{st-1} with the inputs at the start, middle or end
-            for st in range(4):
-                i = base + 2 * j + (0, 1, 1, 2)[st]
-                if st == 0:
-                    xs[:] = x
-                else:
-                    a = h if st == 3 else h / 2
-                    for c in range(nx):
-                        xs[c] = rk4_stage_point(x[c], K[st - 1, c], a)
-                if not _stage_ok(xs, u, exo_half[i], q_half[i], world):
-                    fail_x[:nx] = x
-                    fail_u[0] = u[0]
-                    fail_u[1] = u[1]
-                    return 5, k, j
-                _stage(xs, u, exo_half[i], q_half[i], prm, world, K[st])
-            for c in range(nx):
-                x[c] = rk4_update(x[c], K[0, c], K[1, c], K[2, c], K[3, c], h)
+            i0 = base + 2 * j
+            if not _stage_ok(x, u, exo_half[i0], q_half[i0], world):
+                fail_x[:nx] = x
+                fail_u[0] = u[0]
+                fail_u[1] = u[1]
+                return 5, k, j
+            _stage(x, u, exo_half[i0], q_half[i0], prm, world, k1)
+            for i in range(nx):
+                xs[i] = rk4_stage_point(x[i], k1[i], h / 2)
+            if not _stage_ok(xs, u, exo_half[i0 + 1], q_half[i0 + 1], world):
+                fail_x[:nx] = x
+                fail_u[0] = u[0]
+                fail_u[1] = u[1]
+                return 5, k, j
+            _stage(xs, u, exo_half[i0 + 1], q_half[i0 + 1], prm, world, k2)
+            for i in range(nx):
+                xs[i] = rk4_stage_point(x[i], k2[i], h / 2)
+            if not _stage_ok(xs, u, exo_half[i0 + 1], q_half[i0 + 1], world):
+                fail_x[:nx] = x
+                fail_u[0] = u[0]
+                fail_u[1] = u[1]
+                return 5, k, j
+            _stage(xs, u, exo_half[i0 + 1], q_half[i0 + 1], prm, world, k3)
+            for i in range(nx):
+                xs[i] = rk4_stage_point(x[i], k3[i], h)
+            if not _stage_ok(xs, u, exo_half[i0 + 2], q_half[i0 + 2], world):
+                fail_x[:nx] = x
+                fail_u[0] = u[0]
+                fail_u[1] = u[1]
+                return 5, k, j
+            _stage(xs, u, exo_half[i0 + 2], q_half[i0 + 2], prm, world, k4)
+            for i in range(nx):
+                x[i] = rk4_update(x[i], k1[i], k2[i], k3[i], k4[i], h)
     return 0, n, 0
 
 
