@@ -390,8 +390,9 @@ def sampled_loop(x0, xc0, exo_half, q_half, n, n_sub, Ts, prm, flags, cv, sd, fo
                 xc[off + 4 + ch] = c_
                 xc[off + 6 + ch] = d_
         # ---- plant: n_sub RK4 steps with u held. The four stages are written out: as a
-        # loop over a stage array the compiled loop ran 1.6× slower (measured 2026-12-13,
-        # 22 against 13 ms per paper run).
+        # loop over a stage array, or with the check and the failure record in helper
+        # kernels, the compiled loop ran 1.6-1.8× slower (measured 2026-12-13: 22 against
+        # 13 ms per paper run; a batch of 1000 in 5 against 3 s).
         base = 2 * n_sub * k
         for j in range(n_sub):
             i0 = base + 2 * j
