@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = ["NOISE_KINDS", "CameraConditions", "FrameSchedule", "camera_streams",
-           "frame_schedule", "measured_image_px"]
+           "frame_schedule", "measured_image_px", "camera_errors_px"]
 
 NOISE_KINDS = ("gaussian", "student-t")
 
@@ -173,19 +173,43 @@ def frame_schedule(cond: CameraConditions, period: float, t_final: float,
     return FrameSchedule(t=t, delivered=~drop, source=source)
 
 
-def measured_image_px(s_px, cond: CameraConditions, rng: np.random.Generator) -> np.ndarray:
-    """The image points ``s_px`` (…, 2) [px] as this camera reports them: plus noise and
-    outliers, then quantized. Draws a fixed number of variates per point, so a seed gives
-    the same noise whatever the options."""
-    s_px = np.asarray(s_px, dtype=float)
-    shape = s_px.shape
+def _camera_errors(cond: CameraConditions, shape, rng: np.random.Generator):
+    """One draw of the pixel noise and the outlier offsets [px] for points of ``shape``
+    (…, 2): a fixed number of variates per point, so a seed gives the same noise
+    whatever the options."""
     if cond.noise == "gaussian":
         base = rng.standard_normal(shape)
     else:
         base = rng.standard_t(cond.noise_dof, shape)
     is_out = rng.uniform(0.0, 1.0, shape[:-1]) < cond.outlier_prob
     offset = rng.uniform(-1.0, 1.0, shape) * cond.outlier_px
-    out = s_px + cond.noise_px * base + np.where(is_out[..., None], offset, 0.0)
+    return cond.noise_px * base, np.where(is_out[..., None], offset, 0.0)
+
+
+def measured_image_px(s_px, cond: CameraConditions, rng: np.random.Generator) -> np.ndarray:
+    """The image points ``s_px`` (…, 2) [px] as this camera reports them: plus noise and
+    outliers, then quantized. Draws a fixed number of variates per point, so a seed gives
+    the same noise whatever the options."""
+    s_px = np.asarray(s_px, dtype=float)
+    noise, outlier = _camera_errors(cond, s_px.shape, rng)
+    out = s_px + noise + outlier
     if cond.quantize:
         out = np.round(out)
     return out
+
+
+def camera_errors_px(cond: CameraConditions, n_frames: int, rng: np.random.Generator):
+    """The pixel noise and outlier offsets [px] of frames ``0 … n_frames - 1``, drawn
+    frame by frame as :func:`measured_image_px` draws them for one point (so a run's
+    errors are those of the same seed frame by frame).
+
+    Returns
+    -------
+    noise, outlier : ndarray (n_frames, 2)
+        ``measured = round?((s_px + noise) + outlier)``.
+    """
+    noise = np.empty((n_frames, 2))
+    outlier = np.empty((n_frames, 2))
+    for k in range(n_frames):
+        noise[k], outlier[k] = _camera_errors(cond, (2,), rng)
+    return noise, outlier

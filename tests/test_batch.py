@@ -94,13 +94,11 @@ def different_runs(rng):
 @pytest.mark.parametrize("controller", CONTROLLERS)
 def test_batch_of_different_runs_equals_runs_one_by_one(rng, controller, backend):
     runs = different_runs(rng)
-    # Compiled: two runs per chunk (a run's traces, 151 samples of 6 + 17 signals, and its
+    # Two runs per chunk (a run's traces, 151 samples of 6 + 17 + 3 + 9 values, and its
     # exogenous inputs, 3001 half steps of 8 values), so the runs are split across chunks
     # and threads.
     b = simulate_batch(runs, controller, keep="traces", backend=backend,
-                       chunk_bytes=2 * (151 * 23 + 3001 * 8) * 8 + 1)
-    if backend == "numpy":
-        assert b.info["groups"] == 2  # two sgn boundary layers
+                       chunk_bytes=2 * (151 * 35 + 3001 * 8) * 8 + 1)
     assert b.ok.all(), [str(f) for f in b.failures if f]
     for i, sc in enumerate(runs):
         ref = ib.simulate(sc, controller, "sampled", backend=backend)
@@ -216,14 +214,34 @@ def test_controller_failure_at_start_is_a_run_failure(backend):
     assert alone.status.tolist() == ["target_lost"] and np.isnan(alone.metrics["rms_error_px_x"][0])
 
 
-def test_batch_refuses_what_it_cannot_vectorize():
+def test_batch_refuses_jittered_frames():
     from ibvt_ctrl.sensing import CameraConditions
 
     sc = ib.paper_scenario(t_final=0.1)
-    with pytest.raises(ValueError, match=r"controller = 'kalman-vse': its Kalman filter "
-                                         r"\(filterpy\) runs one run at a time"):
-        simulate_batch([sc], "kalman-vse")
-    noisy = sc.replace(camera_conditions=CameraConditions(noise_px=1.0))
-    with pytest.raises(ValueError, match=r"scenarios\[1\]\.camera_conditions = .* is not the "
-                                         r"ideal camera"):
-        simulate_batch([sc, noisy], "adaptive-eso")
+    jittered = sc.replace(camera_conditions=CameraConditions(jitter=0.1))
+    with pytest.raises(ValueError, match=r"scenarios\[1\]\.camera_conditions\.jitter = 0\.1: "
+                                         r"the runs of a batch share one time grid"):
+        simulate_batch([sc, jittered], "adaptive-eso")
+
+
+@pytest.mark.parametrize("backend", ["compiled", "numpy"])
+def test_batch_runs_camera_conditions_and_the_kalman_vse_as_the_sampled_engine(backend):
+    # The batch is the sampled engine's loop: noisy, lossy, delayed cameras and the Kalman
+    # VSE give, run by run, the sampled engine's traces (the same kernels, the same draws).
+    from ibvt_ctrl.sensing import CameraConditions
+
+    base = ib.paper_scenario(t_final=0.5)
+    runs = [base.replace(camera_conditions=CameraConditions(noise_px=0.5, seed=s,
+                                                            drop_prob=0.1,
+                                                            latency_frames=s % 2))
+            for s in range(3)] + [base]
+    for controller in ("kalman-vse", "adaptive-eso"):
+        b = simulate_batch(runs, controller, keep="traces", backend=backend)
+        assert b.ok.all()
+        for i, sc in enumerate(runs):
+            one = ib.simulate(sc, controller, "sampled", backend=backend)
+            r = b.run(i)
+            for name in ("x", "y", "u1", "x_meas_px", "image_ok") + (
+                    ("theta_hat1",) if controller == "kalman-vse" else ()):
+                np.testing.assert_array_equal(r[name], one[name], err_msg=name)
+            assert b.info["frames_lost"][i] == one.info["frames_lost"]

@@ -44,15 +44,23 @@ def test_closed_loop_signals():
     assert ctrl.dt == 0.01 and ct.isdtime(ctrl)
 
 
-def test_discrete_block_calls_the_core():
+def test_discrete_block_calls_the_step_kernel():
+    from ibvt_ctrl.sim.reference import reference_next_state
+
     p = ib.paper_parameters()
     ctrl = ib.make_controller("adaptive-eso", p, ib.ControllerOptions(period=0.01))
     sc = ib.paper_scenario()
     meas = ib.sim.engines.measurement(sc.initial_plant_state(), sc)
     x0 = ctrl.core.initial_state(meas)
-    np.testing.assert_array_equal(ctrl.dynamics(0.0, x0, meas), ctrl.core.next_state(x0, meas))
+    out_k, next_k = ctrl.core.step(x0, meas)
+    np.testing.assert_array_equal(ctrl.dynamics(0.0, x0, meas), next_k)
     out = ctrl.output(0.0, x0, meas)
-    np.testing.assert_array_equal(out, ctrl.core.outputs(x0, ctrl.core.evaluate(x0, meas)))
+    np.testing.assert_array_equal(out, out_k)
+    # ... which is the numpy evaluation and update (to the last bits: numba-free here).
+    terms = ctrl.core.evaluate(x0, meas)
+    np.testing.assert_allclose(out, ctrl.core.outputs(x0, terms), rtol=1e-13, atol=1e-300)
+    np.testing.assert_allclose(next_k, reference_next_state(ctrl.core, x0, meas, terms, 0.01),
+                               rtol=1e-13, atol=1e-300)
     # e1 in px at t = 0: s(0) - s_d = [-200, 190] px.
     np.testing.assert_allclose(out[2:4], [-200.0, 190.0], rtol=1e-12)
 
@@ -234,10 +242,12 @@ def test_bound_estimator_block_equals_the_controllers_delta_hat():
 
 
 def test_visual_kalman_block_replays_the_controllers_filter():
-    """Fed the measurements of a kalman-vse run, the stand-alone VSE block gives the
-    controller's θ̂ and ŝ exactly (same functions, same order)."""
+    """Fed the measurements of a kalman-vse run, the stand-alone VSE block (filterpy) gives
+    the controller's θ̂ and ŝ (the reference engine's: filterpy too, exactly; the loop's
+    kernels agree to round-off, tests/test_compiled.py)."""
     p = ib.paper_parameters()
-    r = ib.simulate(ib.paper_scenario(t_final=0.5), "kalman-vse", "sampled")
+    r = ib.simulate(ib.paper_scenario(t_final=0.5), "kalman-vse", "sampled",
+                    backend="reference")
     blk = ib.blocks.make_visual_kalman(p, 0.01)
     assert blk.dt == 0.01 and blk.output_labels == ["x_hat", "y_hat", "theta_hat1", "theta_hat2"]
     u = r.stack(("x", "y", "w1", "w2"))

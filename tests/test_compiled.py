@@ -1,13 +1,16 @@
-"""The compiled backend (numba) against the numpy code it is compiled from.
+"""The sampled loop (ibvt_ctrl.sim.loop), compiled and run as Python, against the
+independent per-sample numpy engine (ibvt_ctrl.sim.reference) and against itself.
 
-The kernels are the numpy functions' own equations (ibvt_ctrl.kernels), so both backends
-run the same operations in the same order; they differ where numpy's vectorized tanh
-(SIMD) and the C library's tanh that numba calls round differently in the last bit
-(the boundary layer of eq. 18). Without tanh (backstepping) the runs are bit-identical.
-Tolerance 1e-9 relative, the issue's requirement for the batch engine: over the whole
-20 s paper run the two agree to ~1e-15. Under a saturating voltage limit the loop
-amplifies those last bits (1e-9 by 3.6 s, 1e-5 by 8 s, measured), so that case runs
-1.5 s.
+The kernels are the numpy functions' own equations (ibvt_ctrl.kernels), so the loop and
+the reference run the same operations in the same order; they differ where numpy's
+vectorized tanh (SIMD) and the C library's tanh that numba calls round differently in the
+last bit (the boundary layer of eq. 18), where the Kalman VSE's kernels and filterpy's
+BLAS products round differently, and where the reference takes the target velocity of a
+world-frame run at t0 + h/2 while the loop reads it from the half-step grid. Tolerance
+1e-9 relative: over the whole 20 s paper run the two agree to ~1e-14 (measured
+2026-12-16: 0 for the ideal camera, 5e-14 for the Kalman VSE, 2e-11 for the Kalman VSE
+under quantized noise). Under a saturating voltage limit the loop amplifies those last
+bits (1e-9 by 3.6 s, 1e-5 by 8 s, measured), so that case runs 1.5 s.
 """
 import numpy as np
 import pytest
@@ -17,8 +20,11 @@ from ibvt_ctrl.laws.controller import ControllerCore
 from ibvt_ctrl.kernels import (NUMBA_DISABLE_ENV, compiled, components, is_kernel, kernel,
                                stack)
 from ibvt_ctrl.model.plant import plant_derivative, plant_rhs, plant_vector
-from ibvt_ctrl.sim import compiled as C
-from ibvt_ctrl.sim.engines import DIVERGENCE_IMAGE_FACTOR, _sampled_setup, measurement
+from ibvt_ctrl.sensing import CameraConditions
+from ibvt_ctrl.sim import loop as L
+from ibvt_ctrl.sim.engines import loop_function, run_loop
+from ibvt_ctrl.sim.sampling import (DIVERGENCE_IMAGE_FACTOR, failure_exception, measurement,
+                                    prepare_run, sampled_options)
 
 RTOL = 1e-9
 
@@ -32,12 +38,12 @@ def assert_same(res, ref, rtol=RTOL):
                                    err_msg=name)
 
 
-@pytest.mark.parametrize("controller", ["backstepping", "adaptive-eso"])
-def test_compiled_equals_numpy_over_the_paper_run(controller):
+@pytest.mark.parametrize("controller", ["backstepping", "adaptive-eso", "kalman-vse"])
+def test_compiled_equals_reference_over_the_paper_run(controller):
     sc = ib.paper_scenario()
     fast = ib.simulate(sc, controller, "sampled", backend="compiled")
-    ref = ib.simulate(sc, controller, "sampled", backend="numpy")
-    assert (fast.info["backend"], ref.info["backend"]) == ("compiled", "numpy")
+    ref = ib.simulate(sc, controller, "sampled", backend="reference")
+    assert (fast.info["backend"], ref.info["backend"]) == ("compiled", "reference")
     assert_same(fast, ref)
 
 
@@ -48,21 +54,63 @@ def test_compiled_equals_numpy_over_the_paper_run(controller):
     ib.ControllerOptions(voltage_limit=12.0),
     ib.ControllerOptions(motor_zoh_compensation=False),
 ], ids=["filter", "zoh", "euler", "limit", "no-kappa"])
-def test_compiled_equals_numpy_for_every_option(options):
+def test_compiled_equals_reference_for_every_option(options):
     sc = ib.paper_scenario(t_final=1.5 if options.voltage_limit else 2.0)
     fast = ib.simulate(sc, "adaptive-eso", "sampled", options=options, backend="compiled")
-    ref = ib.simulate(sc, "adaptive-eso", "sampled", options=options, backend="numpy")
+    ref = ib.simulate(sc, "adaptive-eso", "sampled", options=options, backend="reference")
     assert_same(fast, ref)
     if options.voltage_limit is not None:  # the limit was active, so the branch ran
         assert np.max(np.abs(ref["u1"])) == pytest.approx(12.0)
         assert np.max(np.abs(ref["u_cmd1"])) > 12.0
 
 
-def test_compiled_equals_numpy_with_exact_sgn_mismatch_and_world_frame():
+CAMERAS = {
+    "noise": CameraConditions(noise_px=0.5, seed=1),
+    "student-t+quantize": CameraConditions(noise_px=1.0, noise="student-t", quantize=True,
+                                           seed=2),
+    "outliers": CameraConditions(outlier_prob=0.05, outlier_px=10.0, seed=3),
+    "latency-2": CameraConditions(latency_frames=2, seed=4),
+    "jitter": CameraConditions(jitter=0.05, seed=5),
+    "drops+occlusion": CameraConditions(drop_prob=0.2, occlusions=((0.5, 0.7),), seed=6),
+}
+
+
+@pytest.mark.parametrize("camera", list(CAMERAS), ids=list(CAMERAS))
+@pytest.mark.parametrize("controller", ["adaptive-eso", "kalman-vse"])
+def test_camera_conditions_in_the_loop_equal_the_reference(camera, controller):
+    sc = ib.paper_scenario(t_final=1.0).replace(camera_conditions=CAMERAS[camera])
+    try:
+        ref = ib.simulate(sc, controller, "sampled", backend="reference")
+    except ib.SimulationError as exc:   # both fail alike (the Kalman VSE under latency)
+        with pytest.raises(type(exc)) as info:
+            ib.simulate(sc, controller, "sampled", backend="compiled")
+        assert info.value.t == pytest.approx(exc.t, abs=2e-3) and info.value.signal == exc.signal
+        return
+    fast = ib.simulate(sc, controller, "sampled", backend="compiled")
+    assert_same(fast, ref, rtol=1e-8)   # filterpy's products against the kernels' loops
+    for key in ("frames_lost", "frames_rejected", "frames"):
+        assert fast.info[key] == ref.info[key], key
+    if camera == "drops+occlusion":      # the loop held the last image on the lost frames
+        assert fast.info["frames_lost"] >= 20 and np.any(fast["image_ok"] == 0.0)
+
+
+def test_kalman_observers_and_constant_velocity_vse_equal_the_reference():
+    from ibvt_ctrl.laws.kalman import KalmanVSEParams
+
+    sc = ib.paper_scenario(t_final=1.0).replace(camera_conditions=CAMERAS["noise"])
+    for kalman in (KalmanVSEParams(disturbance_observer="kalman"),
+                   KalmanVSEParams(model="constant-velocity")):
+        o = ib.ControllerOptions(kalman=kalman)
+        assert_same(ib.simulate(sc, "kalman-vse", "sampled", options=o, backend="compiled"),
+                    ib.simulate(sc, "kalman-vse", "sampled", options=o, backend="reference"),
+                    rtol=1e-8)
+
+
+def test_compiled_equals_reference_with_exact_sgn_mismatch_and_world_frame():
     base = ib.paper_scenario(t_final=0.5)
     exact = base.replace(params=base.params.replace(gains=ib.GainParams(sgn_boundary_layer=0.0)))
     # The controller's model differs from the plant in every parameter it uses (the
-    # compiled loop must take λ, pitch, J̄, M̄, B, c, R, K1, K2, κ and the gains from the
+    # loop must take λ, pitch, J̄, M̄, B, c, R, K1, K2, κ and the gains from the
     # model, the measured depth Z from the plant), per channel where it can.
     model = base.params.replace(
         camera=ib.CameraParams(focal_length=0.03, pixel_pitch=6e-5, height=0.11),
@@ -81,32 +129,16 @@ def test_compiled_equals_numpy_with_exact_sgn_mismatch_and_world_frame():
     for sc in (exact, mismatch, world, circling):
         for controller in ("adaptive-eso", "backstepping"):
             assert_same(ib.simulate(sc, controller, "sampled", backend="compiled"),
-                        ib.simulate(sc, controller, "sampled", backend="numpy"))
+                        ib.simulate(sc, controller, "sampled", backend="reference"))
 
 
-def _loop_arguments(sc, controller):
-    opts, n_sub = _sampled_setup(sc, ib.ControllerOptions(), None, 1e-3)
-    core = ControllerCore(controller, sc.controller_params, opts,
-                          delta_bound=sc.theta.bound())
-    n = int(round(sc.t_final / sc.dt))
-    x0 = sc.initial_plant_state()
-    xc0 = core.initial_state(measurement(x0, sc))
-    exo = sc.exogenous(np.arange(2 * n * n_sub + 1) * (sc.dt / n_sub / 2))
-    flags, cv = C.controller_vectors(core)
-    half = sc.params.camera.half_extent
-    return [x0, xc0, exo, np.zeros((exo.shape[0], 2)), n, n_sub, sc.dt,
-            np.array(plant_vector(sc.params)), flags, cv, sc.sd, False, half[0], half[1],
-            DIVERGENCE_IMAGE_FACTOR, False, np.empty((n + 1, 6)), np.empty((n + 1, 17)),
-            np.zeros(9), np.zeros(xc0.size), np.zeros(2)]
-
-
-def test_the_loop_kernel_run_as_python_equals_its_compiled_version():
-    sc = ib.paper_scenario(t_final=0.2)
-    py, jit = _loop_arguments(sc, "adaptive-eso"), _loop_arguments(sc, "adaptive-eso")
-    assert C.sampled_loop(*py) == (0, 20, 0)
-    assert compiled(C.sampled_loop)(*jit) == (0, 20, 0)
-    np.testing.assert_allclose(jit[16], py[16], rtol=1e-13, atol=1e-300)  # states
-    np.testing.assert_allclose(jit[17], py[17], rtol=1e-13, atol=1e-18)   # outputs
+@pytest.mark.parametrize("controller", ["adaptive-eso", "kalman-vse"])
+def test_the_loop_run_as_python_equals_its_compiled_version(controller):
+    sc = ib.paper_scenario(t_final=0.3).replace(camera_conditions=CAMERAS["latency-2"])
+    fast = ib.simulate(sc, controller, "sampled", backend="compiled")
+    py = ib.simulate(sc, controller, "sampled", backend="numpy")
+    assert py.info["backend"] == "numpy"
+    assert_same(py, fast, rtol=1e-13)   # one code; numba's and numpy's tanh/exp round apart
 
 
 def test_plant_kernel_compiled_equals_numpy_rhs(rng, p):
@@ -125,27 +157,21 @@ def test_plant_kernel_compiled_equals_numpy_rhs(rng, p):
                                plant_rhs(X, u, exo, p), rtol=0)
 
 
-def test_compiled_backend_refuses_what_it_cannot_compile():
-    from ibvt_ctrl.sensing import CameraConditions
-
+def test_backends_are_checked():
     sc = ib.paper_scenario(t_final=0.1)
-    with pytest.raises(ValueError, match=r"backend = 'compiled' is not available: the "
-                                         r"kalman-vse controller's filter \(filterpy\)"):
-        ib.simulate(sc, "kalman-vse", "sampled", backend="compiled")
-    noisy = sc.replace(camera_conditions=CameraConditions(noise_px=1.0))
-    with pytest.raises(ValueError, match=r"camera conditions other than the ideal camera"):
-        ib.simulate(noisy, "adaptive-eso", "sampled", backend="compiled")
-    assert ib.simulate(noisy, "adaptive-eso", "sampled").info["backend"] == "numpy"
     with pytest.raises(ValueError, match=r"backend = 'gpu' must be one of "
-                                         r"\('auto', 'compiled', 'numpy'\)"):
+                                         r"\('auto', 'compiled', 'numpy', 'reference'\)"):
         ib.simulate(sc, "adaptive-eso", "sampled", backend="gpu")
+    with pytest.raises(ValueError, match=r"backend = 'reference' must be one of "
+                                         r"\('auto', 'compiled', 'numpy'\)"):
+        ib.simulate_batch(sc, "adaptive-eso", backend="reference")
     with pytest.raises(ValueError, match=r"threads = 0 must be None or an integer >= 1"):
         ib.simulate_batch(sc, "adaptive-eso", threads=0)
     with pytest.raises(ValueError, match=r"is not a kernel"):
         compiled(np.sin)
 
 
-def test_without_numba_the_engines_fall_back_to_numpy(monkeypatch):
+def test_without_numba_the_engines_fall_back_to_python(monkeypatch):
     monkeypatch.setenv(NUMBA_DISABLE_ENV, "1")
     sc = ib.paper_scenario(t_final=0.1)
     assert ib.simulate(sc, "adaptive-eso", "sampled").info["backend"] == "numpy"
@@ -155,13 +181,13 @@ def test_without_numba_the_engines_fall_back_to_numpy(monkeypatch):
 
 
 def test_a_kernel_compiles_with_the_compiled_versions_of_the_kernels_it_calls():
-    from ibvt_ctrl.laws import backstepping
+    from ibvt_ctrl.laws import step
 
-    assert compiled(C.sampled_loop) is compiled(C.sampled_loop)  # one compilation
-    namespace = compiled(C.sampled_loop).py_func.__globals__
-    assert namespace["wheel_speed_command"] is compiled(backstepping.wheel_speed_command)
+    assert compiled(L.sampled_loop) is compiled(L.sampled_loop)  # one compilation
+    namespace = compiled(L.sampled_loop).py_func.__globals__
+    assert namespace["controller_step"] is compiled(step.controller_step)
     # ... while the module's own name still refers to the Python kernel.
-    assert C.wheel_speed_command is backstepping.wheel_speed_command
+    assert L.controller_step is step.controller_step
     square = kernel(lambda v: v * v)
     assert is_kernel(square) and not is_kernel(np.sin)
     assert compiled(square)(3.0) == 9.0
@@ -216,34 +242,84 @@ def test_sample_status_is_the_check_both_loops_make():
              (np.r_[0.0, -1e-6, ok[2:]], False, 3),     # at the horizon: target lost
              (np.r_[1.5 * half, ok[1:]], True, 3), (np.r_[1.5 * half, ok[1:]], False, 0)]
     for x, fov, code in cases:
-        assert C.sample_status(x, fov, half, half, DIVERGENCE_IMAGE_FACTOR) == code
-        assert compiled(C.sample_status)(x, fov, half, half, DIVERGENCE_IMAGE_FACTOR) == code
+        assert L.sample_status(x, fov, half, half, DIVERGENCE_IMAGE_FACTOR) == code
+        assert compiled(L.sample_status)(x, fov, half, half, DIVERGENCE_IMAGE_FACTOR) == code
 
 
-def test_compiled_failures_become_the_numpy_engines_exceptions():
-    from ibvt_ctrl.sim.engines import _half_step_inputs, compiled_failure
+def _paper_run(t_final=0.1, controller="adaptive-eso"):
+    sc = ib.paper_scenario(t_final=t_final)
+    opts, n_sub = sampled_options(sc, ib.ControllerOptions(), None, 1e-3)
+    core = ControllerCore(controller, sc.controller_params, opts)
+    return sc, core, prepare_run(sc, core, n_sub, None, 1e-3)
 
-    sc = ib.paper_scenario(t_final=0.1)
-    opts, n_sub = _sampled_setup(sc, ib.ControllerOptions(), None, 1e-3)
-    core = ControllerCore("adaptive-eso", sc.controller_params, opts)
-    exo, q = _half_step_inputs(sc, 10, n_sub)
+
+def _fail_vector(core, x, xc, u=(0.0, 0.0), held=(0.0, 0.0, 0.0)):
+    """What the loop records at a failure (sim.loop._fail)."""
+    f = np.zeros(9 + core.layout.size + 5)
+    f[:len(x)] = x
+    f[9:9 + xc.size] = xc
+    f[9 + xc.size:11 + xc.size] = u
+    f[11 + xc.size:] = held
+    return f
+
+
+def test_loop_failures_become_the_reference_engines_exceptions():
+    sc, core, run = _paper_run()
     x = sc.initial_plant_state()
-    xc = core.initial_state(measurement(x, sc))
+    xc = run.xc0
+    held = measurement(x, sc)[0:3]
     far = np.r_[200 * 0.018, x[1:]]
-    e = compiled_failure(2, 3, 0, far, xc, np.zeros(2), sc, core, n_sub, exo, q)
+    e = failure_exception(2, 3, 0, _fail_vector(core, far, xc, held=held), run, sc, core)
     assert isinstance(e, ib.DivergenceError) and e.t == pytest.approx(0.03)
     assert "image point beyond 100 image half-widths" in str(e) and e.signal == "x, y"
     bad_xc = xc.copy()
     bad_xc[core.state_names.index("d_hat1")] = np.inf
-    e = compiled_failure(4, 5, 0, x, bad_xc, np.zeros(2), sc, core, n_sub, exo, q)
+    e = failure_exception(4, 5, 0, _fail_vector(core, x, bad_xc, held=held), run, sc, core)
     assert isinstance(e, ib.DivergenceError) and e.signal == "d_hat1"
     assert "controller state is not finite" in str(e)
     # A diverged voltage makes the first RK4 stage of substep 4 of frame 2 fail.
-    e = compiled_failure(5, 2, 4, x, xc, np.array([np.inf, 0.0]), sc, core, n_sub, exo, q)
+    e = failure_exception(5, 2, 4, _fail_vector(core, x, xc, (np.inf, 0.0), held), run, sc,
+                          core)
     assert isinstance(e, ib.DivergenceError) and e.signal == "x, y, w1, w2, tau1, tau2, u1, u2"
     assert "plant state or input is not finite (between samples)" in str(e)
     assert e.t == pytest.approx(0.02 + 4 * 0.001)
     # J singular: what numpy's controller raises (LinAlgError), in the batch a run failure.
     degenerate = np.r_[0.0, 1e-300, x[2:]]
-    e = compiled_failure(6, 0, 0, degenerate, xc, np.zeros(2), sc, core, n_sub, exo, q)
+    held = measurement(degenerate, sc)[0:3]
+    e = failure_exception(6, 0, 0, _fail_vector(core, degenerate, xc, held=held), run, sc,
+                          core)
     assert isinstance(e, np.linalg.LinAlgError) and str(e) == "Singular matrix"
+
+
+def test_the_loop_reports_a_singular_J_and_a_lost_target():
+    sc, core, run = _paper_run()
+    loop = loop_function(L.sampled_loop, "compiled")
+    with pytest.raises(np.linalg.LinAlgError, match="Singular matrix"):
+        degenerate = run.x0.copy()
+        degenerate[0:2] = (0.0, 1e-300)
+        import dataclasses
+        run_loop(loop, dataclasses.replace(run, x0=degenerate), sc, core)
+    lost = ib.paper_scenario(t_final=2.0).replace(fov_check=True)
+    with pytest.raises(ib.TargetLostError, match="target left the 512×512 image"):
+        ib.simulate(lost, "backstepping", "sampled", options=ib.ControllerOptions(
+            voltage_limit=1.0))
+
+
+def test_the_step_kernel_equals_the_numpy_evaluation_and_update():
+    # ControllerCore.step (the kernel, as the python-control sampled block runs it)
+    # against ControllerCore.evaluate/outputs and the reference's numpy update.
+    from ibvt_ctrl.sim.reference import reference_next_state
+
+    for controller in ("adaptive-eso", "backstepping", "kalman-vse"):
+        sc, core, run = _paper_run(controller=controller)
+        x = sc.initial_plant_state()
+        meas = measurement(x, sc)
+        xc = run.xc0
+        for k in range(5):
+            out, nxt = core.step(xc, meas)
+            terms = core.evaluate(xc, meas)
+            np.testing.assert_allclose(out, core.outputs(xc, terms), rtol=1e-12, atol=1e-300)
+            np.testing.assert_allclose(nxt, reference_next_state(core, xc, meas, terms, sc.dt),
+                                       rtol=1e-12, atol=1e-300)
+            xc = nxt
+            meas = meas + 1e-5 * k

@@ -216,9 +216,10 @@ def test_controller_core_batch_equals_loop(rng):
                             np.tile(P.camera.from_px([0, 10]), (4, 1))])
     x0 = core.initial_state(meas)
     state = x0 + 0.01 * rng.normal(size=x0.shape)
-    nxt = core.next_state(state, meas)
     out = core.outputs(state, core.evaluate(state, meas))
     for k in range(4):
-        np.testing.assert_allclose(core.next_state(state[k], meas[k]), nxt[k], rtol=1e-13)
+        # the step kernel (one run) gives the batched numpy evaluation's outputs
+        np.testing.assert_allclose(core.step(state[k], meas[k])[0], out[k], rtol=1e-12,
+                                   atol=1e-300)
         np.testing.assert_allclose(core.outputs(state[k], core.evaluate(state[k], meas[k])), out[k],
                                    rtol=1e-13)

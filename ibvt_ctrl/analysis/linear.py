@@ -88,7 +88,7 @@ def frozen_delta_controller(name: str, p: Parameters, delta_hat=(0.0, 0.0),
     dh = np.asarray(delta_hat, dtype=float)
     if dh.shape != (2,) or not np.all(np.isfinite(dh)) or np.any(dh < 0):
         raise ValueError(f"delta_hat = {delta_hat!r} must be two finite numbers >= 0 [m/s]")
-    nd = 2 if core.adaptive else 0
+    nd = 2 if core.has_bound_estimator else 0
     n_out = len(CONTROLLER_OUTPUTS)
 
     def full(xr):

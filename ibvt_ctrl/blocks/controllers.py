@@ -1,4 +1,4 @@
-"""Controller blocks and closed loops (python-control ``nlsys``, DESIGN.md §4)."""
+"""Controller blocks and closed loops (python-control ``nlsys``, ``docs/design.md`` §5.2)."""
 from __future__ import annotations
 
 import control as ct
@@ -21,8 +21,8 @@ def make_controller(name: str, p: Parameters, options: ControllerOptions | None 
 
     Parameters
     ----------
-    name : {"adaptive-eso", "backstepping"}
-        See :mod:`ibvt_ctrl.laws.controller`.
+    name : {"adaptive-eso", "backstepping", "kalman-vse"}
+        See :mod:`ibvt_ctrl.laws.controller` (``"kalman-vse"`` is sampled only).
     p : Parameters
         The controller's model of the plant and its gains.
     options : ControllerOptions, optional
@@ -50,16 +50,31 @@ def make_controller(name: str, p: Parameters, options: ControllerOptions | None 
     core = ControllerCore(name, p, options, delta_bound=delta_bound)
     n_out = len(core.output_names)
 
-    def outfcn(t, xc, meas, params):
-        if not core.measurement_is_valid(meas):
-            return np.zeros(n_out)
-        return core.outputs(xc, core.evaluate_cached(xc, meas))
-
     if core.sampled:
+        # One frame of the sampled controller is one call of the step kernel (the loop's
+        # own): its outputs and next state, cached for the update function.
+        cache = {}
+
+        def frame(xc, meas):
+            key = (np.asarray(xc, dtype=float).tobytes(), np.asarray(meas, dtype=float).tobytes())
+            if cache.get("key") != key:
+                cache["key"], cache["value"] = key, core.step(xc, meas)
+            return cache["value"]
+
+        def outfcn(t, xc, meas, params):
+            if not core.measurement_is_valid(meas):
+                return np.zeros(n_out)
+            return frame(xc, meas)[0]
+
         def updfcn(t, xc, meas, params):
-            return core.next_state(xc, meas, core.evaluate_cached(xc, meas))
+            return frame(xc, meas)[1]
         dt = core.options.period
     else:
+        def outfcn(t, xc, meas, params):
+            if not core.measurement_is_valid(meas):
+                return np.zeros(n_out)
+            return core.outputs(xc, core.evaluate_cached(xc, meas))
+
         def updfcn(t, xc, meas, params):
             return core.derivative(xc, meas, core.evaluate_cached(xc, meas))
         dt = 0

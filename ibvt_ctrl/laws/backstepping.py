@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..kernels import components, kernel, matrix_components, stack
-from ..model.camera import check_image_point, depth_of_row, interaction_entries
+from ..model.camera import check_image_point, depth_of_row, jacobian_entries
 from ..params import CameraParams, GainParams, MotorParams, RobotParams
 
 __all__ = [
@@ -91,11 +91,7 @@ def wheel_speed_command(s, sd, Z, lam, compensation, delta_hat, theta_hat, width
     """
     e1x = s[0] - sd[0]
     e1y = s[1] - sd[1]
-    p11, p12, p21, t11, t12, t21, t22 = interaction_entries(s[0], s[1], Z, lam)
-    j11 = t11 * J_bar[0] + t12 * J_bar[2]
-    j12 = t11 * J_bar[1] + t12 * J_bar[3]
-    j21 = t21 * J_bar[0] + t22 * J_bar[2]
-    j22 = t21 * J_bar[1] + t22 * J_bar[3]
+    p11, p12, p21, j11, j12, j21, j22 = jacobian_entries(s[0], s[1], Z, lam, J_bar)
     dem1 = Gamma1[0] * e1x + Gamma1[1] * e1y
     dem2 = Gamma1[2] * e1x + Gamma1[3] * e1y
     if compensation == 2:

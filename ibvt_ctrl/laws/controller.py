@@ -2,8 +2,11 @@
 
 :class:`ControllerCore` strings the steps of :mod:`.backstepping` together with the bound
 estimator (eq. 19), the two ESOs (eqs. 25, 34) and the derivative estimates of ϖ_d and τ_d.
-The python-control blocks, the sampled engine and (later) the batch engine all call it, so
-each equation lives in one place.
+The python-control blocks, the sampled engines (compiled or run as Python) and the
+analyses all call it; its evaluation is :func:`~ibvt_ctrl.laws.step.law_terms` and its
+sampled step :func:`~ibvt_ctrl.laws.step.controller_step` (kernels), so each equation and
+the order of the steps live in one place. Its state layout comes from the table
+:data:`~ibvt_ctrl.laws.layout.STATE_BLOCKS`.
 
 Controllers (``CONTROLLERS``):
 
@@ -17,7 +20,7 @@ Controllers (``CONTROLLERS``):
     feed-forward −Φθ̂ in place of the sgn·δ̂ term; ε and d by the ESOs or by Kalman
     disturbance observers (``KalmanVSEParams.disturbance_observer``). Sampled only.
 
-Derivatives ϖ̇_d, τ̇_d (not specified by the paper; DESIGN.md §3), ``derivative=``:
+Derivatives ϖ̇_d, τ̇_d (not specified by the paper; ``docs/design.md`` §3), ``derivative=``:
 
 ``"filter"``
     first-order command filter ``ṁ = (c - m)/T_f``, derivative ``(c - m)/T_f``
@@ -27,18 +30,24 @@ Derivatives ϖ̇_d, τ̇_d (not specified by the paper; DESIGN.md §3), ``deriva
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
 
+from ..kernels import components, matrix_components, stack
+from ..model.camera import check_image_point, depth_of_row
 from ..params import Parameters
-from ..kernels import components, kernel, matrix_components, stack
-from .backstepping import (bound_rate, lyapunov, motor_zoh_rate_gain, observer_known_terms,
-                           virtual_torque, virtual_wheel_speed, voltage_law, _pair, _scalar)
-from .eso import ESO_FORMS, DiscreteESO, eso_rhs
-from .kalman import (KalmanDisturbanceObserver, KalmanVSEParams, vse_dim, vse_initial,
-                     vse_predict, vse_update)
+from .backstepping import (COMPENSATION_NONE, COMPENSATION_SGN, COMPENSATION_THETA,
+                           bound_rate, lyapunov, motor_zoh_rate_gain)
+
+from .eso import DiscreteESO, eso_rhs
+from .kalman import KalmanDisturbanceObserver, vse_dim, vse_initial, vse_update
+from .layout import ControllerLayout
+from .options import (CONTROLLER_INPUTS, CONTROLLER_OUTPUTS, CONTROLLERS, DERIVATIVES,
+                      VSE_OUTPUTS, ControllerKind, ControllerOptions)
+from .step import (CONTROLLER_FLAGS, CONTROLLER_VECTOR, CORRECTION_ESO, CORRECTION_KALMAN,
+                   CORRECTION_NONE, VECTOR_OFFSETS, VECTOR_SIZE, bound_estimate_step,
+                   command_rate, controller_step, law_terms, next_command_memory, saturate)
 
 __all__ = [
     "CONTROLLERS",
@@ -55,128 +64,6 @@ __all__ = [
     "saturate",
     "bound_estimate_step",
 ]
-
-
-
-@kernel
-def command_rate(command, memory, gain):
-    """Estimate of ϖ̇_d or τ̇_d, ``(c - m)·gain`` (a kernel, elementwise): the command
-    filter ``ṁ = (c - m)/T_f`` (gain 1/T_f) or the backward difference (memory: the last
-    command, gain 1/Δt)."""
-    return (command - memory) * gain
-
-
-@kernel
-def next_command_memory(command, memory, keep, filtered):
-    """The memory at the next frame (a kernel, elementwise): the command filter held
-    over the interval, ``keep·m + (1 - keep)·c`` with ``keep = exp(-Δt/T_f)`` (ZOH-exact),
-    or (backward difference) the command itself."""
-    if filtered:
-        return keep * memory + (1.0 - keep) * command
-    return command
-
-
-@kernel
-def saturate(u, limit):
-    """The symmetric voltage limit, ``min(max(u, -limit), limit)`` (a kernel, elementwise)."""
-    return np.minimum(np.maximum(u, -limit), limit)
-
-
-@kernel
-def bound_estimate_step(delta_hat, rate, dt):
-    """δ̂ at the next frame, ``δ̂ + Δt·δ̂̇`` (eq. 19 by forward Euler; a kernel)."""
-    return delta_hat + dt * rate
-
-
-@dataclass(frozen=True)
-class ControllerKind:
-    """What a controller is made of.
-
-    Attributes
-    ----------
-    bound_estimator : bool
-        δ̂ of eq. 19 and the sgn·δ̂ term of eq. 18.
-    disturbance_observers : bool
-        Estimates of ε and d (ESOs 25, 34 or Kalman observers) and the σ damping terms.
-    visual_kalman : bool
-        The Kalman visual state estimator of ŝ, θ̂ and the −Φθ̂ feed-forward.
-    """
-
-    bound_estimator: bool
-    disturbance_observers: bool
-    visual_kalman: bool
-
-
-#: name -> what the controller is made of.
-CONTROLLERS = {
-    "adaptive-eso": ControllerKind(True, True, False),
-    "backstepping": ControllerKind(False, False, False),
-    "kalman-vse": ControllerKind(False, True, True),
-}
-DERIVATIVES = ("filter", "backward")
-
-CONTROLLER_INPUTS = ("x", "y", "Z", "w1", "w2", "tau1", "tau2", "x_d", "y_d")
-CONTROLLER_OUTPUTS = ("u1", "u2", "e1_x_px", "e1_y_px", "e2_1", "e2_2", "e3_1", "e3_2",
-                      "delta_hat1", "delta_hat2", "eps_hat1", "eps_hat2", "d_hat1", "d_hat2",
-                      "V", "u_cmd1", "u_cmd2")
-#: Extra outputs of ``"kalman-vse"``: θ̂ [m/s] and the filtered image point ŝ [px].
-VSE_OUTPUTS = ("theta_hat1", "theta_hat2", "x_hat_px", "y_hat_px")
-
-
-@dataclass(frozen=True)
-class ControllerOptions:
-    """How a controller is realised (the gains are in :class:`~ibvt_ctrl.params.GainParams`).
-
-    Parameters
-    ----------
-    period : float or None
-        Sample period of a sampled controller [s]; None for continuous time.
-    derivative : {"filter", "backward"} or None
-        Estimate of ϖ̇_d and τ̇_d. None: ``"filter"`` in continuous time, ``"backward"``
-        for a sampled controller (DESIGN.md §3); ``"backward"`` needs a period.
-    eso_form : {"current", "zoh", "euler"}
-        Discretization of the ESOs of a sampled controller (:mod:`.eso`).
-    voltage_limit : float or None
-        Symmetric motor voltage limit [V]; None (the paper) for none. The motor ESO is told
-        the applied voltage, so saturation is not mistaken for a disturbance.
-    motor_zoh_compensation : bool
-        Sampled controller only: scale the torque-rate command by
-        κ = RTs/(1 - exp(-RTs)) (:func:`~ibvt_ctrl.laws.backstepping.motor_zoh_rate_gain`)
-        so that the held voltage yields the intended torque increment although the
-        motor's electrical pole (R = 135 /s) is faster than a 100 Hz sampling. κ → 1 as
-        Ts → 0, so this is eq. 41 discretized for a held voltage rather than a new law;
-        without it the paper's design diverges at 10 ms (``ibvt-ctrl report paper``).
-        Default on; no effect in continuous time.
-    kalman : KalmanVSEParams
-        Tuning of the ``"kalman-vse"`` controller's filters (ignored by the others).
-    """
-
-    period: float | None = None
-    derivative: str | None = None
-    eso_form: str = "current"
-    voltage_limit: float | None = None
-    motor_zoh_compensation: bool = True
-    kalman: KalmanVSEParams = field(default_factory=KalmanVSEParams)
-
-    def __post_init__(self):
-        o = "ControllerOptions"
-        if self.period is not None:
-            v = float(self.period)
-            if not (np.isfinite(v) and v > 0):
-                raise ValueError(f"{o}.period = {self.period!r} must be None or finite and > 0 [s]")
-            object.__setattr__(self, "period", v)
-        if self.derivative is not None and self.derivative not in DERIVATIVES:
-            raise ValueError(f"{o}.derivative = {self.derivative!r} must be one of {DERIVATIVES}")
-        if self.eso_form not in ESO_FORMS:
-            raise ValueError(f"{o}.eso_form = {self.eso_form!r} must be one of {ESO_FORMS}")
-        if self.voltage_limit is not None:
-            v = float(self.voltage_limit)
-            if not (np.isfinite(v) and v > 0):
-                raise ValueError(f"{o}.voltage_limit = {self.voltage_limit!r} must be None or "
-                                 f"finite and > 0 [V]")
-            object.__setattr__(self, "voltage_limit", v)
-        if not isinstance(self.kalman, KalmanVSEParams):
-            raise ValueError(f"{o}.kalman = {self.kalman!r} must be a KalmanVSEParams")
 
 
 class LawTerms(NamedTuple):
@@ -205,8 +92,13 @@ class LawTerms(NamedTuple):
     cov2: tuple | None = None
 
 
+def _matrix(a):
+    a = np.asarray(a, dtype=float)
+    return a.reshape(a.shape[:-1] + (2, 2))
+
+
 class ControllerCore:
-    """One controller: its states, its evaluation, and its continuous or sampled update.
+    """One controller: its parts, its state layout, its evaluation and its time update.
 
     Parameters
     ----------
@@ -217,21 +109,23 @@ class ControllerCore:
     delta_bound : array_like (2,), optional
         The true bound δ (only for the diagnostic V of eq. 42; the law never uses it).
 
+    Attributes
+    ----------
+    has_bound_estimator, has_disturbance_observers, has_visual_kalman, has_kalman_observers : bool
+        The controller's parts (:class:`ControllerKind`; Kalman observers: the
+        ``"kalman-vse"`` controller with ``kalman.disturbance_observer = "kalman"``).
+    layout : ControllerLayout
+        Its state blocks (:data:`~ibvt_ctrl.laws.layout.STATE_BLOCKS`); ``state_names``.
+    sampled : bool
+        A sampled controller (``options.period``), else continuous.
+
     Notes
     -----
-    State vectors (``state_names``): ``adaptive-eso`` has δ̂ (2), the ESO of eq. 25
-    (x̂1, x̂2 = ε̂), the ESO of eq. 34 (ẑ1, ẑ2 = d̂), and the memories of the two
-    derivative estimates; ``backstepping`` has only the memories; ``kalman-vse`` has the
-    VSE prior (n = 4 or 6) and its covariance (n²), the two observers (and, for Kalman
-    disturbance observers, their covariances p11, p12, p22 per channel), and the
-    memories. Measurements are the vector of ``CONTROLLER_INPUTS`` with a leading batch
-    axis allowed (not for ``kalman-vse``, whose filter is filterpy's, one run at a time).
-
-    A sampled controller normally steps by its period; :meth:`evaluate` and
-    :meth:`next_state` take the actual frame interval (``elapsed``, ``dt``) for cameras
-    with jittered frame times, and ``image=False`` for a frame without a usable image
-    (dropped or occluded): the Kalman VSE then predicts only, and the other controllers
-    use the measurement they are given (the sampled engine holds the last image).
+    :meth:`evaluate`, :meth:`outputs` and :meth:`derivative` take measurements (the
+    vector of ``CONTROLLER_INPUTS``) with leading batch axes (not for ``"kalman-vse"``,
+    whose filter is filterpy's, one run at a time). :meth:`step` is one frame of the
+    sampled controller, one run, by the kernel the sampled engines run
+    (:func:`~ibvt_ctrl.laws.step.controller_step`).
     """
 
     def __init__(self, name: str, params: Parameters, options: ControllerOptions | None = None,
@@ -244,13 +138,12 @@ class ControllerCore:
         self.params = params
         self.options = options if options is not None else ControllerOptions()
         kind = CONTROLLERS[name]
-        self.kind = kind
-        self.bound = kind.bound_estimator
-        self.adaptive = kind.disturbance_observers     # ESOs and σ terms
-        self.vse = kind.visual_kalman
+        self.has_bound_estimator = kind.bound_estimator
+        self.has_disturbance_observers = kind.disturbance_observers
+        self.has_visual_kalman = kind.visual_kalman
         Ts = self.options.period
         self.sampled = Ts is not None
-        if self.vse and not self.sampled:
+        if self.has_visual_kalman and not self.sampled:
             raise ValueError(f"controller = {name!r} is a discrete Kalman filter at the camera "
                              f"period: give ControllerOptions(period=...) (e.g. 0.01 s) and "
                              f"use engine='sampled'")
@@ -261,81 +154,36 @@ class ControllerCore:
                              "(options.period = None is continuous); use 'filter'")
         self.delta_bound = None if delta_bound is None else np.asarray(delta_bound, dtype=float)
         g = params.gains
-        self._W = g.matrix("W")
-        self._W_inv = np.linalg.inv(self._W)
-        self._tc = g.derivative_filter_tc
-        self._rate_gain = (motor_zoh_rate_gain(params.motor, Ts)
-                           if self.sampled and self.options.motor_zoh_compensation else 1.0)
-        self._kdo = self.vse and self.options.kalman.disturbance_observer == "kalman"
-        if self.sampled and self.adaptive:
-            if self._kdo:
+        self.W = g.matrix("W")
+        self.W_inv = np.linalg.inv(self.W)
+        self.filter_tc = g.derivative_filter_tc
+        #: κ of the motor-ZOH compensation (1 in continuous time or without it).
+        self.rate_gain = (motor_zoh_rate_gain(params.motor, Ts)
+                          if self.sampled and self.options.motor_zoh_compensation else 1.0)
+        self.has_kalman_observers = (self.has_visual_kalman
+                                     and self.options.kalman.disturbance_observer == "kalman")
+        self.observer1 = self.observer2 = None
+        if self.sampled and self.has_disturbance_observers:
+            if self.has_kalman_observers:
                 r_w, r_tau = self.options.kalman.do_noise
-                self._eso1 = KalmanDisturbanceObserver(g.rho1, r_w, Ts)
-                self._eso2 = KalmanDisturbanceObserver(g.rho2, r_tau, Ts)
+                self.observer1 = KalmanDisturbanceObserver(g.rho1, r_w, Ts)
+                self.observer2 = KalmanDisturbanceObserver(g.rho2, r_tau, Ts)
             else:
-                self._eso1 = DiscreteESO(g.rho1, Ts, self.options.eso_form)
-                self._eso2 = DiscreteESO(g.rho2, Ts, self.options.eso_form)
-        names = []
-        if self.bound:
-            names += ["delta_hat1", "delta_hat2"]
-        if self.vse:
-            self._n_vse = vse_dim(self.options.kalman.model)
-            labels = ["x", "y", "theta1", "theta2", "theta_dot1", "theta_dot2"][:self._n_vse]
-            names += [f"vse_{a}" for a in labels]
-            names += [f"vse_P{i}{j}" for i in range(self._n_vse) for j in range(self._n_vse)]
-        if self.adaptive:
-            names += ["x1_hat1", "x1_hat2", "eps_hat1", "eps_hat2",
-                      "z1_hat1", "z1_hat2", "d_hat1", "d_hat2"]
-        if self._kdo:
-            names += [f"{o}_{c}{k}" for o in ("eso1", "eso2") for c in ("p11", "p12", "p22")
-                      for k in (1, 2)]
-        names += ["w_mem1", "w_mem2", "tau_mem1", "tau_mem2"]
-        self.state_names = tuple(names)
-        self.output_names = CONTROLLER_OUTPUTS + (VSE_OUTPUTS if self.vse else ())
+                self.observer1 = DiscreteESO(g.rho1, Ts, self.options.eso_form)
+                self.observer2 = DiscreteESO(g.rho2, Ts, self.options.eso_form)
+        parts = {part for part, on in (
+            ("bound_estimator", self.has_bound_estimator),
+            ("disturbance_observers", self.has_disturbance_observers),
+            ("visual_kalman", self.has_visual_kalman),
+            ("kalman_observers", self.has_kalman_observers)) if on}
+        self.layout = ControllerLayout(parts, vse_dim(self.options.kalman.model))
+        self.state_names = self.layout.state_names
+        self.output_names = CONTROLLER_OUTPUTS + (VSE_OUTPUTS if self.has_visual_kalman else ())
         self._cache_key = None
         self._cache_val = None
+        self._vectors = None
 
-    # ----------------------------------------------------------------- state layout
-    def _split(self, state):
-        """``(delta, x1, x2, z1, z2, w_mem, tau_mem)`` and a dict of the extras
-        (``vse_x``, ``vse_P``, ``cov1``, ``cov2``)."""
-        state = np.asarray(state, dtype=float)
-        if state.shape[-1] != len(self.state_names):
-            raise ValueError(f"controller state has {state.shape[-1]} entries; "
-                             f"{self.name} has {len(self.state_names)}: {self.state_names}")
-        zeros = np.zeros(state.shape[:-1] + (2,))
-        i = 0
-        delta = zeros
-        if self.bound:
-            delta, i = state[..., 0:2], 2
-        extras = {}
-        if self.vse:
-            n = self._n_vse
-            extras["vse_x"] = state[..., i:i + n]
-            extras["vse_P"] = state[..., i + n:i + n + n * n].reshape(state.shape[:-1] + (n, n))
-            i += n + n * n
-        x1 = x2 = z1 = z2 = zeros
-        if self.adaptive:
-            x1, x2, z1, z2 = (state[..., i:i + 2], state[..., i + 2:i + 4],
-                              state[..., i + 4:i + 6], state[..., i + 6:i + 8])
-            i += 8
-        if self._kdo:
-            c = [state[..., i + 2 * k:i + 2 * k + 2] for k in range(6)]
-            extras["cov1"], extras["cov2"] = tuple(c[0:3]), tuple(c[3:6])
-            i += 12
-        return (delta, x1, x2, z1, z2, state[..., i:i + 2], state[..., i + 2:i + 4]), extras
-
-    def _join(self, delta, x1, x2, z1, z2, w_mem, tau_mem, vse_x=None, vse_P=None,
-              cov1=None, cov2=None):
-        parts = [delta] if self.bound else []
-        if self.vse:
-            parts += [vse_x, np.reshape(vse_P, np.shape(vse_P)[:-2] + (-1,))]
-        if self.adaptive:
-            parts += [x1, x2, z1, z2]
-        if self._kdo:
-            parts += list(cov1) + list(cov2)
-        return np.concatenate(parts + [w_mem, tau_mem], axis=-1)
-
+    # ----------------------------------------------------------------- helpers
     @staticmethod
     def _unpack(meas):
         meas = np.asarray(meas, dtype=float)
@@ -344,24 +192,36 @@ class ControllerCore:
                              f"{len(CONTROLLER_INPUTS)}: {CONTROLLER_INPUTS}")
         return (meas[..., 0:2], meas[..., 2], meas[..., 3:5], meas[..., 5:7], meas[..., 7:9])
 
-    def _deriv_gain(self, elapsed):
-        """Gain on ``(command - memory)`` giving the derivative estimate."""
+    def derivative_gain(self, elapsed: float | None = None) -> float:
+        """Gain on ``(command - memory)`` giving the derivative estimate: 1/T_f (command
+        filter) or 1/Δt (backward difference; ``elapsed`` [s], default the period)."""
         if self.derivative_estimate == "filter":
-            return 1.0 / self._tc
+            return 1.0 / self.filter_tc
         return 1.0 / (self.options.period if elapsed is None else elapsed)
 
-    def _memory_keep(self, dt: float) -> float:
+    def memory_keep(self, dt: float) -> float:
         """``exp(-Δt/T_f)`` of the command filter over ``dt`` [s] (0 for the backward
         difference, whose memory is the last command)."""
         if self.derivative_estimate == "filter":
-            return np.exp(-dt / self._tc)
+            return float(np.exp(-dt / self.filter_tc))
         return 0.0
+
+    def _observer_gains(self, observer):
+        """``(gain pair for law_terms, correction kind)`` of a sampled observer."""
+        if observer is None:
+            return (0.0, 0.0), CORRECTION_NONE
+        if isinstance(observer, KalmanDisturbanceObserver):
+            return (observer.r / observer.period, 0.0), CORRECTION_KALMAN
+        if observer.form == "current":
+            return (observer.l1, observer.l2 / observer.period), CORRECTION_ESO
+        return (0.0, 0.0), CORRECTION_NONE
 
     # ----------------------------------------------------------------- evaluation
     def evaluate(self, state, meas, *, elapsed: float | None = None,
                  image: bool = True) -> LawTerms:
-        """All terms of the law at one instant (eqs. 39–41), from the controller state and
-        the measurement vector (``CONTROLLER_INPUTS``).
+        """All terms of the law at one instant (:func:`~ibvt_ctrl.laws.step.law_terms`),
+        from the controller state and the measurement vector (``CONTROLLER_INPUTS``); a
+        sampled controller's observers corrected with this frame's measurement.
 
         Parameters
         ----------
@@ -369,53 +229,74 @@ class ControllerCore:
             Time since the previous frame [s] (backward differences); default the period.
         image : bool
             False: this frame has no usable image (the Kalman VSE predicts only).
+
+        Raises
+        ------
+        SingularInteractionError, DivergenceError
+            The image point the law uses has y <= 0 or is not finite.
+        numpy.linalg.LinAlgError
+            J is singular (det J = 0).
         """
-        p, g, adaptive = self.params, self.params.gains, self.adaptive
-        (delta, x1, x2, z1, z2, w_mem, tau_mem), ex = self._split(state)
+        p, g = self.params, self.params.gains
+        blocks = self.layout.split(state)
+        zeros = np.zeros(np.shape(state)[:-1] + (2,))
+        delta = blocks.get("delta_hat", zeros)
         s, Z, w, tau, sd = self._unpack(meas)
-        vse_x = vse_P = theta_hat = None
-        if self.vse:
+        vse_x = vse_P = None
+        theta_hat = (0.0, 0.0)
+        mode = COMPENSATION_SGN if self.has_bound_estimator else COMPENSATION_NONE
+        cam = p.camera
+        if self.has_visual_kalman:
             if np.ndim(s) != 1:
                 raise ValueError("kalman-vse runs one filter at a time (no batch axis)")
-            vp = self.options.kalman
-            vse_x, vse_P = vse_update(ex["vse_x"], ex["vse_P"], s if image else None,
-                                      p.camera, vp)
-            s, Z, theta_hat = vse_x[0:2], None, vse_x[2:4]
-        e1, Phi, J, w_d = virtual_wheel_speed(s, sd, delta, p.camera, p.robot, g,
-                                              adaptive=self.bound, Z=Z, theta_hat=theta_hat)
-        gain = self._deriv_gain(elapsed)
-        e2 = w - w_d
-        w_d_dot = command_rate(w_d, w_mem, gain)
-        cov1 = cov2 = None
-        if adaptive and self.sampled:
-            if self._kdo:
-                x1, x2, cov1 = self._eso1.correct(x1, x2, e2, ex["cov1"])
-            else:
-                x1, x2 = self._eso1.correct(x1, x2, e2)
-        tau_d = virtual_torque(w, e1, J, e2, w_d_dot, x2, p.robot, g, adaptive=adaptive)
-        e3 = tau - tau_d
-        tau_d_dot = command_rate(tau_d, tau_mem, gain)
-        if adaptive and self.sampled:
-            if self._kdo:
-                z1, z2, cov2 = self._eso2.correct(z1, z2, e3, ex["cov2"])
-            else:
-                z1, z2 = self._eso2.correct(z1, z2, e3)
-        u_cmd = voltage_law(tau, w, e2, e3, tau_d_dot, z2, p.robot, p.motor, g,
-                            adaptive=adaptive, rate_gain=self._rate_gain)
+            vse_x, vse_P = vse_update(blocks["vse_x"], blocks["vse_P"], s if image else None,
+                                      cam, self.options.kalman)
+            s = vse_x[0:2]
+            check_image_point(s, cam)
+            Z = depth_of_row(s[1], cam.focal_length, cam.height)
+            theta_hat, mode = components(vse_x[2:4]), COMPENSATION_THETA
+        else:
+            check_image_point(s, cam)
+        observers = self.has_disturbance_observers
+        x1 = blocks.get("x1_hat", zeros)
+        x2 = blocks.get("eps_hat", zeros)
+        z1 = blocks.get("z1_hat", zeros)
+        z2 = blocks.get("d_hat", zeros)
+        none3 = ((0.0, 0.0),) * 3
+        cov1 = cov2 = none3
+        if self.has_kalman_observers:
+            c = blocks["do_cov"]
+            cov1 = tuple(components(c[..., 2 * k:2 * k + 2]) for k in range(3))
+            cov2 = tuple(components(c[..., 2 * k:2 * k + 2]) for k in range(3, 6))
+        gains1, correction = self._observer_gains(self.observer1)
+        gains2, _ = self._observer_gains(self.observer2)
+        R, K1, K2 = p.motor.diagonals
         lim = self.options.voltage_limit
-        u = u_cmd if lim is None else saturate(u_cmd, lim)
-        # Under the motor-ZOH compensation a held voltage moves τ by Ts/κ per unit rate, so
-        # the saturation shortfall enters the ESO's model divided by κ (and the ESO's ẑ2
-        # estimates d/κ; the law applies κẑ2 = d̂, see outputs()).
-        known1, known2 = observer_known_terms(
-            components(e1), matrix_components(J), components(e2), components(e3),
-            components(x2), components(z2), components(u), components(u_cmd), adaptive,
-            _scalar(g.sigma), matrix_components(g.matrix("Gamma2")),
-            matrix_components(g.matrix("Gamma3")), matrix_components(p.robot.B_matrix),
-            _pair(p.motor.diagonals[2]), _pair(self._rate_gain))
-        known1, known2 = stack(*known1), stack(*known2)
-        return LawTerms(e1, Phi, J, w_d, w_d_dot, e2, x2, x1, tau_d, tau_d_dot, e3, z2, z1,
-                        u_cmd, u, known1, known2, vse_x, vse_P, cov1, cov2)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            r = law_terms(
+                components(s), Z, components(w), components(tau), components(sd),
+                components(delta), theta_hat, components(x1), components(x2), components(z1),
+                components(z2), cov1, cov2, components(blocks["w_mem"]),
+                components(blocks["tau_mem"]), self.derivative_gain(elapsed), mode, observers,
+                correction, cam.focal_length, g.sgn_boundary_layer,
+                matrix_components(g.matrix("Gamma1")), matrix_components(g.matrix("Gamma2")),
+                matrix_components(g.matrix("Gamma3")), matrix_components(p.robot.J_bar_matrix),
+                matrix_components(p.robot.M_matrix), p.robot.coriolis_coeff,
+                matrix_components(p.robot.B_matrix), _channels(R), _channels(K1),
+                _channels(K2), _channels(self.rate_gain), g.sigma, gains1, gains2,
+                np.inf if lim is None else lim, lim is not None)
+        (e1, Phi, J, w_d, w_d_dot, e2, x1, x2, cov1, tau_d, tau_d_dot, e3, z1, z2, cov2, u_cmd,
+         u, known1, known2) = r
+        det = J[0] * J[3] - J[1] * J[2]
+        if np.any(det == 0.0):
+            raise np.linalg.LinAlgError("Singular matrix")   # numpy's words, as solve() said
+        kalman = self.has_kalman_observers
+        return LawTerms(
+            stack(*e1), _matrix(stack(*Phi)), _matrix(stack(*J)), stack(*w_d), stack(*w_d_dot),
+            stack(*e2), stack(*x2), stack(*x1), stack(*tau_d), stack(*tau_d_dot), stack(*e3),
+            stack(*z2), stack(*z1), stack(*u_cmd), stack(*u), stack(*known1), stack(*known2),
+            vse_x, vse_P, tuple(stack(*c) for c in cov1) if kalman else None,
+            tuple(stack(*c) for c in cov2) if kalman else None)
 
     def evaluate_cached(self, state, meas) -> LawTerms:
         """:meth:`evaluate` with a one-entry cache (python-control evaluates a block's
@@ -433,72 +314,168 @@ class ControllerCore:
         observers at their steady-state covariance."""
         meas = np.asarray(meas, dtype=float)
         batch = meas.shape[:-1]
-        zeros = np.zeros(batch + (2,))
-        ex = {}
-        if self.vse:
-            ex["vse_x"], ex["vse_P"] = vse_initial(meas[0:2], self.params.camera,
-                                                   self.options.kalman)
-        if self._kdo:
-            ex["cov1"] = self._eso1.initial_covariance(batch + (2,))
-            ex["cov2"] = self._eso2.initial_covariance(batch + (2,))
-        state = self._join(zeros, zeros, zeros, zeros, zeros, zeros, zeros, **ex)
+        fixed = {}
+        if self.has_visual_kalman:
+            fixed["vse_x"], fixed["vse_P"] = vse_initial(meas[0:2], self.params.camera,
+                                                         self.options.kalman)
+        if self.has_kalman_observers:
+            cov = (self.observer1.initial_covariance(batch + (2,))
+                   + self.observer2.initial_covariance(batch + (2,)))
+            fixed["do_cov"] = np.concatenate(cov, axis=-1)
+        join = self.layout.join
+        state = join(fixed, batch)
         # Two passes: the first finds ϖ_d (independent of the memories), the second τ_d.
         t1 = self.evaluate(state, meas)
-        state = self._join(zeros, t1.e2, zeros, zeros, zeros, t1.w_d, zeros, **ex)
+        obs = self.has_disturbance_observers
+        state = join(dict(fixed, x1_hat=t1.e2 if obs else None, w_mem=t1.w_d), batch)
         t2 = self.evaluate(state, meas)
-        return self._join(zeros, t2.e2, zeros, t2.e3, zeros, t2.w_d, t2.tau_d, **ex)
+        return join(dict(fixed, x1_hat=t2.e2 if obs else None,
+                         z1_hat=t2.e3 if obs else None, w_mem=t2.w_d, tau_mem=t2.tau_d), batch)
 
     # ----------------------------------------------------------------- time update
     def derivative(self, state, meas, terms: LawTerms | None = None) -> np.ndarray:
         """Continuous-time state derivative (eqs. 19, 25, 34 and the command filters)."""
         if self.sampled:
             raise ValueError(f"{self.name} is sampled (period {self.options.period} s); "
-                             f"use next_state")
+                             f"use step")
         t = self.evaluate(state, meas) if terms is None else terms
-        (_, _, _, _, _, w_mem, tau_mem), _ = self._split(state)
-        gain = self._deriv_gain(None)
-        w_mem_dot = command_rate(t.w_d, w_mem, gain)
-        tau_mem_dot = command_rate(t.tau_d, tau_mem, gain)
-        if not self.adaptive:
-            return self._join(None, None, None, None, None, w_mem_dot, tau_mem_dot)
+        blocks = self.layout.split(state)
+        gain = self.derivative_gain()
+        rates = dict(w_mem=command_rate(t.w_d, blocks["w_mem"], gain),
+                     tau_mem=command_rate(t.tau_d, blocks["tau_mem"], gain))
         g = self.params.gains
-        delta_dot = bound_rate(t.Phi, t.e1, self._W_inv)
-        x1_dot, x2_dot = eso_rhs(t.x1_hat, t.eps_hat, t.e2, t.known1, g.rho1)
-        z1_dot, z2_dot = eso_rhs(t.z1_hat, t.d_hat, t.e3, t.known2, g.rho2)
-        return self._join(delta_dot, x1_dot, x2_dot, z1_dot, z2_dot, w_mem_dot, tau_mem_dot)
+        if self.has_bound_estimator:
+            rates["delta_hat"] = bound_rate(t.Phi, t.e1, self.W_inv)
+        if self.has_disturbance_observers:
+            rates["x1_hat"], rates["eps_hat"] = eso_rhs(t.x1_hat, t.eps_hat, t.e2, t.known1,
+                                                        g.rho1)
+            rates["z1_hat"], rates["d_hat"] = eso_rhs(t.z1_hat, t.d_hat, t.e3, t.known2,
+                                                      g.rho2)
+        return self.layout.join(rates)
 
-    def next_state(self, state, meas, terms: LawTerms | None = None, *,
-                   dt: float | None = None) -> np.ndarray:
-        """Sampled-time state update to the next frame, ``dt`` [s] later (default: the
-        period). ``terms`` must come from :meth:`evaluate` at this frame."""
+    def kernel_vectors(self):
+        """The controller as the flat vectors of the step kernel: integer flags and block
+        offsets (:data:`~ibvt_ctrl.laws.step.CONTROLLER_FLAGS`) and floats
+        (:data:`~ibvt_ctrl.laws.step.CONTROLLER_VECTOR`). Read-only, built once.
+
+        Raises
+        ------
+        ValueError
+            The controller is continuous (the step is a sampled controller's).
+        """
         if not self.sampled:
-            raise ValueError(f"{self.name} is continuous; use derivative")
+            raise ValueError(f"controller {self.name!r} is continuous; the step kernel runs "
+                             f"a sampled controller (ControllerOptions(period=...))")
+        if self._vectors is not None:
+            return self._vectors
+        p, g, o = self.params, self.params.gains, self.options
+        flag = {name: 0 for name in CONTROLLER_FLAGS}
+        flag.update(bound_estimator=self.has_bound_estimator,
+                    disturbance_observers=self.has_disturbance_observers,
+                    visual_kalman=self.has_visual_kalman,
+                    kalman_observers=self.has_kalman_observers,
+                    eso_linear=(isinstance(self.observer1, DiscreteESO)
+                                and self.observer1.form != "current"),
+                    derivative_filter=self.derivative_estimate == "filter",
+                    voltage_limited=o.voltage_limit is not None,
+                    lyapunov_with_delta=self.has_bound_estimator and self.delta_bound is not None,
+                    vse_dim=self.layout.vse_dim)
+        for b in self.layout.blocks:
+            flag[f"at_{b.name}"] = b.offset
+        for name in CONTROLLER_FLAGS:
+            if name.startswith("at_") and not self.layout.has(name[3:]):
+                flag[name] = -1
+        flags = np.array([int(flag[n]) for n in CONTROLLER_FLAGS], dtype=np.int64)
+        v = np.zeros(VECTOR_SIZE)
+        sizes = dict(CONTROLLER_VECTOR)
+
+        def put(name, value):
+            a = np.ravel(np.asarray(value, dtype=float))
+            v[VECTOR_OFFSETS[name]:VECTOR_OFFSETS[name] + sizes[name]] = (
+                np.broadcast_to(a, (sizes[name],)) if a.size == 1 else a)
+
+        put("lam", p.camera.focal_length)
+        put("h", p.camera.height)
+        put("pixel_pitch", p.camera.pixel_pitch)
+        put("J_bar", p.robot.J_bar_matrix)
+        put("M", p.robot.M_matrix)
+        put("B", p.robot.B_matrix)
+        put("c", p.robot.coriolis_coeff)
+        R, K1, K2 = p.motor.diagonals
+        put("R", R)
+        put("K1", K1)
+        put("K2", K2)
+        for name in ("Gamma1", "Gamma2", "Gamma3", "W"):
+            put(name, g.matrix(name))
+        put("W_inv", self.W_inv)
+        put("sigma", g.sigma)
+        put("sgn_width", g.sgn_boundary_layer)
+        put("kappa", self.rate_gain)
+        for k, obs in ((1, self.observer1), (2, self.observer2)):
+            if isinstance(obs, DiscreteESO):
+                put(f"eso{k}_gains", (obs.l1, obs.l2 / obs.period))
+                put(f"eso{k}_Ad", obs.Ad)
+                put(f"eso{k}_Bd", obs.Bd)
+            elif isinstance(obs, KalmanDisturbanceObserver):
+                put(f"do{k}", (obs.r / obs.period,) + tuple(obs.q))
+        if self.has_visual_kalman:
+            vp = o.kalman
+            put("vse_q", vp.q_theta)
+            put("vse_r", (vp.pixel_noise_px * p.camera.pixel_pitch) ** 2)
+        put("filter_rate", 1.0 / self.filter_tc)
+        put("voltage_limit", np.inf if o.voltage_limit is None else o.voltage_limit)
+        if self.delta_bound is not None:
+            put("delta_bound", self.delta_bound)
+        flags.setflags(write=False)
+        v.setflags(write=False)
+        self._vectors = (flags, v)
+        return self._vectors
+
+    def step(self, state, meas, *, elapsed: float | None = None, dt: float | None = None,
+             image: bool = True, last: bool = False):
+        """One frame of the sampled controller (:func:`~ibvt_ctrl.laws.step.controller_step`,
+        run as Python): the outputs at this frame and the state at the next.
+
+        Parameters
+        ----------
+        state : array_like (n_c,)
+        meas : array_like (9,)
+            ``CONTROLLER_INPUTS``.
+        elapsed, dt : float, optional
+            Time since the previous frame and to the next one [s] (default: the period).
+        image : bool
+            This frame has a usable image.
+        last : bool
+            No state update (the state is returned unchanged).
+
+        Returns
+        -------
+        outputs : ndarray (len(output_names),)
+        next_state : ndarray (n_c,)
+
+        Raises
+        ------
+        SimulationError, numpy.linalg.LinAlgError
+            What :meth:`evaluate` raises for this frame, or a
+            :class:`~ibvt_ctrl.errors.DivergenceError` for a state that is not finite.
+        """
+        flags, cv = self.kernel_vectors()
         Ts = self.options.period
+        xc = np.array(state, dtype=float)
+        meas = np.asarray(meas, dtype=float)
+        if xc.shape != (self.layout.size,) or meas.shape != (len(CONTROLLER_INPUTS),):
+            raise ValueError(f"step takes one run: state ({self.layout.size},) and "
+                             f"measurement ({len(CONTROLLER_INPUTS)},); got {xc.shape} and "
+                             f"{meas.shape}")
         dt = Ts if dt is None else float(dt)
-        if terms is None and self.vse:
-            raise ValueError("kalman-vse: pass the terms of evaluate() at this frame (it knows "
-                             "whether the frame had an image); next_state cannot re-evaluate")
-        t = self.evaluate(state, meas) if terms is None else terms
-        (delta, _, _, _, _, w_mem, tau_mem), _ = self._split(state)
-        filtered, keep = self.derivative_estimate == "filter", self._memory_keep(dt)
-        w_mem = next_command_memory(t.w_d, w_mem, keep, filtered)
-        tau_mem = next_command_memory(t.tau_d, tau_mem, keep, filtered)
-        if not self.adaptive:
-            return self._join(None, None, None, None, None, w_mem, tau_mem)
-        if self.bound:
-            delta = bound_estimate_step(delta, bound_rate(t.Phi, t.e1, self._W_inv), dt)
-        ex = {}
-        if self.vse:
-            w = np.asarray(meas, dtype=float)[3:5]
-            ex["vse_x"], ex["vse_P"] = vse_predict(t.vse_x, t.vse_P, w, dt, self.params.camera,
-                                                   self.params.robot, self.options.kalman)
-        if self._kdo:
-            x1, x2, ex["cov1"] = self._eso1.predict(t.x1_hat, t.eps_hat, t.known1, t.cov1, dt)
-            z1, z2, ex["cov2"] = self._eso2.predict(t.z1_hat, t.d_hat, t.known2, t.cov2, dt)
-        else:
-            x1, x2 = self._eso1.predict(t.x1_hat, t.eps_hat, t.e2, t.known1, dt=dt)
-            z1, z2 = self._eso2.predict(t.z1_hat, t.d_hat, t.e3, t.known2, dt=dt)
-        return self._join(delta, x1, x2, z1, z2, w_mem, tau_mem, **ex)
+        out = np.empty(len(self.output_names))
+        with np.errstate(all="ignore"):
+            code = controller_step(xc, meas[0:2], meas[2], meas[3:5], meas[5:7], meas[7:9],
+                                   bool(image), Ts if elapsed is None else float(elapsed), dt,
+                                   self.memory_keep(dt), bool(last), flags, cv, out)
+        if code != 0:
+            raise step_failure(self, int(code), state, meas, image)
+        return out, xc
 
     # ----------------------------------------------------------------- outputs
     def outputs(self, state, terms: LawTerms) -> np.ndarray:
@@ -507,15 +484,17 @@ class ControllerCore:
         ``d_hat`` is the estimate of d in N·m/s: the ESO state ẑ2 times κ for a sampled
         controller with the motor-ZOH compensation (κ = 1 otherwise).
         """
-        delta = self._split(state)[0][0]
+        zeros = np.zeros(np.shape(state)[:-1] + (2,))
+        delta = self.layout.split(state).get("delta_hat", zeros)
         cam = self.params.camera
         e1_px = cam.to_px(terms.e1)
-        dt = None if self.delta_bound is None or not self.bound else self.delta_bound - delta
-        V = lyapunov(terms.e1, terms.e2, terms.e3, dt, self._W)
-        d_hat = self._rate_gain * terms.d_hat
+        dt = (None if self.delta_bound is None or not self.has_bound_estimator
+              else self.delta_bound - delta)
+        V = lyapunov(terms.e1, terms.e2, terms.e3, dt, self.W)
+        d_hat = self.rate_gain * terms.d_hat
         parts = [terms.u, e1_px, terms.e2, terms.e3, delta, terms.eps_hat, d_hat,
                  V[..., None], terms.u_cmd]
-        if self.vse:
+        if self.has_visual_kalman:
             parts += [terms.vse_x[2:4], cam.to_px(terms.vse_x[0:2])]
         return np.concatenate(parts, axis=-1)
 
@@ -524,3 +503,30 @@ class ControllerCore:
         meas = np.asarray(meas, dtype=float)
         return bool(np.all(np.isfinite(meas)) and np.all(meas[..., 1] > 0.0)
                     and np.all(meas[..., 2] > 0.0))
+
+
+def _channels(a):
+    """A per-channel value (scalar or ``(2,)``) as two components."""
+    a = np.asarray(a, dtype=float)
+    return (a, a) if a.ndim == 0 else (a[..., 0], a[..., 1])
+
+
+def step_failure(core: ControllerCore, code: int, state, meas, image: bool = True):
+    """The exception for a step that returned status ``code``
+    (:data:`~ibvt_ctrl.laws.step.STEP_STATUS`) on ``state`` and ``meas``: what the numpy
+    evaluation raises there (a :class:`~ibvt_ctrl.errors.SimulationError`, or numpy's
+    ``LinAlgError`` for a singular J), or a :class:`~ibvt_ctrl.errors.DivergenceError`."""
+    from ..errors import DivergenceError
+
+    state = np.asarray(state, dtype=float)
+    if code == 4:
+        col = int(np.argmin(np.isfinite(state)))
+        return DivergenceError("controller state is not finite", state=state,
+                               signal=core.state_names[col])
+    try:
+        core.evaluate(state, meas, image=image)
+    except Exception as exc:   # noqa: BLE001 - the numpy evaluation's own exception
+        return exc
+    from .step import STEP_STATUS
+
+    return DivergenceError(STEP_STATUS.get(code, f"status {code}"), state=state)

@@ -31,7 +31,8 @@ from filterpy.kalman import predict as kf_predict
 from filterpy.kalman import update as kf_update
 from scipy.linalg import solve_continuous_are, solve_discrete_are
 
-from ..model.camera import image_jacobian
+from ..kernels import kernel
+from ..model.camera import depth_of_row, image_jacobian, jacobian_entries
 from ..params import CameraParams, RobotParams
 
 __all__ = [
@@ -47,9 +48,142 @@ __all__ = [
     "discrete_do_gain",
     "do_transition",
     "KalmanDisturbanceObserver",
+    "vse_correct_entries",
+    "vse_predict_entries",
+    "do_correct",
+    "do_predict",
 ]
 
 VSE_MODELS = ("random-walk", "constant-velocity")
+
+
+# --------------------------------------------------------------------------- kernels
+@kernel
+def vse_correct_entries(x, P, z_x, z_y, r):
+    """The VSE's measurement update in place (a kernel; what :func:`vse_update` does with
+    filterpy): ``H = [I2 0]``, measurement variance ``r`` [m²] on each coordinate, the
+    Joseph form ``P = (I - KH)P(I - KH)ᵀ + rKKᵀ`` symmetrized.
+
+    Parameters
+    ----------
+    x : ndarray (n,)
+        Prior ``[s, θ(, θ̇)]``, overwritten by the posterior.
+    P : ndarray (n, n)
+        Prior covariance, overwritten by the posterior.
+    z_x, z_y : float
+        Measured image point [m].
+    r : float
+        Measurement noise variance [m²].
+    """
+    n = x.shape[0]
+    s11 = P[0, 0] + r
+    s12 = P[0, 1]
+    s21 = P[1, 0]
+    s22 = P[1, 1] + r
+    det = s11 * s22 - s12 * s21
+    i11 = s22 / det
+    i12 = -s12 / det
+    i21 = -s21 / det
+    i22 = s11 / det
+    K = np.empty((n, 2))
+    for i in range(n):
+        K[i, 0] = P[i, 0] * i11 + P[i, 1] * i21
+        K[i, 1] = P[i, 0] * i12 + P[i, 1] * i22
+    y0 = z_x - x[0]
+    y1 = z_y - x[1]
+    for i in range(n):
+        x[i] = x[i] + (K[i, 0] * y0 + K[i, 1] * y1)
+    A = np.eye(n)                      # I - KH
+    for i in range(n):
+        A[i, 0] -= K[i, 0]
+        A[i, 1] -= K[i, 1]
+    AP = A @ P
+    Pn = AP @ A.T
+    for i in range(n):
+        for j in range(n):
+            Pn[i, j] += r * (K[i, 0] * K[j, 0] + K[i, 1] * K[j, 1])
+    for i in range(n):
+        for j in range(n):
+            P[i, j] = 0.5 * (Pn[i, j] + Pn[j, i])
+
+
+@kernel
+def vse_predict_entries(x, P, w1, w2, dt, q, lam, h, J_bar):
+    """The VSE's time update over ``dt`` [s] in place (a kernel; what :func:`vse_predict`
+    does with filterpy): Φ, J at the posterior ŝ (Z = λh/ŷ), the wheel speeds ``w1, w2``
+    [rad/s] held, the transition and process noise of :func:`vse_transition` (random
+    walk for n = 4, constant velocity for n = 6), ``P = FPFᵀ + Q`` symmetrized."""
+    n = x.shape[0]
+    p11, p12, p21, j11, j12, j21, j22 = jacobian_entries(
+        x[0], x[1], depth_of_row(x[1], lam, h), lam, J_bar)
+    Phi = np.zeros((2, 2))
+    Phi[0, 0] = p11
+    Phi[0, 1] = p12
+    Phi[1, 0] = p21
+    F = np.eye(n)
+    Q = np.zeros((n, n))
+    PPt = Phi @ Phi.T
+    for i in range(2):
+        for j in range(2):
+            F[i, 2 + j] = dt * Phi[i, j]
+    if n == 4:
+        for i in range(2):
+            Q[2 + i, 2 + i] = dt
+            for j in range(2):
+                Q[i, j] = dt**3 / 3.0 * PPt[i, j]
+                Q[i, 2 + j] = dt**2 / 2.0 * Phi[i, j]
+                Q[2 + j, i] = Q[i, 2 + j]
+    else:
+        for i in range(2):
+            F[2 + i, 4 + i] = dt
+            Q[2 + i, 2 + i] = dt**3 / 3.0
+            Q[2 + i, 4 + i] = dt**2 / 2.0
+            Q[4 + i, 4 + i] = dt
+            Q[4 + i, 2 + i] = Q[2 + i, 4 + i]
+            for j in range(2):
+                F[i, 4 + j] = dt**2 / 2.0 * Phi[i, j]
+                Q[i, j] = dt**5 / 20.0 * PPt[i, j]
+                Q[i, 2 + j] = dt**4 / 8.0 * Phi[i, j]
+                Q[i, 4 + j] = dt**3 / 6.0 * Phi[i, j]
+                Q[2 + j, i] = Q[i, 2 + j]
+                Q[4 + j, i] = Q[i, 4 + j]
+    bu0 = dt * (j11 * w1 + j12 * w2)
+    bu1 = dt * (j21 * w1 + j22 * w2)
+    xn = F @ x
+    xn[0] += bu0
+    xn[1] += bu1
+    Pn = (F @ P) @ F.T
+    for i in range(n):
+        x[i] = xn[i]
+        for j in range(n):
+            Pn[i, j] += q * Q[i, j]
+    for i in range(n):
+        for j in range(n):
+            P[i, j] = 0.5 * (Pn[i, j] + Pn[j, i])
+
+
+@kernel
+def do_correct(x1, x2, y, p11, p12, p22, rd):
+    """Correction of the Kalman disturbance observer (a kernel, elementwise): gain
+    ``(p11, p12)/(p11 + rd)`` on the innovation ``y - x̂1``; returns the posterior
+    ``x̂1, x̂2, p11, p12, p22``."""
+    s = p11 + rd
+    k1 = p11 / s
+    k2 = p12 / s
+    innov = y - x1
+    return (x1 + k1 * innov, x2 + k2 * innov, (1 - k1) * p11, (1 - k1) * p12,
+            p22 - k2 * p12)
+
+
+@kernel
+def do_predict(x1, x2, known, p11, p12, p22, q1, q2, dt):
+    """Prediction of the Kalman disturbance observer over ``dt`` [s] (a kernel,
+    elementwise): ``x̂1 += dt(F + x̂2)``, x̂2 held, the covariance of :func:`do_transition`."""
+    x1n = x1 + dt * (known + x2)
+    n11 = p11 + 2 * dt * p12 + dt**2 * p22 + q1 * dt + q2 * dt**3 / 3.0
+    n12 = p12 + dt * p22 + q2 * dt**2 / 2.0
+    n22 = p22 + q2 * dt
+    return x1n, x2, n11, n12, n22
 
 
 @dataclass(frozen=True)
@@ -281,22 +415,16 @@ class KalmanDisturbanceObserver:
         return tuple(np.full(shape, v) for v in (P[0, 0], P[0, 1], P[1, 1]))
 
     def correct(self, x1, x2, y, cov):
-        """Posterior estimate and covariance from the prior and the measurement ``y``."""
-        p11, p12, p22 = cov
-        rd = self.r / self.period
-        s = p11 + rd
-        k1, k2 = p11 / s, p12 / s
-        innov = np.asarray(y, dtype=float) - x1
-        return (x1 + k1 * innov, x2 + k2 * innov,
-                ((1 - k1) * p11, (1 - k1) * p12, p22 - k2 * p12))
+        """Posterior estimate and covariance from the prior and the measurement ``y``
+        (:func:`do_correct`)."""
+        a, b, p11, p12, p22 = do_correct(x1, x2, np.asarray(y, dtype=float), *cov,
+                                         self.r / self.period)
+        return a, b, (p11, p12, p22)
 
     def predict(self, x1, x2, known, cov, dt: float | None = None):
-        """Prior at the next frame, ``dt`` [s] later (default: the nominal period)."""
+        """Prior at the next frame, ``dt`` [s] later (default: the nominal period;
+        :func:`do_predict`)."""
         dt = self.period if dt is None else dt
-        q1, q2 = self.q
-        p11, p12, p22 = cov
-        x1n = x1 + dt * (np.asarray(known, dtype=float) + x2)
-        n11 = p11 + 2 * dt * p12 + dt**2 * p22 + q1 * dt + q2 * dt**3 / 3.0
-        n12 = p12 + dt * p22 + q2 * dt**2 / 2.0
-        n22 = p22 + q2 * dt
-        return x1n, x2, (n11, n12, n22)
+        a, b, p11, p12, p22 = do_predict(x1, x2, np.asarray(known, dtype=float), *cov,
+                                         *self.q, dt)
+        return a, b, (p11, p12, p22)

@@ -28,6 +28,7 @@ __all__ = [
     "camera_rhs",
     "in_field_of_view",
     "interaction_entries",
+    "jacobian_entries",
     "image_velocity",
     "depth_of_row",
 ]
@@ -53,6 +54,21 @@ def interaction_entries(x, y, Z, lam):
     x_Z = x / Z
     y_Z = y / Z
     return (-x_Z, lam / Z, -y_Z, x_Z, -(lam * lam + x * x) / lam, y_Z, -x * y / lam)
+
+
+@kernel
+def jacobian_entries(x, y, Z, lam, J_bar):
+    """Entries of Φ and of J = T J̄ (eqs. 3, 7) at the image point ``(x, y)`` [m] of depth
+    ``Z`` [m] (a kernel); ``J_bar`` row-major.
+
+    Returns
+    -------
+    tuple
+        ``(Φ11, Φ12, Φ21, J11, J12, J21, J22)``; ``Φ22 = 0``.
+    """
+    p11, p12, p21, t11, t12, t21, t22 = interaction_entries(x, y, Z, lam)
+    return (p11, p12, p21, t11 * J_bar[0] + t12 * J_bar[2], t11 * J_bar[1] + t12 * J_bar[3],
+            t21 * J_bar[0] + t22 * J_bar[2], t21 * J_bar[1] + t22 * J_bar[3])
 
 
 @kernel

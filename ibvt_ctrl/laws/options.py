@@ -1,0 +1,106 @@
+"""What a controller is made of and how it is realised: :class:`ControllerKind`,
+:data:`CONTROLLERS`, :class:`ControllerOptions`, and the controller's signal names."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .eso import ESO_FORMS
+from .kalman import KalmanVSEParams
+
+__all__ = ["CONTROLLERS", "CONTROLLER_INPUTS", "CONTROLLER_OUTPUTS", "VSE_OUTPUTS",
+           "DERIVATIVES", "ControllerKind", "ControllerOptions"]
+
+
+@dataclass(frozen=True)
+class ControllerKind:
+    """What a controller is made of.
+
+    Attributes
+    ----------
+    bound_estimator : bool
+        δ̂ of eq. 19 and the sgn·δ̂ term of eq. 18.
+    disturbance_observers : bool
+        Estimates of ε and d (ESOs 25, 34 or Kalman observers) and the σ damping terms.
+    visual_kalman : bool
+        The Kalman visual state estimator of ŝ, θ̂ and the −Φθ̂ feed-forward.
+    """
+
+    bound_estimator: bool
+    disturbance_observers: bool
+    visual_kalman: bool
+
+
+#: name -> what the controller is made of.
+CONTROLLERS = {
+    "adaptive-eso": ControllerKind(True, True, False),
+    "backstepping": ControllerKind(False, False, False),
+    "kalman-vse": ControllerKind(False, True, True),
+}
+DERIVATIVES = ("filter", "backward")
+
+CONTROLLER_INPUTS = ("x", "y", "Z", "w1", "w2", "tau1", "tau2", "x_d", "y_d")
+CONTROLLER_OUTPUTS = ("u1", "u2", "e1_x_px", "e1_y_px", "e2_1", "e2_2", "e3_1", "e3_2",
+                      "delta_hat1", "delta_hat2", "eps_hat1", "eps_hat2", "d_hat1", "d_hat2",
+                      "V", "u_cmd1", "u_cmd2")
+#: Extra outputs of ``"kalman-vse"``: θ̂ [m/s] and the filtered image point ŝ [px].
+VSE_OUTPUTS = ("theta_hat1", "theta_hat2", "x_hat_px", "y_hat_px")
+
+
+@dataclass(frozen=True)
+class ControllerOptions:
+    """How a controller is realised (the gains are in :class:`~ibvt_ctrl.params.GainParams`).
+
+    Parameters
+    ----------
+    period : float or None
+        Sample period of a sampled controller [s]; None for continuous time.
+    derivative : {"filter", "backward"} or None
+        Estimate of ϖ̇_d and τ̇_d. None: ``"filter"`` in continuous time, ``"backward"``
+        for a sampled controller (``docs/design.md`` §3); ``"backward"`` needs a period.
+    eso_form : {"current", "zoh", "euler"}
+        Discretization of the ESOs of a sampled controller (:mod:`.eso`).
+    voltage_limit : float or None
+        Symmetric motor voltage limit [V]; None (the paper) for none. The motor ESO is told
+        the applied voltage, so saturation is not mistaken for a disturbance.
+    motor_zoh_compensation : bool
+        Sampled controller only: scale the torque-rate command by
+        κ = RTs/(1 - exp(-RTs)) (:func:`~ibvt_ctrl.laws.backstepping.motor_zoh_rate_gain`)
+        so that the held voltage yields the intended torque increment although the
+        motor's electrical pole (R = 135 /s) is faster than a 100 Hz sampling. κ → 1 as
+        Ts → 0, so this is eq. 41 discretized for a held voltage rather than a new law;
+        without it the paper's design diverges at 10 ms (``ibvt-ctrl report paper``).
+        Default on; no effect in continuous time.
+    kalman : KalmanVSEParams
+        Tuning of the ``"kalman-vse"`` controller's filters (ignored by the others).
+    """
+
+    period: float | None = None
+    derivative: str | None = None
+    eso_form: str = "current"
+    voltage_limit: float | None = None
+    motor_zoh_compensation: bool = True
+    kalman: KalmanVSEParams = field(default_factory=KalmanVSEParams)
+
+    def __post_init__(self):
+        o = "ControllerOptions"
+        if self.period is not None:
+            v = float(self.period)
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f"{o}.period = {self.period!r} must be None or finite and > 0 [s]")
+            object.__setattr__(self, "period", v)
+        if self.derivative is not None and self.derivative not in DERIVATIVES:
+            raise ValueError(f"{o}.derivative = {self.derivative!r} must be one of {DERIVATIVES}")
+        if self.eso_form not in ESO_FORMS:
+            raise ValueError(f"{o}.eso_form = {self.eso_form!r} must be one of {ESO_FORMS}")
+        if self.voltage_limit is not None:
+            v = float(self.voltage_limit)
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f"{o}.voltage_limit = {self.voltage_limit!r} must be None or "
+                                 f"finite and > 0 [V]")
+            object.__setattr__(self, "voltage_limit", v)
+        if not isinstance(self.kalman, KalmanVSEParams):
+            raise ValueError(f"{o}.kalman = {self.kalman!r} must be a KalmanVSEParams")
+
+

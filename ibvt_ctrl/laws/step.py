@@ -1,0 +1,400 @@
+"""The controller's evaluation and its sampled step, each written once (kernels).
+
+:func:`law_terms` is one evaluation of the law (eqs. 15–19, 22, 24–41): the virtual
+wheel-speed command, the torque command, the voltage law, the voltage limit and the known
+terms the observers are told, with the sampled observers' corrections where they belong
+in that order. :class:`~ibvt_ctrl.laws.controller.ControllerCore` calls it with numpy
+arrays (continuous blocks, linearization, batch axes); :func:`controller_step` calls it
+on one run.
+
+:func:`controller_step` is one frame of a sampled controller: the Kalman VSE's correction
+(if any), :func:`law_terms`, the output row, the check of the controller state and the
+state update to the next frame (δ̂ by eq. 19, the VSE's prediction, the observers'
+predictions, the derivative memories). The sampled loop (:mod:`ibvt_ctrl.sim.loop`,
+compiled or run as Python) and the python-control sampled block
+(:meth:`~ibvt_ctrl.laws.controller.ControllerCore.step`) both run it.
+
+The controller enters as two flat vectors (:meth:`ControllerCore.kernel_vectors`):
+integer flags and block offsets (:data:`CONTROLLER_FLAGS`; the offsets come from the
+layout table :data:`~ibvt_ctrl.laws.layout.STATE_BLOCKS`) and floats
+(:data:`CONTROLLER_VECTOR`). Their indices are module constants, which numba freezes
+into the compiled code.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..kernels import kernel
+from ..model.camera import depth_of_row
+from .backstepping import (COMPENSATION_NONE, COMPENSATION_SGN, COMPENSATION_THETA,
+                           bound_rate_components, lyapunov_components, observer_known_terms,
+                           torque_command, voltage_command, wheel_speed_command)
+from .eso import eso_correct, eso_predict_current, eso_predict_linear
+from .kalman import do_correct, do_predict, vse_correct_entries, vse_predict_entries
+from .layout import STATE_BLOCK_NAMES
+
+__all__ = ["CONTROLLER_FLAGS", "CONTROLLER_VECTOR", "STEP_STATUS", "CORRECTION_NONE",
+           "CORRECTION_ESO", "CORRECTION_KALMAN", "command_rate", "next_command_memory",
+           "saturate", "bound_estimate_step", "law_terms", "controller_step"]
+
+#: Integer vector of a controller: its parts, realization flags, the VSE dimension, and
+#: the offset of each state block (``at_<block>``, -1 when absent).
+CONTROLLER_FLAGS = ("bound_estimator", "disturbance_observers", "visual_kalman",
+                    "kalman_observers", "eso_linear", "derivative_filter", "voltage_limited",
+                    "lyapunov_with_delta", "vse_dim") + tuple(f"at_{b}" for b in
+                                                              STATE_BLOCK_NAMES)
+(F_BOUND, F_OBSERVERS, F_VSE, F_KALMAN_OBSERVERS, F_ESO_LINEAR, F_DERIV_FILTER,
+ F_LIMITED, F_WITH_DELTA, F_VSE_DIM, AT_DELTA_HAT, AT_VSE_X, AT_VSE_P, AT_X1_HAT,
+ AT_EPS_HAT, AT_Z1_HAT, AT_D_HAT, AT_DO_COV, AT_W_MEM, AT_TAU_MEM) = range(
+    len(CONTROLLER_FLAGS))
+assert CONTROLLER_FLAGS[AT_TAU_MEM] == "at_tau_mem" and len(CONTROLLER_FLAGS) == 19
+
+#: Float vector of a controller: (name, size) in order. The controller's model (camera,
+#: robot, motor), its gains, the derived quantities (W⁻¹, κ, the observer gains) and the
+#: true δ bound of the diagnostic V.
+CONTROLLER_VECTOR = (
+    ("lam", 1), ("h", 1), ("pixel_pitch", 1), ("J_bar", 4), ("M", 4), ("B", 4), ("c", 1),
+    ("R", 2), ("K1", 2), ("K2", 2), ("Gamma1", 4), ("Gamma2", 4), ("Gamma3", 4), ("W", 4),
+    ("W_inv", 4), ("sigma", 1), ("sgn_width", 1), ("kappa", 2), ("eso1_gains", 2),
+    ("eso2_gains", 2), ("eso1_Ad", 4), ("eso1_Bd", 4), ("eso2_Ad", 4), ("eso2_Bd", 4),
+    ("do1", 3), ("do2", 3), ("vse_q", 1), ("vse_r", 1), ("filter_rate", 1),
+    ("voltage_limit", 1), ("delta_bound", 2))
+
+
+def _offsets(entries):
+    index, k = {}, 0
+    for name, size in entries:
+        index[name] = k
+        k += size
+    return index, k
+
+
+VECTOR_OFFSETS, VECTOR_SIZE = _offsets(CONTROLLER_VECTOR)
+(V_LAM, V_H, V_PITCH, V_JBAR, V_M, V_B, V_C, V_R, V_K1, V_K2, V_GAMMA1, V_GAMMA2, V_GAMMA3,
+ V_W, V_W_INV, V_SIGMA, V_SGN_WIDTH, V_KAPPA, V_ESO1, V_ESO2, V_ESO1_AD, V_ESO1_BD,
+ V_ESO2_AD, V_ESO2_BD, V_DO1, V_DO2, V_VSE_Q, V_VSE_R, V_FILTER_RATE, V_LIMIT,
+ V_DELTA) = (VECTOR_OFFSETS[name] for name, _ in CONTROLLER_VECTOR)
+
+#: Status codes of :func:`controller_step` (0: fine), numbered as the loop's statuses.
+STEP_STATUS = {4: "controller state not finite", 6: "J = T J̄ singular",
+               7: "Kalman VSE estimate at or above the horizon"}
+
+#: Observer corrections inside :func:`law_terms`: none (continuous time, or the ESOs'
+#: predictor forms), the ESO current form, the Kalman disturbance observer.
+CORRECTION_NONE, CORRECTION_ESO, CORRECTION_KALMAN = 0, 1, 2
+
+
+# --------------------------------------------------------------------------- small kernels
+@kernel
+def command_rate(command, memory, gain):
+    """Estimate of ϖ̇_d or τ̇_d, ``(c - m)·gain`` (a kernel, elementwise): the command
+    filter ``ṁ = (c - m)/T_f`` (gain 1/T_f) or the backward difference (memory: the last
+    command, gain 1/Δt)."""
+    return (command - memory) * gain
+
+
+@kernel
+def next_command_memory(command, memory, keep, filtered):
+    """The memory at the next frame (a kernel, elementwise): the command filter held
+    over the interval, ``keep·m + (1 - keep)·c`` with ``keep = exp(-Δt/T_f)`` (ZOH-exact),
+    or (backward difference) the command itself."""
+    if filtered:
+        return keep * memory + (1.0 - keep) * command
+    return command
+
+
+@kernel
+def saturate(u, limit):
+    """The symmetric voltage limit, ``min(max(u, -limit), limit)`` (a kernel, elementwise)."""
+    return np.minimum(np.maximum(u, -limit), limit)
+
+
+@kernel
+def bound_estimate_step(delta_hat, rate, dt):
+    """δ̂ at the next frame, ``δ̂ + Δt·δ̂̇`` (eq. 19 by forward Euler; a kernel)."""
+    return delta_hat + dt * rate
+
+
+@kernel
+def _pair(v, i):
+    return (v[i], v[i + 1])
+
+
+@kernel
+def _quad(v, i):
+    return (v[i], v[i + 1], v[i + 2], v[i + 3])
+
+
+# --------------------------------------------------------------------------- the law
+@kernel
+def law_terms(s, Z, w, tau, sd, delta_hat, theta_hat, x1, x2, z1, z2, cov1, cov2, w_mem,
+              tau_mem, gain, compensation, observers, correction, lam, sgn_width, Gamma1,
+              Gamma2, Gamma3, J_bar, M, c, B, R, K1, K2, kappa, sigma, eso1, eso2, limit,
+              limited):
+    """One evaluation of the law, in components (a kernel; arrays broadcast).
+
+    Parameters
+    ----------
+    s, sd : 2 components
+        Image point used by the law (measured, or the VSE's ŝ) and the desired one [m].
+    Z : float
+        Depth used by the law [m].
+    w, tau : 2 components
+        Measured wheel speeds [rad/s] and torques [N·m].
+    delta_hat, theta_hat : 2 components
+        δ̂ (eq. 18) and θ̂ (the VSE's feed-forward) [m/s]; ``compensation`` picks one.
+    x1, x2, z1, z2 : 2 components
+        Observer states (priors in sampled time; ignored without ``observers``).
+    cov1, cov2 : 3 × 2 components
+        Kalman disturbance observers' ``(p11, p12, p22)`` per channel.
+    w_mem, tau_mem : 2 components
+        Memories of the derivative estimates; ``gain`` turns ``command - memory`` into
+        the derivative (:func:`command_rate`).
+    compensation : int
+        ``COMPENSATION_NONE``, ``_SGN`` (eq. 18) or ``_THETA``.
+    observers : bool
+        ESOs' estimates and the σ terms in the law (eqs. 27, 29, 37).
+    correction : int
+        :data:`CORRECTION_NONE`, ``_ESO`` (current form: ``eso1``/``eso2`` = ``(l1,
+        l2/Ts)``) or ``_KALMAN`` (``eso1``/``eso2`` = ``(r/Ts, ...)``).
+    lam, sgn_width, Gamma1..3, J_bar, M, c, B, R, K1, K2, kappa, sigma
+        The controller's model and gains (matrices row-major, motor values per channel).
+    limit, limited : float, bool
+        The voltage limit [V] and whether it applies.
+
+    Returns
+    -------
+    tuple
+        ``(e1, Φ, J, ϖ_d, ϖ̇_d, e2, x̂1, x̂2, cov1, τ_d, τ̇_d, e3, ẑ1, ẑ2, cov2, u_cmd, u,
+        known1, known2)``, the observer entries posterior where corrected. J is not
+        checked: a caller tests ``det J = 0``.
+    """
+    e1, Phi, J, w_d = wheel_speed_command(s, sd, Z, lam, compensation, delta_hat, theta_hat,
+                                          sgn_width, Gamma1, J_bar)
+    e2 = (w[0] - w_d[0], w[1] - w_d[1])
+    w_d_dot = (command_rate(w_d[0], w_mem[0], gain), command_rate(w_d[1], w_mem[1], gain))
+    if correction == CORRECTION_ESO:
+        a1, b1 = eso_correct(x1[0], x2[0], e2[0], eso1[0], eso1[1])
+        a2, b2 = eso_correct(x1[1], x2[1], e2[1], eso1[0], eso1[1])
+        x1 = (a1, a2)
+        x2 = (b1, b2)
+    elif correction == CORRECTION_KALMAN:
+        a1, b1, p11a, p12a, p22a = do_correct(x1[0], x2[0], e2[0], cov1[0][0], cov1[1][0],
+                                              cov1[2][0], eso1[0])
+        a2, b2, p11b, p12b, p22b = do_correct(x1[1], x2[1], e2[1], cov1[0][1], cov1[1][1],
+                                              cov1[2][1], eso1[0])
+        x1 = (a1, a2)
+        x2 = (b1, b2)
+        cov1 = ((p11a, p11b), (p12a, p12b), (p22a, p22b))
+    tau_d = torque_command(w, e1, J, e2, w_d_dot, x2, observers, sigma, Gamma2, M, c)
+    e3 = (tau[0] - tau_d[0], tau[1] - tau_d[1])
+    tau_d_dot = (command_rate(tau_d[0], tau_mem[0], gain),
+                 command_rate(tau_d[1], tau_mem[1], gain))
+    if correction == CORRECTION_ESO:
+        a1, b1 = eso_correct(z1[0], z2[0], e3[0], eso2[0], eso2[1])
+        a2, b2 = eso_correct(z1[1], z2[1], e3[1], eso2[0], eso2[1])
+        z1 = (a1, a2)
+        z2 = (b1, b2)
+    elif correction == CORRECTION_KALMAN:
+        a1, b1, p11a, p12a, p22a = do_correct(z1[0], z2[0], e3[0], cov2[0][0], cov2[1][0],
+                                              cov2[2][0], eso2[0])
+        a2, b2, p11b, p12b, p22b = do_correct(z1[1], z2[1], e3[1], cov2[0][1], cov2[1][1],
+                                              cov2[2][1], eso2[0])
+        z1 = (a1, a2)
+        z2 = (b1, b2)
+        cov2 = ((p11a, p11b), (p12a, p12b), (p22a, p22b))
+    u_cmd = voltage_command(tau, w, e2, e3, tau_d_dot, z2, observers, sigma, Gamma3, B, R,
+                            K1, K2, kappa)
+    if limited:
+        u = (saturate(u_cmd[0], limit), saturate(u_cmd[1], limit))
+    else:
+        u = u_cmd
+    known1, known2 = observer_known_terms(e1, J, e2, e3, x2, z2, u, u_cmd, observers, sigma,
+                                          Gamma2, Gamma3, B, K2, kappa)
+    return (e1, Phi, J, w_d, w_d_dot, e2, x1, x2, cov1, tau_d, tau_d_dot, e3, z1, z2, cov2,
+            u_cmd, u, known1, known2)
+
+
+# --------------------------------------------------------------------------- the step
+@kernel
+def controller_step(xc, s, Z, w, tau, sd, image, elapsed, dt_next, keep, last, flags, cv,
+                    out):
+    """One frame of a sampled controller (a kernel, one run).
+
+    Parameters
+    ----------
+    xc : ndarray (n_c,)
+        Controller state at this frame (its layout); overwritten by the state at the next
+        frame unless ``last``.
+    s : 2 components
+        Measured image point [m] (the last usable one on a frame without an image).
+    Z : float
+        Measured depth [m].
+    w, tau, sd : 2 components
+        Wheel speeds [rad/s], torques [N·m], desired image point [m].
+    image : bool
+        This frame carries a usable image (the Kalman VSE corrects only then).
+    elapsed : float
+        Time since the previous frame [s] (the backward difference; the period at the
+        first frame).
+    dt_next : float
+        Time to the next frame [s].
+    keep : float
+        ``exp(-dt_next/T_f)`` of the command filter (unused for the backward difference).
+    last : bool
+        The last frame: outputs only, no state update.
+    flags, cv : ndarray
+        :meth:`~ibvt_ctrl.laws.controller.ControllerCore.kernel_vectors`.
+    out : ndarray (n_outputs,)
+        Out: the output row (``ControllerCore.output_names``).
+
+    Returns
+    -------
+    int
+        0, or a code of :data:`STEP_STATUS` (the state is then left as it was).
+    """
+    bound = flags[F_BOUND] == 1
+    observers = flags[F_OBSERVERS] == 1
+    vse = flags[F_VSE] == 1
+    kalman_obs = flags[F_KALMAN_OBSERVERS] == 1
+    eso_linear = flags[F_ESO_LINEAR] == 1
+    deriv_filter = flags[F_DERIV_FILTER] == 1
+    lam = cv[V_LAM]
+    J_bar = _quad(cv, V_JBAR)
+    zero2 = (0.0, 0.0)
+    delta = zero2
+    if bound:
+        delta = _pair(xc, flags[AT_DELTA_HAT])
+    # ---- the Kalman VSE's correction: the law then uses ŝ, Z(ŷ) and θ̂
+    n_v = flags[F_VSE_DIM]
+    xv = np.zeros(max(n_v, 1))
+    Pv = np.zeros((max(n_v, 1), max(n_v, 1)))
+    s_law = (s[0], s[1])
+    Z_law = Z
+    theta_hat = zero2
+    compensation = COMPENSATION_SGN if bound else COMPENSATION_NONE
+    if vse:
+        a = flags[AT_VSE_X]
+        b = flags[AT_VSE_P]
+        for i in range(n_v):
+            xv[i] = xc[a + i]
+            for j in range(n_v):
+                Pv[i, j] = xc[b + n_v * i + j]
+        if image:
+            vse_correct_entries(xv, Pv, s[0], s[1], cv[V_VSE_R])
+        if not (np.isfinite(xv[0]) and np.isfinite(xv[1]) and xv[1] > 0.0):
+            return 7
+        s_law = (xv[0], xv[1])
+        Z_law = depth_of_row(xv[1], lam, cv[V_H])
+        theta_hat = (xv[2], xv[3])
+        compensation = COMPENSATION_THETA
+    # ---- observers and memories
+    x1 = x2 = z1 = z2 = zero2
+    if observers:
+        x1 = _pair(xc, flags[AT_X1_HAT])
+        x2 = _pair(xc, flags[AT_EPS_HAT])
+        z1 = _pair(xc, flags[AT_Z1_HAT])
+        z2 = _pair(xc, flags[AT_D_HAT])
+    cov1 = cov2 = (zero2, zero2, zero2)
+    if kalman_obs:
+        o = flags[AT_DO_COV]
+        cov1 = (_pair(xc, o), _pair(xc, o + 2), _pair(xc, o + 4))
+        cov2 = (_pair(xc, o + 6), _pair(xc, o + 8), _pair(xc, o + 10))
+    w_mem = _pair(xc, flags[AT_W_MEM])
+    tau_mem = _pair(xc, flags[AT_TAU_MEM])
+    gain = cv[V_FILTER_RATE] if deriv_filter else 1.0 / elapsed
+    correction = CORRECTION_NONE
+    if observers and not eso_linear:
+        correction = CORRECTION_KALMAN if kalman_obs else CORRECTION_ESO
+    gains1 = _pair(cv, V_ESO1)          # ESO current form: (l1, l2/Ts)
+    gains2 = _pair(cv, V_ESO2)
+    if kalman_obs:                      # Kalman observers: (r/Ts, -)
+        gains1 = (cv[V_DO1], 0.0)
+        gains2 = (cv[V_DO2], 0.0)
+    kappa = _pair(cv, V_KAPPA)
+    B = _quad(cv, V_B)
+    sigma = cv[V_SIGMA]
+    (e1, Phi, J, w_d, w_d_dot, e2, x1, x2, cov1, tau_d, tau_d_dot, e3, z1, z2, cov2, u_cmd, u,
+     known1, known2) = law_terms(
+        s_law, Z_law, w, tau, sd, delta, theta_hat, x1, x2, z1, z2, cov1, cov2, w_mem,
+        tau_mem, gain, compensation, observers, correction, lam, cv[V_SGN_WIDTH],
+        _quad(cv, V_GAMMA1), _quad(cv, V_GAMMA2), _quad(cv, V_GAMMA3), J_bar, _quad(cv, V_M),
+        cv[V_C], B, _pair(cv, V_R), _pair(cv, V_K1), _pair(cv, V_K2), kappa, sigma,
+        gains1, gains2, cv[V_LIMIT], flags[F_LIMITED] == 1)
+    if J[0] * J[3] - J[1] * J[2] == 0.0:   # numpy's solve raises here
+        return 6
+    # ---- outputs (ControllerCore.output_names)
+    dtil = zero2
+    with_delta = flags[F_WITH_DELTA] == 1
+    if with_delta:
+        dtil = (cv[V_DELTA] - delta[0], cv[V_DELTA + 1] - delta[1])
+    V = lyapunov_components(e1, e2, e3, dtil, _quad(cv, V_W), with_delta)
+    pitch = cv[V_PITCH]
+    row = (u[0], u[1], e1[0] / pitch, e1[1] / pitch, e2[0], e2[1], e3[0], e3[1],
+           delta[0], delta[1], x2[0], x2[1], kappa[0] * z2[0], kappa[1] * z2[1], V,
+           u_cmd[0], u_cmd[1])
+    for i in range(17):
+        out[i] = row[i]
+    if vse:
+        out[17] = xv[2]
+        out[18] = xv[3]
+        out[19] = xv[0] / pitch
+        out[20] = xv[1] / pitch
+    if last:
+        return 0
+    for i in range(xc.shape[0]):
+        if not np.isfinite(xc[i]):
+            return 4
+    # ---- the state at the next frame
+    am = flags[AT_W_MEM]
+    at = flags[AT_TAU_MEM]
+    for ch in range(2):
+        xc[am + ch] = next_command_memory(w_d[ch], w_mem[ch], keep, deriv_filter)
+        xc[at + ch] = next_command_memory(tau_d[ch], tau_mem[ch], keep, deriv_filter)
+    if not observers:
+        return 0
+    if bound:
+        r1, r2 = bound_rate_components(Phi, e1, _quad(cv, V_W_INV))
+        ad = flags[AT_DELTA_HAT]
+        xc[ad] = bound_estimate_step(delta[0], r1, dt_next)
+        xc[ad + 1] = bound_estimate_step(delta[1], r2, dt_next)
+    if vse:
+        vse_predict_entries(xv, Pv, w[0], w[1], dt_next, cv[V_VSE_Q], lam, cv[V_H], J_bar)
+        a = flags[AT_VSE_X]
+        b = flags[AT_VSE_P]
+        for i in range(n_v):
+            xc[a + i] = xv[i]
+            for j in range(n_v):
+                xc[b + n_v * i + j] = Pv[i, j]
+    ax1 = flags[AT_X1_HAT]
+    ax2 = flags[AT_EPS_HAT]
+    az1 = flags[AT_Z1_HAT]
+    az2 = flags[AT_D_HAT]
+    for ch in range(2):
+        if kalman_obs:
+            o = flags[AT_DO_COV]
+            a1, b1, p11, p12, p22 = do_predict(x1[ch], x2[ch], known1[ch], cov1[0][ch],
+                                               cov1[1][ch], cov1[2][ch], cv[V_DO1 + 1],
+                                               cv[V_DO1 + 2], dt_next)
+            xc[o + ch] = p11
+            xc[o + 2 + ch] = p12
+            xc[o + 4 + ch] = p22
+            a2, b2, p11, p12, p22 = do_predict(z1[ch], z2[ch], known2[ch], cov2[0][ch],
+                                               cov2[1][ch], cov2[2][ch], cv[V_DO2 + 1],
+                                               cv[V_DO2 + 2], dt_next)
+            xc[o + 6 + ch] = p11
+            xc[o + 8 + ch] = p12
+            xc[o + 10 + ch] = p22
+        elif eso_linear:
+            a1, b1 = eso_predict_linear(x1[ch], x2[ch], e2[ch], known1[ch],
+                                        _quad(cv, V_ESO1_AD), _quad(cv, V_ESO1_BD))
+            a2, b2 = eso_predict_linear(z1[ch], z2[ch], e3[ch], known2[ch],
+                                        _quad(cv, V_ESO2_AD), _quad(cv, V_ESO2_BD))
+        else:
+            a1, b1 = eso_predict_current(x1[ch], x2[ch], known1[ch], dt_next)
+            a2, b2 = eso_predict_current(z1[ch], z2[ch], known2[ch], dt_next)
+        xc[ax1 + ch] = a1
+        xc[ax2 + ch] = b1
+        xc[az1 + ch] = a2
+        xc[az2 + ch] = b2
+    return 0
