@@ -17,7 +17,10 @@ from typing import Sequence
 
 import numpy as np
 
+from .kernels import kernel
+
 __all__ = [
+    "depth_of_row",
     "CameraParams",
     "RobotParams",
     "MotorParams",
@@ -94,6 +97,30 @@ def _readonly(arr: np.ndarray) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- camera
+@kernel
+def depth_of_row(y, lam, h):
+    """Depth ``Z = λh/y`` [m] of the target point from its image row ``y`` [m] (DESIGN.md
+    §1; a kernel, elementwise).
+
+    Parameters
+    ----------
+    y : float or ndarray
+        Image row of the target point [m] (positive below the centre).
+    lam : float
+        λ, focal length [m].
+    h : float
+        Height of the target point below the optical centre [m].
+
+    Notes
+    -----
+    The one source of this equation: :meth:`CameraParams.depth`, the model
+    (:mod:`ibvt_ctrl.model.camera` re-exports it), the laws and the compiled engines call
+    it. It lives here, below the model layer, so that :class:`CameraParams` uses it without
+    importing up the layers (``docs/layers.md``).
+    """
+    return lam * h / y
+
+
 @dataclass(frozen=True)
 class CameraParams:
     """Pinhole camera on the robot (eq. 1) and the target point's height.
@@ -148,9 +175,8 @@ class CameraParams:
         return np.asarray(s_px, dtype=float) * self.pixel_pitch
 
     def depth(self, y):
-        """Depth ``Z = λ h / y`` of the target point [m] from its image row ``y`` [m]."""
-        from .model.camera import depth_of_row   # local: the model layer imports this one
-
+        """Depth ``Z = λ h / y`` of the target point [m] from its image row ``y`` [m]
+        (:func:`depth_of_row`)."""
         return depth_of_row(np.asarray(y, dtype=float), self.focal_length, self.height)
 
 

@@ -18,7 +18,9 @@ import numpy as np
 
 from ..errors import DivergenceError, SingularInteractionError, TargetLostError
 from ..kernels import kernel, stack
-from ..params import CameraParams, RobotParams
+# depth_of_row (Z = λh/y) is defined with the parameters, below this layer, so that
+# CameraParams.depth needs no import of the model (docs/layers.md); re-exported here.
+from ..params import CameraParams, RobotParams, depth_of_row
 
 __all__ = [
     "check_image_point",
@@ -31,13 +33,6 @@ __all__ = [
     "image_velocity",
     "depth_of_row",
 ]
-
-
-@kernel
-def depth_of_row(y, lam, h):
-    """Depth ``Z = λh/y`` [m] of the target point from its image row ``y`` [m] (DESIGN.md
-    §1; a kernel, elementwise)."""
-    return lam * h / y
 
 
 @kernel
