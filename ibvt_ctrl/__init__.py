@@ -1,7 +1,7 @@
 """ibvt-ctrl: image-based visual tracking adaptive control of mobile robots.
 
 A python-control block-diagram toolkit for the controller of "Image-based Visual
-Tracking Adaptive Control for Mobile Robots". See DESIGN.md for units and conventions.
+Tracking Adaptive Control for Mobile Robots". See docs/design.md §1 for units and conventions.
 """
 from . import analysis, errors, model, signals
 from .analysis.metrics import steady_state_metrics

@@ -1,6 +1,6 @@
 """Parameter sets as frozen dataclasses, with units and validation.
 
-SI units everywhere (DESIGN.md §1). Matrices are stored as nested tuples so that the
+SI units everywhere (docs/design.md §1). Matrices are stored as nested tuples so that the
 dataclasses stay hashable and comparable; the ``*_matrix`` properties return numpy arrays.
 
 A matrix field accepts a scalar ``a`` (meaning ``a·I``), a length-2 sequence (a diagonal)
@@ -104,12 +104,13 @@ class CameraParams:
         λ, distance from optical centre to image plane [m]. Paper: 35 mm.
     pixel_pitch : float
         Size of one (square) pixel on the sensor [m/px]. Not in the paper; default
-        36 mm / 512 (a 36 mm square sensor), DESIGN.md §3.
+        36 mm / 512 (a 36 mm square sensor), docs/design.md §4.1.
     resolution : tuple of int
         Image width and height [px]. Paper: 512 × 512. The principal point is the centre.
     height : float
         h, constant vertical distance of the target feature point below the optical
-        centre [m], so that ``Y = h`` and ``Z = λ h / y`` (DESIGN.md §1). Default 0.10 m.
+        centre [m], so that ``Y = h`` and ``Z = λ h / y`` (docs/design.md §1.3). Default
+        0.10 m (docs/design.md §4.2).
     """
 
     focal_length: float = 0.035
@@ -166,7 +167,7 @@ class RobotParams:
     coriolis_coeff : float
         c in C̄ = [[0, c(ω1-ω2)], [-c(ω1-ω2), 0]] [kg·m²]. Paper: 1.125e-3.
     wheel_radius : float
-        r [m]. Not in the paper; 0.05 m (DESIGN.md §3).
+        r [m]. Not in the paper; 0.05 m (docs/design.md §4.3).
     half_width : float
         b, half the distance between the wheels [m]. Not in the paper; 0.5 m.
     """
@@ -292,7 +293,7 @@ class GainParams:
     W : 2×2 matrix
         Adaptation gain matrix of the bound estimator (eq. 19), δ̂̇ = W⁻¹|Φᵀe1| [s²]
         (δ̂ in m/s, Φ dimensionless, e1 in m). Not in the paper; in SI units it must be
-        small for δ̂ to reach the bounds of θ within seconds (DESIGN.md §3). Default
+        small for δ̂ to reach the bounds of θ within seconds (docs/design.md §4.5). Default
         3e-5 I: on the paper scenario δ̂ passes the true bounds (0.5, 2.6 m/s after the
         e^{-t} transient) within 2 s (``ibvt-ctrl report paper``).
     derivative_filter_tc : float
@@ -366,7 +367,7 @@ class Parameters:
 
 
 def paper_parameters() -> Parameters:
-    """The parameter set of the paper's §IV, with DESIGN.md §3's choices where it is silent.
+    """The parameter set of the paper's §IV, with docs/design.md §4's choices where it is silent.
 
     Returns
     -------

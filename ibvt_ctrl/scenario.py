@@ -55,7 +55,7 @@ def paper_theta() -> VectorSignal:
 
 def paper_eps() -> VectorSignal:
     """ε(t) = [0.5 cos(t+π/6), 2 cos(2.7t+π/3) + 1.2 e^{-t}] [rad/s²] (§IV, the first
-    vector printed as "d̄"; DESIGN.md §2)."""
+    vector printed as "d̄"; docs/model.md, "Misprints corrected")."""
     return VectorSignal((
         Signal((Harmonic(0.5, 1.0, math.pi / 6, cosine=True),)),
         Signal((Harmonic(2.0, 2.7, math.pi / 3, cosine=True), Exponential(1.2, 1.0))),
@@ -146,7 +146,7 @@ class Scenario:
         Initial wheel speeds [rad/s] and torques [N·m].
     steady_state_from : float or None
         Start of the steady-state window of the metrics [s]. None: a quarter of the
-        horizon (5 s of the paper's 20 s, DESIGN.md §3), resolved by
+        horizon (5 s of the paper's 20 s, docs/design.md §4.10), resolved by
         :attr:`steady_state_start` so that ``replace(t_final=...)`` moves it along.
     target : WorldTarget or None
         Drive the scenario from a world-frame target trajectory instead of θ(t).
@@ -313,7 +313,7 @@ class Scenario:
 
 
 def paper_scenario(d_reading: str = "torque-rate", **changes) -> Scenario:
-    """The simulation of the paper's §IV (DESIGN.md §3).
+    """The simulation of the paper's §IV (docs/design.md §3, §4).
 
     Parameters
     ----------

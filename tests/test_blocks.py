@@ -15,7 +15,7 @@ def names(sys, kind):
 
 
 def test_signal_names_match_design():
-    # DESIGN.md §4, exactly.
+    # docs/design.md §5.1, exactly.
     cam, rob, mot, plant = (ib.make_camera(P.camera), ib.make_robot(P.robot),
                             ib.make_motor(P.motor), ib.make_plant(P))
     assert (names(cam, "state"), names(cam, "in"), names(cam, "out")) == (
@@ -60,7 +60,7 @@ def test_plant_dynamics_is_the_stacked_blocks(rng):
 
 def _independent_rhs(t, z, u_const):
     """The plant of eqs. 12-14 written out again in scalars, independent of the library,
-    with the paper's §IV numbers and DESIGN.md §3 choices."""
+    with the paper's §IV numbers and docs/design.md §4 choices."""
     x, y, w1, w2, t1, t2 = z
     lam, h, r, b, c = 0.035, 0.10, 0.05, 0.5, 1.125e-3
     Z = lam * h / y

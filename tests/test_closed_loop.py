@@ -58,7 +58,7 @@ def test_discrete_block_calls_the_core():
 
 
 def test_zero_measurement_pass_returns_zeros():
-    # DESIGN.md §4: interconnect evaluates outputs with internal inputs at zero first.
+    # docs/design.md §6: interconnect evaluates outputs with internal inputs at zero first.
     p = ib.paper_parameters()
     ctrl = ib.make_controller("adaptive-eso", p)
     out = ctrl.output(0.0, np.zeros(14), np.zeros(9))

@@ -162,7 +162,7 @@ def test_discrete_eso_validation():
 
 
 def test_plant_coordinate_eso_equals_error_coordinate_eso():
-    """DESIGN.md §4: the ESO of eq. 25 equals a plant-coordinate ESO on ϖ̇ = -Cϖ + Bτ + ε
+    """docs/design.md §5.3: the ESO of eq. 25 equals a plant-coordinate ESO on ϖ̇ = -Cϖ + Bτ + ε
     under x̂1 = ŵ - ϖ_d when ϖ̇_d is exact. Both are integrated along the same signals:
     ϖ(t), τ(t) arbitrary smooth, ϖ_d(t) with its exact derivative."""
     from scipy.integrate import solve_ivp
@@ -179,7 +179,7 @@ def test_plant_coordinate_eso_equals_error_coordinate_eso():
         return np.r_[a, b]
 
     def error_form(t, z):
-        # known part of eq. 24: f1 + g2 = Bτ - Cϖ - ϖ̇_d (see the identity in DESIGN.md §4)
+        # known part of eq. 24: f1 + g2 = Bτ - Cϖ - ϖ̇_d (see the identity in docs/design.md §5.3)
         known = robot_rhs(w(t), tau(t), np.zeros(2), P.robot) - w_d_dot(t)
         a, b = eso_rhs(z[:2], z[2:], w(t) - w_d(t), known, rho)
         return np.r_[a, b]

@@ -138,7 +138,7 @@ def test_printed_eq3_does_not_match_projection(X, Z, v, qz):
     Phi, T = printed_interaction_matrices(s, CAM)
     printed = Phi @ theta + T @ np.array([v, 0.0])
     assert abs(printed[0] - expected[0]) > 1e-3 * abs(expected[0]) + 1e-6
-    # Row 2 as printed is right (DESIGN.md §2).
+    # Row 2 as printed is right (docs/model.md, "Misprints corrected").
     np.testing.assert_allclose(printed[1], expected[1], rtol=1e-6, atol=1e-9)
 
 

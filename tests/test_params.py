@@ -24,13 +24,13 @@ def test_paper_values(p):
 
 
 def test_design_choices(p):
-    # DESIGN.md §3: pixel pitch 36 mm / 512, h = 0.10 m, r = 0.05 m, b = 0.5 m.
+    # docs/design.md §4.1–4.3: pixel pitch 36 mm / 512, h = 0.10 m, r = 0.05 m, b = 0.5 m.
     assert p.camera.pixel_pitch == pytest.approx(70.3125e-6, rel=1e-15)
     assert p.camera.focal_length_px == pytest.approx(497.777_777_8, rel=1e-9)
     assert p.camera.height == 0.10
     assert (p.robot.wheel_radius, p.robot.half_width) == (0.05, 0.5)
     # With m_c = 30 kg and d = 0.3 m these give the printed Coriolis coefficient
-    # r³ m_c d / (4 b²) of ref. [10] (DESIGN.md §3).
+    # r³ m_c d / (4 b²) of ref. [10] (docs/design.md §4.3).
     r, b, m_c, d = 0.05, 0.5, 30.0, 0.3
     assert r**3 * m_c * d / (4 * b**2) == pytest.approx(p.robot.coriolis_coeff, rel=1e-12)
 

@@ -123,7 +123,7 @@ def test_cli_simulate_json_keys(tmp_path, capsys):
     assert main(["simulate", "--controller", "backstepping", "--scenario", str(toml),
                  "--json", str(out), "--plot", str(png)]) == 0
     data = json.loads(out.read_text())
-    # DESIGN.md §5, exactly these keys.
+    # docs/design.md §7.2, exactly these keys.
     assert set(data) == {"controller", "scenario", "engine", "metrics", "wall_time_s"}
     assert set(data["metrics"]) == {"max_abs_error_px", "rms_error_px", "max_abs_voltage_V",
                                     "steady_state_from_s"}

@@ -13,7 +13,7 @@ from ibvt_ctrl.signals import Constant, Exponential, Harmonic, Ramp, Signal, Ste
 def test_paper_scenario_signals():
     sc = ib.paper_scenario()
     t = np.array([0.0, 1.3])
-    # §IV, as printed (ε is the first vector printed as "d̄", DESIGN.md §2).
+    # §IV, as printed (ε is the first vector printed as "d̄", docs/model.md, "Misprints corrected").
     theta = np.column_stack([0.5 * np.sin(t + np.pi / 5),
                              2.6 * np.cos(3.3 * t + np.pi / 7) + np.exp(-t)])
     eps = np.column_stack([0.5 * np.cos(t + np.pi / 6),
@@ -41,13 +41,14 @@ def test_paper_scenario_setup():
     np.testing.assert_allclose(sc.initial_plant_state()[2:], 0.0)
     grid = sc.time_grid()
     assert grid.shape == (2001,) and grid[-1] == pytest.approx(20.0)
-    # DESIGN.md §3: s(0) means Z ≈ 0.25 m and s_d means Z ≈ 5.0 m with h = 0.1 m.
+    # docs/design.md §4.2: s(0) means Z ≈ 0.25 m and s_d means Z ≈ 5.0 m with h = 0.1 m.
     assert sc.params.camera.depth(sc.s0[1]) == pytest.approx(0.2489, abs=1e-4)
     assert sc.params.camera.depth(sc.sd[1]) == pytest.approx(4.978, abs=1e-3)
 
 
 def test_theta_bound_matches_assumption_1():
-    # |θ1| <= 0.5, |θ2| <= 2.6 + 1 for t >= 0: the bounds δ of Assumption 1 (DESIGN.md §2).
+    # |θ1| <= 0.5, |θ2| <= 2.6 + 1 for t >= 0: the bounds δ of Assumption 1, a bound on the
+    # magnitude (docs/model.md, "Misprints corrected").
     np.testing.assert_allclose(ib.paper_scenario().theta.bound(), [0.5, 3.6])
     t = np.linspace(0, 20, 20001)
     assert np.all(np.abs(ib.paper_scenario().theta(t)) <= [0.5, 3.6])

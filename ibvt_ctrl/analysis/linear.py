@@ -262,7 +262,7 @@ def linear_blocks(scenario: Scenario | None = None, controller: str = "adaptive-
     -------
     dict
         ``{"camera", "robot", "motor", "controller"}`` -> ``ct.StateSpace`` with the
-        signal names of DESIGN.md §4, and ``"residual"`` -> float (largest state
+        signal names of docs/design.md §5, and ``"residual"`` -> float (largest state
         derivative of any block at its operating point).
     """
     from ..scenario import paper_scenario

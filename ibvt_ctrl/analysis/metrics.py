@@ -1,4 +1,4 @@
-"""Performance metrics of a closed-loop run (pixels at the edge, DESIGN.md §1, §5)."""
+"""Performance metrics of a closed-loop run (pixels at the edge, docs/design.md §1.1, §7.2)."""
 from __future__ import annotations
 
 import numpy as np
@@ -22,7 +22,7 @@ def steady_state_metrics(res: SimulationResult, t_from: float | None = None) -> 
     res : SimulationResult
     t_from : float, optional
         Start of the steady-state window [s]; default ``res.scenario.steady_state_start``
-        (5 s of the paper's 20 s, DESIGN.md §3).
+        (5 s of the paper's 20 s, docs/design.md §4.10).
 
     Returns
     -------

@@ -1,4 +1,4 @@
-"""Stand-alone estimator blocks (DESIGN.md §4).
+"""Stand-alone estimator blocks (docs/design.md §5.3).
 
 The ESOs estimate the same disturbances as those inside ``make_controller("adaptive-eso")``
 (which run in the paper's error coordinates, eqs. 25 and 34), from plant signals only; the

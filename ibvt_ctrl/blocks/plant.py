@@ -1,7 +1,7 @@
-"""The plant as python-control nonlinear I/O blocks (DESIGN.md §4).
+"""The plant as python-control nonlinear I/O blocks (docs/design.md §5.1).
 
 Each block is two pure functions (state update and output) that call the model equations
-of :mod:`ibvt_ctrl.model`, plus a factory with the signal names of DESIGN.md §4. The plant
+of :mod:`ibvt_ctrl.model`, plus a factory with the signal names of docs/design.md §5.1. The plant
 is their interconnection by signal name with ``check_unused=True``.
 """
 from __future__ import annotations
@@ -106,7 +106,7 @@ def make_plant(p: Parameters, *, fov_check: bool = True,
     """The plant of eqs. 12–14: camera, robot and motor connected by signal name.
 
     States ``x, y, w1, w2, tau1, tau2``; inputs ``u1, u2, theta1, theta2, eps1, eps2,
-    d1, d2``; outputs ``x, y, Z, w1, w2, tau1, tau2, v, omega`` (DESIGN.md §4).
+    d1, d2``; outputs ``x, y, Z, w1, w2, tau1, tau2, v, omega`` (docs/design.md §5.1).
     """
     blocks = [make_camera(p.camera, fov_check=fov_check), make_robot(p.robot),
               make_motor(p.motor)]

@@ -171,7 +171,7 @@ def robot_eso_rhs(w_hat, eps_hat, w, tau, robot, rho: float):
     """ESO of the robot dynamics in plant coordinates (eq. 13 extended with ε):
 
     ``ŵ̇ = -M̄⁻¹C̄(ϖ)ϖ + M̄⁻¹τ + ε̂ - 2ρ(ŵ - ϖ)``, ``ε̂̇ = -ρ²(ŵ - ϖ)``.
-    Equals eq. 25 under ``x̂1 = ŵ - ϖ_d`` when ϖ̇_d is exact (DESIGN.md §4).
+    Equals eq. 25 under ``x̂1 = ŵ - ϖ_d`` when ϖ̇_d is exact (docs/design.md §5.3).
     """
     from ..model.robot import robot_rhs  # local: keeps the laws layer import-light
 

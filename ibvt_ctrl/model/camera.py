@@ -3,11 +3,12 @@
 Pure numpy functions. Every array argument may carry leading batch axes: ``s`` has shape
 ``(..., 2)`` and the matrices returned have shape ``(..., 2, 2)``.
 
-Coordinates (DESIGN.md §1): x right, y down, z along the optical axis; image coordinates
+Coordinates (docs/design.md §1): x right, y down, z along the optical axis; image coordinates
 ``s = [x, y]`` in metres on the sensor; the target point lies a constant height ``h`` below
 the optical centre, so ``Y = h`` and ``Z = λ h / y``.
 
-The matrices are the corrected ones of DESIGN.md §2 (the paper's eq. 3 has two misprints):
+The matrices are eq. 3 with its two misprints corrected (docs/model.md, "Misprints
+corrected"):
 
     Φ = [[-x/Z, λ/Z], [-y/Z, 0]]
     T = [[ x/Z, -(λ² + x²)/λ], [ y/Z, -x y/λ]],      det T = λ y / Z
@@ -35,14 +36,14 @@ __all__ = [
 
 @kernel
 def depth_of_row(y, lam, h):
-    """Depth ``Z = λh/y`` [m] of the target point from its image row ``y`` [m] (DESIGN.md
-    §1; a kernel, elementwise)."""
+    """Depth ``Z = λh/y`` [m] of the target point from its image row ``y`` [m]
+    (docs/design.md §1.3; a kernel, elementwise)."""
     return lam * h / y
 
 
 @kernel
 def interaction_entries(x, y, Z, lam):
-    """Entries of Φ and T (eq. 3, corrected as in DESIGN.md §2) at the image point
+    """Entries of Φ and T (eq. 3, corrected as in docs/model.md) at the image point
     ``(x, y)`` [m] of depth ``Z`` [m], focal length ``lam`` [m] (a kernel).
 
     Returns
@@ -115,19 +116,19 @@ def in_field_of_view(s, camera: CameraParams):
 
 
 def depth(s, camera: CameraParams):
-    """Depth ``Z = λ h / y`` [m] of the target point (DESIGN.md §1); shape ``(...)``."""
+    """Depth ``Z = λ h / y`` [m] of the target point (docs/design.md §1.3); shape ``(...)``."""
     return depth_of_row(np.asarray(s, dtype=float)[..., 1], camera.focal_length, camera.height)
 
 
 def interaction_matrices(s, camera: CameraParams, Z=None):
-    """Φ and T of eq. 3 (corrected, DESIGN.md §2) at image point ``s`` [m].
+    """Φ and T of eq. 3 (corrected, docs/model.md) at image point ``s`` [m].
 
     Parameters
     ----------
     s : array_like, shape (..., 2)
     camera : CameraParams
     Z : array_like, shape (...), optional
-        Depth [m] measured by the camera; default ``λh/y`` (DESIGN.md §1).
+        Depth [m] measured by the camera; default ``λh/y`` (docs/design.md §1.3).
 
     Returns
     -------

@@ -2,7 +2,7 @@
 
 This is the ground truth that the image-space model (eq. 3) is derived from. The motion
 plane has world coordinates ``(p_x, p_z)`` [m]; the robot heading ψ [rad] turns about the
-downward y axis, so ψ̇ = ω and ψ > 0 is a right turn (DESIGN.md §1). At ψ = 0 the camera's
+downward y axis, so ψ̇ = ω and ψ > 0 is a right turn (docs/design.md §1.2). At ψ = 0 the camera's
 z axis is the world z axis and its x axis the world x axis:
 
     z_c = (sin ψ, cos ψ),   x_c = (cos ψ, -sin ψ)

@@ -161,7 +161,7 @@ def run_paper_study(quick: bool = False, progress=None) -> StudyOutput:
 
     md = f"""
 Scenario: the paper's §IV ({base.t_final:g} s{' — quick mode, shortened' if quick else ''};
-steady state t ≥ {base.steady_state_start:g} s), parameters of DESIGN.md §3, d̄ read as a
+steady state t ≥ {base.steady_state_start:g} s), parameters of docs/design.md §3–4, d̄ read as a
 torque-rate disturbance (d = d̄, see below), adaptation gain W = 3e-5·I, command-filter time
 constant 10 ms (continuous engine), backward differences (sampled engine), current-form ESOs.
 Numbers produced by `ibvt-ctrl report paper{' --quick' if quick else ''}` on this run.
