@@ -39,7 +39,8 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--out", type=Path, default=Path("reports"), metavar="DIR",
                      help="output folder (default: %(default)s)")
     rep.add_argument("--quick", action="store_true",
-                     help="fewer seeds, shorter horizons, PNG figures only (about 45 s)")
+                     help="fewer seeds, shorter horizons, PNG figures only (well under a minute; "
+                          "the README gives a measured time)")
     rep.add_argument("--study-file", type=Path, action="append", default=[], metavar="FILE",
                      help="also run the study defined in this TOML file (tables [study], "
                           "[scenario], [sweep]; see analysis/rho_sweep.toml); repeatable. "

@@ -320,8 +320,8 @@ def paper_scenario(d_reading: str = "torque-rate", **changes) -> Scenario:
     d_reading : {"torque-rate", "voltage"}
         How the listed d̄ enters eq. 14 (:data:`D_READINGS`). Default ``"torque-rate"``
         (d = d̄): with it the standard backstepping gives the paper's 49 px x error
-        (51 px here); read as a voltage disturbance (d = -K2 d̄) it gives 244 px
-        (``ibvt-ctrl report paper``).
+        (51 px here); read as a voltage disturbance (d = -K2 d̄) it gives 146–243 px
+        (sampled at 10 ms, continuous; docs/design.md §4.4, ``ibvt-ctrl report paper``).
     **changes
         Any other :class:`Scenario` field to override.
 
