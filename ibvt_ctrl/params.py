@@ -99,8 +99,8 @@ def _readonly(arr: np.ndarray) -> np.ndarray:
 # --------------------------------------------------------------------------- camera
 @kernel
 def depth_of_row(y, lam, h):
-    """Depth ``Z = λh/y`` [m] of the target point from its image row ``y`` [m] (DESIGN.md
-    §1; a kernel, elementwise).
+    """Depth ``Z = λh/y`` [m] of the target point from its image row ``y`` [m] (docs/design.md
+    §1.3; a kernel, elementwise).
 
     Parameters
     ----------

@@ -20,7 +20,7 @@ Controllers (``CONTROLLERS``):
     feed-forward −Φθ̂ in place of the sgn·δ̂ term; ε and d by the ESOs or by Kalman
     disturbance observers (``KalmanVSEParams.disturbance_observer``). Sampled only.
 
-Derivatives ϖ̇_d, τ̇_d (not specified by the paper; ``docs/design.md`` §3), ``derivative=``:
+Derivatives ϖ̇_d, τ̇_d (not specified by the paper; ``docs/design.md`` §4.6), ``derivative=``:
 
 ``"filter"``
     first-order command filter ``ṁ = (c - m)/T_f``, derivative ``(c - m)/T_f``

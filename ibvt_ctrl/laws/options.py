@@ -58,7 +58,7 @@ class ControllerOptions:
         Sample period of a sampled controller [s]; None for continuous time.
     derivative : {"filter", "backward"} or None
         Estimate of ϖ̇_d and τ̇_d. None: ``"filter"`` in continuous time, ``"backward"``
-        for a sampled controller (``docs/design.md`` §3); ``"backward"`` needs a period.
+        for a sampled controller (``docs/design.md`` §4.6); ``"backward"`` needs a period.
     eso_form : {"current", "zoh", "euler"}
         Discretization of the ESOs of a sampled controller (:mod:`.eso`).
     voltage_limit : float or None
