@@ -22,7 +22,7 @@ from .sim.engines import ENGINES, simulate
 __version__ = "0.1.0"
 
 __all__ = [
-    "errors", "model", "signals",
+    "analysis", "errors", "model", "signals",
     "make_camera", "make_motor", "make_plant", "make_robot", "make_world",
     "make_world_plant",
     "DivergenceError", "IbvtError", "SimulationError", "SingularInteractionError",

@@ -20,7 +20,7 @@ def sweep_figure(spec: SweepStudySpec, rows) -> Figure:
     pos = {v: (float(v) if numeric else k) for k, v in enumerate(spec.values)}
     for ctrl in spec.controllers:
         sel = [r for r in rows if r["controller"] == ctrl]
-        for col, axis in enumerate(("x", "y")):
+        for col in range(2):   # x, y
             ok = [r for r in sel if r["completed"]]
             line, = axes[col].plot([pos[r["value"]] for r in ok],
                                    [r["max_error_px"][col] for r in ok], "o-", label=ctrl)

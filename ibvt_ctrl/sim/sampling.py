@@ -210,7 +210,6 @@ def prepare_run(scenario: Scenario, core: ControllerCore, n_sub: int, substeps,
     cond = scenario.camera_conditions
     world = scenario.target is not None
     x0 = np.concatenate([scenario.initial_plant_state(), scenario.pose0 if world else []])
-    cam = scenario.params.camera
     if cond.ideal:
         t = np.arange(n + 1) * Ts
         n_subs = np.full(n, n_sub, dtype=np.int64)
