@@ -14,6 +14,7 @@ import numpy as np
 
 from ..kernels import components, kernel, matrix_components, stack
 from ..model.camera import check_image_point, depth_of_row, jacobian_entries
+from ..model.robot import coriolis_torque
 from ..params import CameraParams, GainParams, MotorParams, RobotParams
 
 __all__ = [
@@ -124,8 +125,8 @@ def torque_command(w, e1, J, e2, w_d_dot, eps_hat, adaptive, sigma, Gamma2, M, c
     if adaptive:
         a1 = a1 - eps_hat[0] - e2[0] / (4.0 * sigma)
         a2 = a2 - eps_hat[1] - e2[1] / (4.0 * sigma)
-    k = c * (w[0] - w[1])
-    return M[0] * a1 + M[1] * a2 + k * w[1], M[2] * a1 + M[3] * a2 - k * w[0]
+    cw1, cw2 = coriolis_torque(w[0], w[1], c)
+    return M[0] * a1 + M[1] * a2 + cw1, M[2] * a1 + M[3] * a2 + cw2
 
 
 @kernel

@@ -11,7 +11,7 @@ from ..errors import DivergenceError
 from ..kernels import kernel, matrix_components, stack
 from ..params import RobotParams
 
-__all__ = ["wheel_to_body", "coriolis_matrix", "robot_rhs", "body_velocity",
+__all__ = ["wheel_to_body", "coriolis_matrix", "coriolis_torque", "robot_rhs", "body_velocity",
            "wheel_acceleration"]
 
 
@@ -28,6 +28,14 @@ def body_velocity(w1, w2, J_bar):
 
 
 @kernel
+def coriolis_torque(w1, w2, c):
+    """``C̄ϖ = c(ω1 - ω2)[ω2, -ω1]`` [N·m] (§IV, the C̄ of ref. [10]) in components (a
+    kernel)."""
+    k = c * (w1 - w2)
+    return k * w2, -(k * w1)
+
+
+@kernel
 def wheel_acceleration(w1, w2, tau1, tau2, eps1, eps2, c, B):
     """``ϖ̇ = B(τ - C̄ϖ) + ε`` (eq. 13, B = M̄⁻¹, eq. 8) in components (a kernel), with
     ``C̄ϖ = c(ω1 - ω2)[ω2, -ω1]``; ``B`` row-major.
@@ -37,9 +45,9 @@ def wheel_acceleration(w1, w2, tau1, tau2, eps1, eps2, c, B):
     tuple
         ``(ϖ̇1, ϖ̇2)`` [rad/s²].
     """
-    k = c * (w1 - w2)
-    f1 = tau1 - k * w2
-    f2 = tau2 + k * w1
+    cw1, cw2 = coriolis_torque(w1, w2, c)
+    f1 = tau1 - cw1
+    f2 = tau2 - cw2
     return B[0] * f1 + B[1] * f2 + eps1, B[2] * f1 + B[3] * f2 + eps2
 
 
