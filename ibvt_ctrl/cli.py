@@ -58,8 +58,9 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--engine", default="sampled", choices=sorted(ENGINES),
                      help="simulation engine (default: %(default)s)")
     sim.add_argument("--backend", default="auto", choices=BACKENDS,
-                     help="sampled and batch engines: compiled (numba) or numpy code; auto "
-                          "compiles where it can (default: %(default)s)")
+                     help="sampled and batch engines: the loop compiled (numba) or run as "
+                          "Python (numpy); reference: the per-sample numpy engine (sampled "
+                          "only); auto compiles where numba is installed (default: %(default)s)")
     sim.add_argument("--json", type=Path, default=None, metavar="FILE",
                      help="write controller, scenario, engine, metrics and wall time as JSON")
     sim.add_argument("--plot", type=Path, default=None, metavar="FILE",

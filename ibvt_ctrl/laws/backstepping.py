@@ -31,6 +31,8 @@ __all__ = [
     "sign_function",
     "bound_rate_components",
     "wheel_speed_command",
+    "error_feedback",
+    "transposed_product",
     "torque_command",
     "voltage_command",
     "observer_known_terms",
@@ -110,74 +112,75 @@ def wheel_speed_command(s, sd, Z, lam, compensation, delta_hat, theta_hat, width
 
 
 @kernel
-def torque_command(w, e1, J, e2, w_d_dot, eps_hat, adaptive, sigma, Gamma2, M, c):
+def error_feedback(e, Gamma, cross, estimate, observers, sigma):
+    """The designed error dynamics of steps 2 and 3 without the next step's coupling (a
+    kernel): ``-Γe - cross - x̂ - e/(4σ)``, per channel. For e2 (eq. 30) ``cross = Jᵀe1``
+    and ``x̂ = x̂2`` (ε̂); for e3 (eq. 38) ``cross = Bᵀe2`` and ``x̂ = ẑ2`` (d̂). Without
+    ``observers`` the estimate and σ terms are dropped (the standard backstepping). The
+    torque and voltage laws and the observers' known terms all use it."""
+    r1 = -(Gamma[0] * e[0] + Gamma[1] * e[1]) - cross[0]
+    r2 = -(Gamma[2] * e[0] + Gamma[3] * e[1]) - cross[1]
+    if observers:
+        r1 = r1 - estimate[0] - e[0] / (4.0 * sigma)
+        r2 = r2 - estimate[1] - e[1] / (4.0 * sigma)
+    return r1, r2
+
+
+@kernel
+def transposed_product(A, v):
+    """``Aᵀv`` for a row-major 2 × 2 ``A`` (a kernel): Jᵀe1, Bᵀe2."""
+    return A[0] * v[0] + A[2] * v[1], A[1] * v[0] + A[3] * v[1]
+
+
+@kernel
+def torque_command(w, w_d_dot, feedback2, M, c):
     """Step 2 (eqs. 22, 27, 29, 40) in components (a kernel):
-    ``τ_d = M̄(ϖ̇_d - Γ2e2 - Jᵀe1 - x̂2 - e2/(4σ)) + C̄ϖ``; without ``adaptive`` the
-    x̂2 and σ terms are dropped. ``J``, ``Gamma2``, ``M`` row-major; ``c`` of C̄.
+    ``τ_d = M̄(ϖ̇_d + f2) + C̄ϖ`` with ``f2`` = :func:`error_feedback` of e2
+    (``-Γ2e2 - Jᵀe1 - x̂2 - e2/(4σ)``); ``M`` row-major; ``c`` of C̄.
 
     Returns
     -------
     tuple (2)
         τ_d [N·m].
     """
-    a1 = w_d_dot[0] - (Gamma2[0] * e2[0] + Gamma2[1] * e2[1]) - (J[0] * e1[0] + J[2] * e1[1])
-    a2 = w_d_dot[1] - (Gamma2[2] * e2[0] + Gamma2[3] * e2[1]) - (J[1] * e1[0] + J[3] * e1[1])
-    if adaptive:
-        a1 = a1 - eps_hat[0] - e2[0] / (4.0 * sigma)
-        a2 = a2 - eps_hat[1] - e2[1] / (4.0 * sigma)
+    a1 = w_d_dot[0] + feedback2[0]
+    a2 = w_d_dot[1] + feedback2[1]
     cw1, cw2 = coriolis_torque(w[0], w[1], c)
     return M[0] * a1 + M[1] * a2 + cw1, M[2] * a1 + M[3] * a2 + cw2
 
 
 @kernel
-def voltage_command(tau, w, e2, e3, tau_d_dot, d_hat, adaptive, sigma, Gamma3, B, R, K1, K2,
-                    kappa):
+def voltage_command(tau, w, tau_d_dot, feedback3, R, K1, K2, kappa):
     """Step 3 (eqs. 31, 37, 41; Γ3 where eq. 41 misprints Γ2) in components (a kernel):
-    ``u = K2⁻¹(κ(τ̇_d - Γ3e3 - Bᵀe2 - ẑ2 - e3/(4σ)) + Rτ + K1ϖ)``; without ``adaptive``
-    the ẑ2 and σ terms are dropped. ``Gamma3``, ``B`` row-major; ``R``, ``K1``, ``K2``,
-    ``kappa`` per motor.
+    ``u = K2⁻¹(κ(τ̇_d + f3) + Rτ + K1ϖ)`` with ``f3`` = :func:`error_feedback` of e3
+    (``-Γ3e3 - Bᵀe2 - ẑ2 - e3/(4σ)``); ``R``, ``K1``, ``K2``, ``kappa`` per motor.
 
     Returns
     -------
     tuple (2)
         u [V].
     """
-    r1 = tau_d_dot[0] - (Gamma3[0] * e3[0] + Gamma3[1] * e3[1]) - (B[0] * e2[0] + B[2] * e2[1])
-    r2 = tau_d_dot[1] - (Gamma3[2] * e3[0] + Gamma3[3] * e3[1]) - (B[1] * e2[0] + B[3] * e2[1])
-    if adaptive:
-        r1 = r1 - d_hat[0] - e3[0] / (4.0 * sigma)
-        r2 = r2 - d_hat[1] - e3[1] / (4.0 * sigma)
+    r1 = tau_d_dot[0] + feedback3[0]
+    r2 = tau_d_dot[1] + feedback3[1]
     return ((kappa[0] * r1 + (R[0] * tau[0] + K1[0] * w[0])) / K2[0],
             (kappa[1] * r2 + (R[1] * tau[1] + K1[1] * w[1])) / K2[1])
 
 
 @kernel
-def observer_known_terms(e1, J, e2, e3, eps_hat, d_hat, u, u_cmd, adaptive, sigma, Gamma2,
-                         Gamma3, B, K2, kappa):
+def observer_known_terms(feedback2, feedback3, e3, B, u, u_cmd, K2, kappa):
     """The known parts F of the error dynamics that the ESOs are told (a kernel):
-    ``ė2 = -Γ2e2 - Jᵀe1 + Be3 - x̂2 - e2/(4σ) + ε̃`` (eq. 24: f1 + g2) and
-    ``ė3 = -Γ3e3 - Bᵀe2 - ẑ2 - e3/(4σ) + K2(u - u_cmd)/κ + d̃`` (eq. 33: f2 + g3, plus the
-    voltage-limit shortfall, scaled by 1/κ under the motor-ZOH compensation).
+    ``ė2 = f2 + Be3 + ε̃`` (eq. 24: f1 + g2) and ``ė3 = f3 + K2(u - u_cmd)/κ + d̃``
+    (eq. 33: f2 + g3, plus the voltage-limit shortfall, scaled by 1/κ under the motor-ZOH
+    compensation), with ``f2``, ``f3`` of :func:`error_feedback`.
 
     Returns
     -------
     known1, known2 : tuple (2)
     """
-    if adaptive:
-        damp2_1 = e2[0] / (4.0 * sigma)
-        damp2_2 = e2[1] / (4.0 * sigma)
-        damp3_1 = e3[0] / (4.0 * sigma)
-        damp3_2 = e3[1] / (4.0 * sigma)
-    else:
-        damp2_1 = damp2_2 = damp3_1 = damp3_2 = 0.0
-    k1_1 = (-(Gamma2[0] * e2[0] + Gamma2[1] * e2[1]) - (J[0] * e1[0] + J[2] * e1[1])
-            + (B[0] * e3[0] + B[1] * e3[1]) - eps_hat[0] - damp2_1)
-    k1_2 = (-(Gamma2[2] * e2[0] + Gamma2[3] * e2[1]) - (J[1] * e1[0] + J[3] * e1[1])
-            + (B[2] * e3[0] + B[3] * e3[1]) - eps_hat[1] - damp2_2)
-    k2_1 = (-(Gamma3[0] * e3[0] + Gamma3[1] * e3[1]) - (B[0] * e2[0] + B[2] * e2[1])
-            - d_hat[0] - damp3_1 + K2[0] * (u[0] - u_cmd[0]) / kappa[0])
-    k2_2 = (-(Gamma3[2] * e3[0] + Gamma3[3] * e3[1]) - (B[1] * e2[0] + B[3] * e2[1])
-            - d_hat[1] - damp3_2 + K2[1] * (u[1] - u_cmd[1]) / kappa[1])
+    k1_1 = feedback2[0] + (B[0] * e3[0] + B[1] * e3[1])
+    k1_2 = feedback2[1] + (B[2] * e3[0] + B[3] * e3[1])
+    k2_1 = feedback3[0] + K2[0] * (u[0] - u_cmd[0]) / kappa[0]
+    k2_2 = feedback3[1] + K2[1] * (u[1] - u_cmd[1]) / kappa[1]
     return (k1_1, k1_2), (k2_1, k2_2)
 
 
@@ -308,11 +311,12 @@ def virtual_torque(w, e1, J, e2, w_d_dot, eps_hat, robot: RobotParams, gains: Ga
     ndarray (..., 2)
         τ_d [N·m].
     """
-    return stack(*torque_command(
-        components(w), components(e1), matrix_components(J), components(e2),
-        components(w_d_dot), components(eps_hat), adaptive, _scalar(gains.sigma),
-        matrix_components(gains.matrix("Gamma2")), matrix_components(robot.M_matrix),
-        _scalar(robot.coriolis_coeff)))
+    feedback2 = error_feedback(components(e2), matrix_components(gains.matrix("Gamma2")),
+                               transposed_product(matrix_components(J), components(e1)),
+                               components(eps_hat), adaptive, _scalar(gains.sigma))
+    return stack(*torque_command(components(w), components(w_d_dot), feedback2,
+                                 matrix_components(robot.M_matrix),
+                                 _scalar(robot.coriolis_coeff)))
 
 
 def voltage_law(tau, w, e2, e3, tau_d_dot, d_hat, robot: RobotParams, motor: MotorParams,
@@ -337,11 +341,13 @@ def voltage_law(tau, w, e2, e3, tau_d_dot, d_hat, robot: RobotParams, motor: Mot
         u [V].
     """
     R, K1, K2 = motor.diagonals
-    return stack(*voltage_command(
-        components(tau), components(w), components(e2), components(e3),
-        components(tau_d_dot), components(d_hat), adaptive, _scalar(gains.sigma),
-        matrix_components(gains.matrix("Gamma3")), matrix_components(robot.B_matrix),
-        _pair(R), _pair(K1), _pair(K2), _pair(rate_gain)))
+    feedback3 = error_feedback(components(e3), matrix_components(gains.matrix("Gamma3")),
+                               transposed_product(matrix_components(robot.B_matrix),
+                                                  components(e2)),
+                               components(d_hat), adaptive, _scalar(gains.sigma))
+    return stack(*voltage_command(components(tau), components(w), components(tau_d_dot),
+                                  feedback3, _pair(R), _pair(K1), _pair(K2),
+                                  _pair(rate_gain)))
 
 
 def motor_zoh_rate_gain(motor: MotorParams, period: float) -> np.ndarray:

@@ -27,8 +27,9 @@ import numpy as np
 from ..kernels import kernel
 from ..model.camera import depth_of_row
 from .backstepping import (COMPENSATION_NONE, COMPENSATION_SGN, COMPENSATION_THETA,
-                           bound_rate_components, lyapunov_components, observer_known_terms,
-                           torque_command, voltage_command, wheel_speed_command)
+                           bound_rate_components, error_feedback, lyapunov_components,
+                           observer_known_terms, torque_command, transposed_product,
+                           voltage_command, wheel_speed_command)
 from .eso import eso_correct, eso_predict_current, eso_predict_linear
 from .kalman import do_correct, do_predict, vse_correct_entries, vse_predict_entries
 from .layout import STATE_BLOCK_NAMES
@@ -186,7 +187,8 @@ def law_terms(s, Z, w, tau, sd, delta_hat, theta_hat, x1, x2, z1, z2, cov1, cov2
         x1 = (a1, a2)
         x2 = (b1, b2)
         cov1 = ((p11a, p11b), (p12a, p12b), (p22a, p22b))
-    tau_d = torque_command(w, e1, J, e2, w_d_dot, x2, observers, sigma, Gamma2, M, c)
+    feedback2 = error_feedback(e2, Gamma2, transposed_product(J, e1), x2, observers, sigma)
+    tau_d = torque_command(w, w_d_dot, feedback2, M, c)
     e3 = (tau[0] - tau_d[0], tau[1] - tau_d[1])
     tau_d_dot = (command_rate(tau_d[0], tau_mem[0], gain),
                  command_rate(tau_d[1], tau_mem[1], gain))
@@ -203,14 +205,13 @@ def law_terms(s, Z, w, tau, sd, delta_hat, theta_hat, x1, x2, z1, z2, cov1, cov2
         z1 = (a1, a2)
         z2 = (b1, b2)
         cov2 = ((p11a, p11b), (p12a, p12b), (p22a, p22b))
-    u_cmd = voltage_command(tau, w, e2, e3, tau_d_dot, z2, observers, sigma, Gamma3, B, R,
-                            K1, K2, kappa)
+    feedback3 = error_feedback(e3, Gamma3, transposed_product(B, e2), z2, observers, sigma)
+    u_cmd = voltage_command(tau, w, tau_d_dot, feedback3, R, K1, K2, kappa)
     if limited:
         u = (saturate(u_cmd[0], limit), saturate(u_cmd[1], limit))
     else:
         u = u_cmd
-    known1, known2 = observer_known_terms(e1, J, e2, e3, x2, z2, u, u_cmd, observers, sigma,
-                                          Gamma2, Gamma3, B, K2, kappa)
+    known1, known2 = observer_known_terms(feedback2, feedback3, e3, B, u, u_cmd, K2, kappa)
     return (e1, Phi, J, w_d, w_d_dot, e2, x1, x2, cov1, tau_d, tau_d_dot, e3, z1, z2, cov2,
             u_cmd, u, known1, known2)
 

@@ -162,7 +162,7 @@ def run_actuator_limits_study(quick: bool = False) -> StudyOutput:
     # differs from the default (compiled) one in the last bit of tanh (docs/performance.md).
     limited = tuple(r["limit_V"] for r in ad)
     other = rb.actuator_limit_runs(limited, ("adaptive-eso",), base=base, engine=ENGINE,
-                                   engine_kwargs=dict(substeps=SUBSTEPS, backend="numpy"),
+                                   engine_kwargs=dict(substeps=SUBSTEPS, backend="reference"),
                                    band_px=band) if limited else []
     spread = []
     for r, o in zip(ad, other):
@@ -175,7 +175,7 @@ def run_actuator_limits_study(quick: bool = False) -> StudyOutput:
         worst = max(d["relative_difference"] for d in spread)
         sensitivity = (
             "Under saturation the loop amplifies last-bit rounding differences: the same limited "
-            "runs with the numpy backend (identical operations, another `tanh` rounding) give steady "
+            "runs on the per-sample numpy reference engine (identical operations, another `tanh` rounding) give steady "
             "max |e_x| of " + ", ".join(f"{d['numpy_px']:.0f} px (±{d['limit_V']:g} V)" for d in spread)
             + " against " + ", ".join(f"{d['compiled_px']:.0f} px" for d in spread)
             + f" above, up to {100 * worst:.0f} % apart. Read these steady errors to that "
