@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Union
 
 import numpy as np
 
@@ -127,7 +126,6 @@ class Step:
                          f"must be made of differentiable terms")
 
 
-Term = Union[Constant, Ramp, Harmonic, Exponential, Step]
 _TERM_TYPES = (Constant, Ramp, Harmonic, Exponential, Step)
 
 

@@ -52,8 +52,6 @@ __all__ = [
 #: Finite-difference step of :func:`control.linearize` for this plant (SI states ~1e-3).
 LINEARIZATION_EPS = 1e-9
 
-_DELTA_NAMES = ("delta_hat1", "delta_hat2")
-
 
 def frozen_delta_controller(name: str, p: Parameters, delta_hat=(0.0, 0.0),
                             options: ControllerOptions | None = None, *,

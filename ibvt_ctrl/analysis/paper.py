@@ -7,7 +7,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 
-
 from ..errors import IbvtError
 from ..laws.controller import ControllerOptions
 from ..scenario import Scenario
@@ -23,7 +22,6 @@ __all__ = [
     "run_variant",
     "reproduction_variants",
     "period_sweep_variants",
-    "run_period_sweep",
 ]
 
 #: The paper's reported maximum steady-state errors [px] (§IV): (x, y).
@@ -148,8 +146,3 @@ def period_sweep_variants(periods_ms=(1, 2, 5, 10, 20)) -> list:
                     "sampled", period=Ts, gains=dict(sgn_boundary_layer=3e-6 * ms / 10.0)),
         ]
     return out
-
-
-def run_period_sweep(base: Scenario, periods_ms=(1, 2, 5, 10, 20)) -> list:
-    """Run :func:`period_sweep_variants` on ``base``; returns RunRecords."""
-    return [run_variant(v, base) for v in period_sweep_variants(periods_ms)]

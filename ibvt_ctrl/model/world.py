@@ -26,7 +26,6 @@ __all__ = [
     "project",
     "target_velocity_in_camera",
     "pose_rhs",
-    "relative_motion_rhs",
     "target_velocity_components",
     "pose_rates",
 ]
@@ -112,13 +111,3 @@ def pose_rhs(psi, eta):
     """Robot pose rates ``[ṗ_x, ṗ_z, ψ̇] = [ν sinψ, ν cosψ, ω]`` (no slip)."""
     eta = np.asarray(eta, dtype=float)
     return stack(*pose_rates(np.asarray(psi, dtype=float), eta[..., 0], eta[..., 1]))
-
-
-def relative_motion_rhs(XZ, eta, theta):
-    """``[Ẋ, Ż] = [θ2 - Zω, -ν + θ1 + Xω]`` (eq. 2) [m/s]."""
-    XZ = np.asarray(XZ, dtype=float)
-    eta = np.asarray(eta, dtype=float)
-    theta = np.asarray(theta, dtype=float)
-    X, Z = XZ[..., 0], XZ[..., 1]
-    v, om = eta[..., 0], eta[..., 1]
-    return np.stack([theta[..., 1] - Z * om, -v + theta[..., 0] + X * om], -1)
