@@ -75,6 +75,18 @@ def test_kinematics_sign_convention():
     assert v == pytest.approx(0.075) and om == pytest.approx(0.05 / (2 * 0.5))
 
 
+def test_plant_vector_layout_names_its_entries():
+    from ibvt_ctrl.model import plant as pl
+    vec = pl.plant_vector(P)
+    assert vec.shape == (pl.PLANT_VECTOR_SIZE,) == (sum(n for _, n in pl.PLANT_VECTOR),)
+    assert vec[pl.PLANT_LAM] == CAM.focal_length and vec[pl.PLANT_H] == CAM.height
+    assert vec[pl.PLANT_C] == ROBOT.coriolis_coeff
+    np.testing.assert_array_equal(vec[pl.PLANT_J_BAR:pl.PLANT_J_BAR + 4], np.ravel(ROBOT.J_bar_matrix))
+    np.testing.assert_array_equal(vec[pl.PLANT_B:pl.PLANT_B + 4], np.ravel(ROBOT.B_matrix))
+    for at, diagonal in zip((pl.PLANT_R, pl.PLANT_K1, pl.PLANT_K2), MOTOR.diagonals):
+        np.testing.assert_array_equal(vec[at:at + 2], diagonal)
+
+
 # ----------------------------------------------------------------- batch axis
 def test_rhs_batch_axis_equals_loop(rng):
     n = 7

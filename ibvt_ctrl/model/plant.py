@@ -16,13 +16,37 @@ from .motor import torque_rate
 from .robot import body_velocity, wheel_acceleration
 from .world import pose_rates, target_velocity_components
 
-__all__ = ["PLANT_VECTOR", "plant_vector", "plant_derivative", "world_plant_derivative",
-           "plant_rhs"]
+__all__ = ["PLANT_VECTOR", "PLANT_VECTOR_SIZE", "PLANT_LAM", "PLANT_H", "PLANT_J_BAR",
+           "PLANT_C", "PLANT_B", "PLANT_R", "PLANT_K1", "PLANT_K2", "plant_vector",
+           "plant_derivative", "world_plant_derivative", "plant_rhs"]
 
-#: Layout of :func:`plant_vector`: λ, h [m]; J̄ row-major; c; B = M̄⁻¹ row-major;
-#: the motor diagonals R [1/s], K1 [N·m·s/rad per s], K2 [N·m/(V·s)] (left, right).
-PLANT_VECTOR = ("lam", "h", "J11", "J12", "J21", "J22", "c", "B11", "B12", "B21", "B22",
-                "R1", "R2", "K1_1", "K1_2", "K2_1", "K2_2")
+#: Layout of :func:`plant_vector`: ``(name, size)`` of each entry, in order. λ, h [m];
+#: J̄ (eq. 5) row-major; the Coriolis coefficient c; B = M̄⁻¹ (eq. 8) row-major; the motor
+#: diagonals R [1/s], K1 [N·m·s/rad per s], K2 [N·m/(V·s)] (left, right).
+PLANT_VECTOR = (("lam", 1), ("h", 1), ("J_bar", 4), ("c", 1), ("B", 4), ("R", 2), ("K1", 2),
+                ("K2", 2))
+
+
+def _offsets(layout) -> tuple:
+    """``({name: offset}, total size)`` of a ``(name, size)`` layout."""
+    offsets, size = {}, 0
+    for name, n in layout:
+        offsets[name] = size
+        size += n
+    return offsets, size
+
+
+_OFFSETS, PLANT_VECTOR_SIZE = _offsets(PLANT_VECTOR)
+# Offsets of the entries of PLANT_VECTOR in the plant vector. Module-level ints, so that
+# the compiled kernels have them frozen into their machine code (ibvt_ctrl.kernels).
+PLANT_LAM = _OFFSETS["lam"]
+PLANT_H = _OFFSETS["h"]
+PLANT_J_BAR = _OFFSETS["J_bar"]
+PLANT_C = _OFFSETS["c"]
+PLANT_B = _OFFSETS["B"]
+PLANT_R = _OFFSETS["R"]
+PLANT_K1 = _OFFSETS["K1"]
+PLANT_K2 = _OFFSETS["K2"]
 
 _VECTOR_KEY = "_ibvt_plant_vector"
 
@@ -34,11 +58,11 @@ def plant_vector(p) -> np.ndarray:
     ----------
     p : Parameters
         (or the per-run stacks of the batch engine: then the result is
-        ``(len(PLANT_VECTOR), N)``).
+        ``(PLANT_VECTOR_SIZE, N)``).
 
     Returns
     -------
-    ndarray, shape (17,) or (17, N)
+    ndarray, shape (PLANT_VECTOR_SIZE,) or (PLANT_VECTOR_SIZE, N)
         Read-only; cached on ``p``.
     """
     cached = getattr(p, "__dict__", {}).get(_VECTOR_KEY)
@@ -48,14 +72,34 @@ def plant_vector(p) -> np.ndarray:
     J = np.asarray(rob.J_bar_matrix, dtype=float)
     B = np.asarray(rob.B_matrix, dtype=float)
     R, K1, K2 = (np.asarray(a, dtype=float) for a in mot.diagonals)
-    parts = [cam.focal_length, cam.height, J[..., 0, 0], J[..., 0, 1], J[..., 1, 0],
-             J[..., 1, 1], rob.coriolis_coeff, B[..., 0, 0], B[..., 0, 1], B[..., 1, 0],
-             B[..., 1, 1], R[..., 0], R[..., 1], K1[..., 0], K1[..., 1], K2[..., 0], K2[..., 1]]
+    entries = {"lam": (cam.focal_length,), "h": (cam.height,),
+               "J_bar": (J[..., 0, 0], J[..., 0, 1], J[..., 1, 0], J[..., 1, 1]),
+               "c": (rob.coriolis_coeff,),
+               "B": (B[..., 0, 0], B[..., 0, 1], B[..., 1, 0], B[..., 1, 1]),
+               "R": (R[..., 0], R[..., 1]), "K1": (K1[..., 0], K1[..., 1]),
+               "K2": (K2[..., 0], K2[..., 1])}
+    parts = []
+    for name, size in PLANT_VECTOR:
+        assert len(entries[name]) == size, name
+        parts.extend(entries[name])
     vec = np.stack(np.broadcast_arrays(*[np.asarray(a, dtype=float) for a in parts]))
     vec.setflags(write=False)
     if hasattr(p, "__dict__"):
         p.__dict__[_VECTOR_KEY] = vec   # frozen dataclasses too: like functools.cached_property
     return vec
+
+
+@kernel
+def _J_bar(prm):
+    """J̄ (eq. 5) row-major, from the plant vector ``prm`` (a kernel)."""
+    return (prm[PLANT_J_BAR], prm[PLANT_J_BAR + 1], prm[PLANT_J_BAR + 2],
+            prm[PLANT_J_BAR + 3])
+
+
+@kernel
+def _B(prm):
+    """B = M̄⁻¹ (eq. 8) row-major, from the plant vector ``prm`` (a kernel)."""
+    return prm[PLANT_B], prm[PLANT_B + 1], prm[PLANT_B + 2], prm[PLANT_B + 3]
 
 
 @kernel
@@ -71,21 +115,23 @@ def plant_derivative(xp, u, exo, prm):
         Motor voltages [V].
     exo : sequence of 6 components
         ``[θ1, θ2, ε1, ε2, d1, d2]`` [m/s, rad/s², N·m/s].
-    prm : sequence of 17 components
-        :func:`plant_vector`.
+    prm : sequence of PLANT_VECTOR_SIZE components
+        :func:`plant_vector` (layout :data:`PLANT_VECTOR`).
 
     Returns
     -------
     tuple of 6 components
     """
-    lam = prm[0]
-    Z = depth_of_row(xp[1], lam, prm[1])
-    v, omega = body_velocity(xp[2], xp[3], (prm[2], prm[3], prm[4], prm[5]))
+    lam = prm[PLANT_LAM]
+    Z = depth_of_row(xp[1], lam, prm[PLANT_H])
+    v, omega = body_velocity(xp[2], xp[3], _J_bar(prm))
     x_dot, y_dot = image_velocity(xp[0], xp[1], Z, lam, v, omega, exo[0], exo[1])
-    w1_dot, w2_dot = wheel_acceleration(xp[2], xp[3], xp[4], xp[5], exo[2], exo[3], prm[6],
-                                        (prm[7], prm[8], prm[9], prm[10]))
-    tau1_dot = torque_rate(xp[4], xp[2], u[0], exo[4], prm[11], prm[13], prm[15])
-    tau2_dot = torque_rate(xp[5], xp[3], u[1], exo[5], prm[12], prm[14], prm[16])
+    w1_dot, w2_dot = wheel_acceleration(xp[2], xp[3], xp[4], xp[5], exo[2], exo[3],
+                                        prm[PLANT_C], _B(prm))
+    tau1_dot = torque_rate(xp[4], xp[2], u[0], exo[4], prm[PLANT_R], prm[PLANT_K1],
+                           prm[PLANT_K2])
+    tau2_dot = torque_rate(xp[5], xp[3], u[1], exo[5], prm[PLANT_R + 1], prm[PLANT_K1 + 1],
+                           prm[PLANT_K2 + 1])
     return x_dot, y_dot, w1_dot, w2_dot, tau1_dot, tau2_dot
 
 
@@ -101,7 +147,7 @@ def world_plant_derivative(x, u, exo, q_dot, prm):
     """
     theta1, theta2 = target_velocity_components(q_dot[0], q_dot[1], x[8])
     d = plant_derivative(x, u, (theta1, theta2, exo[2], exo[3], exo[4], exo[5]), prm)
-    v, omega = body_velocity(x[2], x[3], (prm[2], prm[3], prm[4], prm[5]))
+    v, omega = body_velocity(x[2], x[3], _J_bar(prm))
     px_dot, pz_dot, psi_dot = pose_rates(x[8], v, omega)
     return d[0], d[1], d[2], d[3], d[4], d[5], px_dot, pz_dot, psi_dot
 
