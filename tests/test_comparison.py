@@ -19,6 +19,14 @@ def test_camera_cases_place_events_in_the_steady_state_window():
     assert not cases["ideal camera"].random and cases["Gaussian noise 2 px"].random
 
 
+def test_camera_cases_have_distinct_keys_that_the_claims_name():
+    from ibvt_ctrl.analysis.comparison import IDEAL_CASE, PAPER_CLAIMS
+    keys = [c.key for c in camera_cases()]
+    assert len(set(keys)) == len(keys) and keys[0] == IDEAL_CASE
+    assert {k for ks in PAPER_CLAIMS.values() for k in ks} <= set(keys)
+    assert CameraCase("ad hoc").key == "ad hoc"          # the key defaults to the name
+
+
 def test_run_cases_seeds_only_random_cases_and_matches_run_case():
     cases = [CameraCase("ideal"), CameraCase("noisy", CameraConditions(noise_px=1.0))]
     recs = run_cases(cases, seeds=[0, 1], t_final=1.0, controllers=("adaptive-eso", "kalman-vse"),
@@ -52,12 +60,12 @@ def test_claim_verdicts_judge_degradation_not_absolute_error():
             d["worst_max_error_px"] = {"x": ex}
         return d
 
-    summary = {
-        "ideal camera": {"kalman-vse": s(0, 2.0), "adaptive-eso": s(0, 5.0)},
+    summary = {   # by case key (camera_cases)
+        "ideal": {"kalman-vse": s(0, 2.0), "adaptive-eso": s(0, 5.0)},
         # Kalman still better in absolute terms (4 < 6) but degrades 2x against 1.2x:
-        "Student-t noise": {"kalman-vse": s(0, 4.0), "adaptive-eso": s(0, 6.0)},
+        "student-t": {"kalman-vse": s(0, 4.0), "adaptive-eso": s(0, 6.0)},
         "outliers": {"kalman-vse": s(0, 3.0), "adaptive-eso": s(1.0)},          # ESO fails
-        "manoeuvring target": {"kalman-vse": s(0, 2.1), "adaptive-eso": s(0, 5.1)},  # tie
+        "maneuver": {"kalman-vse": s(0, 2.1), "adaptive-eso": s(0, 5.1)},  # tie
     }
     v = claim_verdicts(summary)
     assert [c for _, c, _ in v["Gaussian noise"][1]] == ["supports", "contradicts"]
@@ -96,7 +104,8 @@ def test_eso_vs_kalman_study_builds_its_report(monkeypatch):
     from ibvt_ctrl.report import eso_kalman
     monkeypatch.setattr(eso_kalman, "camera_cases",
                         lambda t_final: camera_cases(t_final)[:1] + [
-                            CameraCase("Gaussian noise 2 px", CameraConditions(noise_px=2.0))])
+                            CameraCase("Gaussian noise 2 px", CameraConditions(noise_px=2.0),
+                                       key="noise-2px")])
     out = eso_kalman.run_eso_kalman_study(quick=True)
     assert set(out.figures) == {"conditions", "estimators"}   # no trace condition among the two
     assert "traces.png" not in out.markdown

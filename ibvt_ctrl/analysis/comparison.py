@@ -22,25 +22,34 @@ from ..sensing import CameraConditions
 from ..sim.engines import simulate
 from .metrics import steady_state_metrics
 
-__all__ = ["COMPARED_CONTROLLERS", "CameraCase", "CaseRecord", "camera_cases",
+__all__ = ["COMPARED_CONTROLLERS", "IDEAL_CASE", "CameraCase", "CaseRecord", "camera_cases",
            "run_case", "run_cases", "summarize", "winners", "TIE_RATIO", "PAPER_CLAIMS",
            "degradation", "claim_verdicts"]
 
 COMPARED_CONTROLLERS = ("adaptive-eso", "kalman-vse", "backstepping")
+#: Key of the ideal-camera case of :func:`camera_cases`, the reference of :func:`degradation`.
+IDEAL_CASE = "ideal"
 
 
 @dataclass(frozen=True)
 class CameraCase:
     """One test condition: a camera (and optionally a manoeuvring target).
 
-    ``random`` says whether the condition draws random numbers (then it is run with
-    several seeds); ``maneuver`` replaces the paper's smooth θ(t) by steps.
+    ``name`` is what a reader is shown; ``key`` (keyword-only; default: the name) is the
+    stable identifier that records, summaries and code find the case by. ``random`` says
+    whether the condition draws random numbers (then it is run with several seeds);
+    ``maneuver`` replaces the paper's smooth θ(t) by steps.
     """
 
     name: str
     conditions: CameraConditions = field(default_factory=CameraConditions)
     maneuver: bool = False
     maneuver_times: tuple = MANEUVER_STEP_TIMES
+    key: str | None = field(default=None, kw_only=True)
+
+    def __post_init__(self):
+        if self.key is None:
+            object.__setattr__(self, "key", self.name)
 
     @property
     def random(self) -> bool:
@@ -55,29 +64,30 @@ class CameraCase:
 
 
 def camera_cases(t_final: float = 20.0) -> list:
-    """The conditions of the study, ideal first. The occlusion and the target's manoeuvres
-    fall in the steady-state window: at 40 % of the horizon (8 s of 20 s) and at the
-    default step times scaled by ``t_final / 20``."""
+    """The conditions of the study, ideal first (key :data:`IDEAL_CASE`). The occlusion
+    and the target's manoeuvres fall in the steady-state window: at 40 % of the horizon
+    (8 s of 20 s) and at the default step times scaled by ``t_final / 20``."""
     C = CameraConditions
     t_occ = round(0.4 * t_final, 3)
     steps = tuple(round(v * t_final / 20.0, 3) for v in MANEUVER_STEP_TIMES)
     return [
-        CameraCase("ideal camera"),
-        CameraCase("Gaussian noise 0.5 px", C(noise_px=0.5)),
-        CameraCase("Gaussian noise 2 px", C(noise_px=2.0)),
+        CameraCase("ideal camera", key=IDEAL_CASE),
+        CameraCase("Gaussian noise 0.5 px", C(noise_px=0.5), key="noise-0.5px"),
+        CameraCase("Gaussian noise 2 px", C(noise_px=2.0), key="noise-2px"),
         CameraCase("Student-t noise, scale 1 px, 3 dof",
-                   C(noise_px=1.0, noise="student-t", noise_dof=3.0)),
+                   C(noise_px=1.0, noise="student-t", noise_dof=3.0), key="student-t"),
         CameraCase("outliers 2 % ±30 px (+0.5 px noise)",
-                   C(noise_px=0.5, outlier_prob=0.02, outlier_px=30.0)),
-        CameraCase("quantized to 1 px", C(quantize=True)),
-        CameraCase("latency 1 frame", C(latency_frames=1)),
-        CameraCase("latency 2 frames", C(latency_frames=2)),
-        CameraCase("frame-time jitter ±5 %", C(jitter=0.05)),
-        CameraCase("frame-time jitter ±20 %", C(jitter=0.2)),
-        CameraCase("20 % dropped frames", C(drop_prob=0.2)),
+                   C(noise_px=0.5, outlier_prob=0.02, outlier_px=30.0), key="outliers"),
+        CameraCase("quantized to 1 px", C(quantize=True), key="quantized"),
+        CameraCase("latency 1 frame", C(latency_frames=1), key="latency-1"),
+        CameraCase("latency 2 frames", C(latency_frames=2), key="latency-2"),
+        CameraCase("frame-time jitter ±5 %", C(jitter=0.05), key="jitter-5"),
+        CameraCase("frame-time jitter ±20 %", C(jitter=0.2), key="jitter-20"),
+        CameraCase("20 % dropped frames", C(drop_prob=0.2), key="dropped-20"),
         CameraCase(f"occlusion 0.3 s (t = {t_occ:g}–{t_occ + 0.3:g} s)",
-                   C(occlusions=((t_occ, t_occ + 0.3),))),
-        CameraCase("manoeuvring target (steps in θ)", maneuver=True, maneuver_times=steps),
+                   C(occlusions=((t_occ, t_occ + 0.3),)), key="occlusion"),
+        CameraCase("manoeuvring target (steps in θ)", maneuver=True, maneuver_times=steps,
+                   key="maneuver"),
     ]
 
 
@@ -85,7 +95,7 @@ def camera_cases(t_final: float = 20.0) -> list:
 class CaseRecord:
     """Summary of one run (no traces, so that records are cheap to pass between processes)."""
 
-    case: str
+    case: str                               # the case's key
     controller: str
     seed: int
     ok: bool
@@ -114,12 +124,12 @@ def run_case(case: CameraCase, controller: str, seed: int, t_final: float = 20.0
     try:
         res = simulate(sc, controller, "sampled", options=options)
     except IbvtError as exc:
-        return CaseRecord(case.name, controller, seed, False, f"{type(exc).__name__}: "
+        return CaseRecord(case.key, controller, seed, False, f"{type(exc).__name__}: "
                           f"{getattr(exc, 'condition', str(exc))}", getattr(exc, "t", None))
     m = steady_state_metrics(res)
     mask = res.t >= sc.steady_state_start
     u = res.stack(("u1", "u2"))[mask]
-    rec = CaseRecord(case.name, controller, seed, True,
+    rec = CaseRecord(case.key, controller, seed, True,
                      max_error_px=(m["max_abs_error_px"]["x"], m["max_abs_error_px"]["y"]),
                      rms_error_px=(m["rms_error_px"]["x"], m["rms_error_px"]["y"]),
                      rms_voltage_V=_rms(u), max_voltage_V=m["max_abs_voltage_V"],
@@ -177,7 +187,7 @@ def run_cases(cases, seeds, t_final: float = 20.0, controllers=COMPARED_CONTROLL
 def summarize(records) -> dict:
     """Per (case, controller): runs, failures, failure rate and, over the runs that did not
     fail, the worst and median maximum error, mean RMS error, effort, chatter and
-    estimator errors. Keys ``summary[case][controller]``."""
+    estimator errors. Keys ``summary[case key][controller]``."""
     out: dict = {}
     for r in records:
         out.setdefault(r.case, {}).setdefault(r.controller, []).append(r)
@@ -218,7 +228,7 @@ TIE_RATIO = 1.1
 def winners(summary, contenders=("adaptive-eso", "kalman-vse")) -> dict:
     """Per case: which contender has the lower worst-case maximum x error (a controller
     that failed in any run loses to one that did not), and the ratio of the other's error
-    to the winner's. ``{case: (winner or None, ratio or None, reason)}``; errors within
+    to the winner's. ``{case key: (winner or None, ratio or None, reason)}``; errors within
     :data:`TIE_RATIO` of each other are a tie (winner None)."""
     out = {}
     for case, by_ctrl in summary.items():
@@ -245,17 +255,18 @@ def winners(summary, contenders=("adaptive-eso", "kalman-vse")) -> dict:
 
 
 #: The paper's §I claims: the Kalman VSE needs these, the adaptive law and ESOs do not;
-#: each with the conditions (name prefixes of :func:`camera_cases`) that test it.
+#: each with the conditions (keys of :func:`camera_cases`) that test it.
 PAPER_CLAIMS = {
-    "Gaussian noise": ("Student-t", "outliers"),
-    "smooth target motion": ("manoeuvring",),
-    "uniform sampling": ("frame-time jitter", "20 % dropped"),
+    "Gaussian noise": ("student-t", "outliers"),
+    "smooth target motion": ("maneuver",),
+    "uniform sampling": ("jitter-5", "jitter-20", "dropped-20"),
 }
 
 
-def degradation(summary, case: str, controller: str, ideal: str = "ideal camera"):
-    """How much worse ``controller`` does under ``case`` than on the ideal camera: the
-    failure rate, and the ratio of the worst max |e_x| (None when every run failed)."""
+def degradation(summary, case: str, controller: str, ideal: str = IDEAL_CASE):
+    """How much worse ``controller`` does under ``case`` than on the ideal camera (case
+    keys): the failure rate, and the ratio of the worst max |e_x| (None when every run
+    failed)."""
     s, s0 = summary[case][controller], summary[ideal][controller]
     ratio = None
     if "worst_max_error_px" in s and "worst_max_error_px" in s0:
@@ -268,14 +279,14 @@ def claim_verdicts(summary, claims=PAPER_CLAIMS, kalman="kalman-vse", eso="adapt
     (not by which is better in absolute terms). A condition supports the claim when the
     Kalman VSE fails more often, or, neither failing, degrades more than :data:`TIE_RATIO`
     times as much as the ESO controller; it contradicts it in the opposite case; otherwise
-    it is neutral. ``{claim: (verdict, [(case, 'supports'|'contradicts'|'neutral',
+    it is neutral. ``{claim: (verdict, [(case key, 'supports'|'contradicts'|'neutral',
     detail)])}`` with verdict ``supported``, ``not supported``, ``partly supported``,
     ``undecided`` or ``no data``."""
     out = {}
-    for claim, prefixes in claims.items():
+    for claim, cases in claims.items():
         rows = []
         for case in summary:
-            if not case.startswith(prefixes) or "ideal camera" not in summary:
+            if case not in cases or IDEAL_CASE not in summary:
                 continue
             fk, rk = degradation(summary, case, kalman)
             fe, re_ = degradation(summary, case, eso)

@@ -33,7 +33,11 @@ TARGET_MAX_ERROR_PX = {"adaptive-eso": (2.5, 0.3)}
 @dataclass(frozen=True)
 class Variant:
     """One configuration to simulate: a controller, an engine and what differs from the
-    paper scenario and the default gains/options."""
+    paper scenario and the default gains/options.
+
+    ``label`` is what a reader is shown; ``key`` (keyword-only) is the stable identifier
+    that code finds the run by, so that a label can be reworded freely.
+    """
 
     label: str
     controller: str
@@ -43,6 +47,7 @@ class Variant:
     options: dict = field(default_factory=dict)
     scenario: dict = field(default_factory=dict)
     engine_kwargs: dict = field(default_factory=dict)
+    key: str = field(kw_only=True)
 
     def build(self, base: Scenario) -> tuple:
         p = base.params
@@ -102,26 +107,30 @@ def run_variant(variant: Variant, base: Scenario) -> RunRecord:
 
 def reproduction_variants(quick: bool = False) -> list:
     """The variants of the §IV table (quick: without the slow continuous adaptive runs and
-    the 1 and 2 ms runs)."""
+    the 1 and 2 ms runs). Keys ``"<controller>/<engine>"``, e.g. ``"proposed/sampled-10ms"``."""
     v = [
         Variant("standard backstepping · python-control (continuous)", "backstepping",
-                "python-control"),
-        Variant("standard backstepping · sampled 10 ms", "backstepping", "sampled"),
+                "python-control", key="backstepping/python-control"),
+        Variant("standard backstepping · sampled 10 ms", "backstepping", "sampled",
+                key="backstepping/sampled-10ms"),
         Variant("proposed, boundary layer 3e-6 m · python-control (continuous)",
-                "adaptive-eso", "python-control", engine_kwargs=dict(method="RK45")),
-        Variant("proposed, boundary layer 3e-6 m · sampled 10 ms", "adaptive-eso", "sampled"),
+                "adaptive-eso", "python-control", engine_kwargs=dict(method="RK45"),
+                key="proposed/python-control"),
+        Variant("proposed, boundary layer 3e-6 m · sampled 10 ms", "adaptive-eso", "sampled",
+                key="proposed/sampled-10ms"),
         Variant("proposed, boundary layer 1e-6 m · sampled 5 ms", "adaptive-eso", "sampled",
-                period=0.005, gains=dict(sgn_boundary_layer=1e-6)),
+                period=0.005, gains=dict(sgn_boundary_layer=1e-6), key="proposed/sampled-5ms"),
         Variant("proposed, boundary layer 2e-7 m · sampled 2 ms", "adaptive-eso", "sampled",
-                period=0.002, gains=dict(sgn_boundary_layer=2e-7)),
+                period=0.002, gains=dict(sgn_boundary_layer=2e-7), key="proposed/sampled-2ms"),
         Variant("proposed as printed (exact sgn, no motor-ZOH compensation) · sampled 10 ms",
                 "adaptive-eso", "sampled", gains=dict(sgn_boundary_layer=0.0),
-                options=dict(motor_zoh_compensation=False)),
+                options=dict(motor_zoh_compensation=False),
+                key="proposed-as-printed/sampled-10ms"),
         Variant("proposed, exact sgn · sampled 1 ms", "adaptive-eso", "sampled", period=0.001,
-                gains=dict(sgn_boundary_layer=0.0)),
+                gains=dict(sgn_boundary_layer=0.0), key="proposed-exact-sgn/sampled-1ms"),
         Variant("proposed, exact sgn · python-control (continuous)", "adaptive-eso",
                 "python-control", gains=dict(sgn_boundary_layer=0.0),
-                engine_kwargs=dict(method="RK45")),
+                engine_kwargs=dict(method="RK45"), key="proposed-exact-sgn/python-control"),
     ]
     if quick:
         v = [x for x in v if not (x.controller == "adaptive-eso" and x.engine == "python-control")
@@ -131,18 +140,23 @@ def reproduction_variants(quick: bool = False) -> list:
 
 def period_sweep_variants(periods_ms=(1, 2, 5, 10, 20)) -> list:
     """Camera-period sweep: baseline, the paper's design as printed, with the motor-ZOH
-    compensation, and with the compensation and a boundary layer scaled with the period."""
+    compensation, and with the compensation and a boundary layer scaled with the period.
+
+    A variant's key names its series, the same at every period (the period tells the
+    runs of a series apart)."""
     out = []
     for ms in periods_ms:
         Ts = ms * 1e-3
         out += [
-            Variant("standard backstepping", "backstepping", "sampled", period=Ts),
+            Variant("standard backstepping", "backstepping", "sampled", period=Ts,
+                    key="backstepping"),
             Variant("proposed as printed (ϵ = 3e-6 m, no motor-ZOH compensation)",
                     "adaptive-eso", "sampled", period=Ts,
-                    options=dict(motor_zoh_compensation=False)),
+                    options=dict(motor_zoh_compensation=False), key="proposed-as-printed"),
             Variant("proposed + motor-ZOH compensation (ϵ = 3e-6 m)", "adaptive-eso",
-                    "sampled", period=Ts),
+                    "sampled", period=Ts, key="proposed-zoh"),
             Variant("proposed + motor-ZOH compensation, ϵ = 3e-6 m · Ts/10 ms", "adaptive-eso",
-                    "sampled", period=Ts, gains=dict(sgn_boundary_layer=3e-6 * ms / 10.0)),
+                    "sampled", period=Ts, gains=dict(sgn_boundary_layer=3e-6 * ms / 10.0),
+                    key="proposed-zoh-scaled-layer"),
         ]
     return out

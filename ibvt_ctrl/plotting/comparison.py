@@ -9,10 +9,22 @@ __all__ = ["condition_bars_figure", "condition_traces_figure", "estimator_figure
 _COLORS = {"adaptive-eso": "tab:orange", "kalman-vse": "tab:blue", "backstepping": "tab:gray"}
 
 
-def condition_bars_figure(summary, cases, controllers, title: str) -> Figure:
+def condition_bars_figure(summary, cases, controllers, title: str, labels=None) -> Figure:
     """Worst-case max steady-state |e_x| and mean voltage chatter per condition and
     controller (grouped bars, log scale); a controller that failed in some run is marked
-    with its failure count."""
+    with its failure count.
+
+    Parameters
+    ----------
+    summary : dict
+        ``{case: {controller: summary}}`` (:func:`~ibvt_ctrl.analysis.comparison.summarize`).
+    cases : sequence
+        The keys of ``summary`` to draw, in order.
+    controllers : sequence of str
+    title : str
+    labels : sequence of str, optional
+        The conditions' names shown on the axis (default: ``cases``).
+    """
     fig = Figure(figsize=(12, 8.5), layout="constrained")
     axes = fig.subplots(2, 1, sharex=True)
     x = np.arange(len(cases))
@@ -41,7 +53,8 @@ def condition_bars_figure(summary, cases, controllers, title: str) -> Figure:
         ax.set_ylabel(ylabel)
         ax.grid(True, axis="y", which="both", alpha=0.3)
     axes[0].legend(fontsize=9, title="×k/n: failed (diverged or lost) in k of n runs")
-    axes[1].set_xticks(x, cases, rotation=30, ha="right", fontsize=9)
+    axes[1].set_xticks(x, cases if labels is None else labels, rotation=30, ha="right",
+                       fontsize=9)
     fig.suptitle(title)
     return fig
 

@@ -109,24 +109,23 @@ def voltage_figure(results, title: str) -> Figure:
     return fig
 
 
-def period_sweep_figure(rows, title: str) -> Figure:
+def period_sweep_figure(series, title: str) -> Figure:
     """Steady-state max |e1| against camera period for several controller variants.
 
     Parameters
     ----------
-    rows : sequence of dict
-        Each with ``variant``, ``period_ms``, ``ok`` (bool), ``max_x_px``, ``max_y_px``;
-        runs that failed are drawn as crosses at the top of the axis.
+    series : sequence of (str, sequence of dict)
+        One curve per controller variant: its legend label and its runs, each a dict with
+        ``period_ms``, ``ok`` (bool), ``max_x_px``, ``max_y_px``; runs that failed are
+        drawn as crosses at the top of the axis.
     """
     fig = Figure(figsize=(10, 4.5), layout="constrained")
     axes = fig.subplots(1, 2)
-    variants = list(dict.fromkeys(r["variant"] for r in rows))
-    for v in variants:
-        sel = [r for r in rows if r["variant"] == v]
+    for label, sel in series:
         for col, key in enumerate(("max_x_px", "max_y_px")):
             ok = [r for r in sel if r["ok"]]
             line, = axes[col].plot([r["period_ms"] for r in ok], [r[key] for r in ok], "o-",
-                                   label=v)
+                                   label=label)
             bad = [r for r in sel if not r["ok"]]
             if bad:
                 axes[col].plot([r["period_ms"] for r in bad], [np.nan] * len(bad))

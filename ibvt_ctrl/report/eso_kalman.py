@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..analysis.comparison import (TIE_RATIO, COMPARED_CONTROLLERS, camera_cases, claim_verdicts, run_cases,
-                                   summarize, winners)
+from ..analysis.comparison import (TIE_RATIO, COMPARED_CONTROLLERS, IDEAL_CASE, camera_cases,
+                                   claim_verdicts, run_cases, summarize, winners)
 from ..errors import IbvtError
 from ..laws.eso import DiscreteESO
 from ..laws.kalman import (KalmanVSEParams, continuous_do_gain, discrete_do_gain,
@@ -52,77 +52,79 @@ def run_eso_kalman_study(quick: bool = False, progress=None) -> StudyOutput:
     seeds = [0] if quick else [0, 1, 2]
     cases = camera_cases(t_final)
     if quick:   # a smoke test of every code path: one condition of each kind
-        keep = ("ideal", "Gaussian noise 2", "outliers", "latency 1", "frame-time jitter ±20",
-                "20 % dropped", "occlusion", "manoeuvring")
-        cases = [c for c in cases if c.name.startswith(keep)]
+        keep = (IDEAL_CASE, "noise-2px", "outliers", "latency-1", "jitter-20", "dropped-20",
+                "occlusion", "maneuver")
+        cases = [c for c in cases if c.key in keep]
     records = run_cases(cases, seeds, t_final=t_final, progress=progress)
-    summary = summarize(records)
+    summary = summarize(records)     # by case key, as are win and the records
     win = winners(summary)
     names = [c.name for c in cases]
+    name_of = {c.key: c.name for c in cases}
     ctrls = list(COMPARED_CONTROLLERS)
 
     # Traces of a few conditions (seed 0), for the figures.
-    shown = (("manoeuvring target",) if quick else
-             ("Gaussian noise 2 px", "latency 1 frame", "occlusion", "manoeuvring target"))
-    trace_cases = [c for c in cases if c.name.startswith(shown)]
+    shown = (("maneuver",) if quick else ("noise-2px", "latency-1", "occlusion", "maneuver"))
+    trace_cases = [c for c in cases if c.key in shown]
     traces = {}
     for case in trace_cases:
-        traces[case.name] = {}
+        traces[case.key] = {}
         for ctrl in ctrls:
             try:
-                traces[case.name][ctrl] = simulate(case.scenario(0, t_final), ctrl, "sampled")
+                traces[case.key][ctrl] = simulate(case.scenario(0, t_final), ctrl, "sampled")
             except IbvtError:
-                traces[case.name][ctrl] = None
-    man = traces.get("manoeuvring target (steps in θ)", {})
+                traces[case.key][ctrl] = None
+    man = traces.get("maneuver", {})
     traces_md = "![traces](traces.png)" if traces else ""
     figures = {
-        "conditions": condition_bars_figure(summary, names, ctrls,
+        "conditions": condition_bars_figure(summary, [c.key for c in cases], ctrls,
                                             "Worst steady-state error and voltage chatter per "
-                                            "camera condition"),
+                                            "camera condition", labels=names),
         "estimators": estimator_figure(man.get("kalman-vse"), man.get("adaptive-eso"),
                                        "Estimates on the manoeuvring target"),
     }
     if traces:
         figures["traces"] = condition_traces_figure(
-            traces, "Tracking error e_x under selected conditions (seed 0)")
+            {name_of[key]: by_ctrl for key, by_ctrl in traces.items()},
+            "Tracking error e_x under selected conditions (seed 0)")
 
     head = ("| condition | controller | runs | failed | worst max \\|e_x\\| [px] | worst max "
             "\\|e_y\\| [px] | mean RMS e_x [px] | RMS u [V] | TV(u) [V] | ε̂ err RMS [rad/s²] | "
             "d̂ err RMS [N·m/s] | θ̂ err RMS [m/s] |\n|---|---|---|---|---|---|---|---|---|---|---|---|")
     lines = [head]
-    for case in names:
+    for case in cases:
         for ctrl in ctrls:
-            s = summary[case][ctrl]
+            s = summary[case.key][ctrl]
             if "worst_max_error_px" in s:
                 lines.append(
-                    f"| {case} | {ctrl} | {s['runs']} | {s['failures']} | "
+                    f"| {case.name} | {ctrl} | {s['runs']} | {s['failures']} | "
                     f"{_f(s['worst_max_error_px']['x'])} | {_f(s['worst_max_error_px']['y'], 3)} | "
                     f"{_f(s['mean_rms_error_px']['x'])} | {_f(s['mean_rms_voltage_V'], 2)} | "
                     f"{s['mean_voltage_tv_V']:.0f} | {_f(s.get('mean_eps_err_rms'), 2)} | "
                     f"{_f(s.get('mean_d_err_rms'), 2)} | {_f(s.get('mean_theta_err_rms'), 3)} |")
             else:
-                lines.append(f"| {case} | {ctrl} | {s['runs']} | {s['failures']} | **all failed** "
+                lines.append(f"| {case.name} | {ctrl} | {s['runs']} | {s['failures']} | **all failed** "
                              f"| | | | | | | |")
-    failures = [f"- {case} · {ctrl}: " + "; ".join(summary[case][ctrl]["failures_detail"])
-                for case in names for ctrl in ctrls if summary[case][ctrl]["failures"]]
+    failures = [f"- {case.name} · {ctrl}: " + "; ".join(summary[case.key][ctrl]["failures_detail"])
+                for case in cases for ctrl in ctrls if summary[case.key][ctrl]["failures"]]
 
     wins = {"adaptive-eso": [], "kalman-vse": []}
     verdict_lines = []
-    for case in names:
-        w, ratio, why = win[case]
-        if w is None:
-            verdict_lines.append(f"- {case}: neither ({why}).")
+    for case in cases:
+        winner, ratio, why = win[case.key]
+        if winner is None:
+            verdict_lines.append(f"- {case.name}: neither ({why}).")
             continue
         else:
-            wins[w].append(case)
-            verdict_lines.append(f"- {case}: **{w}**" + (f", {ratio:.1f}× lower worst max |e_x|"
-                                                          if ratio is not None else f" ({why})") + ".")
+            wins[winner].append(case.key)
+            verdict_lines.append(f"- {case.name}: **{winner}**"
+                                 + (f", {ratio:.1f}× lower worst max |e_x|"
+                                    if ratio is not None else f" ({why})") + ".")
 
     def _u(case, ctrl):
         return summary.get(case, {}).get(ctrl, {}).get("mean_rms_voltage_V")
 
-    noise_case = "Gaussian noise 0.5 px"
-    effort = ", ".join(f"{c} {_f(_u('ideal camera', c), 1)} V → {_f(_u(noise_case, c), 0)} V"
+    noise_case = "noise-0.5px"
+    effort = ", ".join(f"{c} {_f(_u(IDEAL_CASE, c), 1)} V → {_f(_u(noise_case, c), 0)} V"
                        for c in ctrls)
     early = [r for r in records if not r.ok and r.failure_time_s is not None
              and r.failure_time_s < 1.0]
@@ -130,7 +132,7 @@ def run_eso_kalman_study(quick: bool = False, progress=None) -> StudyOutput:
             and r.failure_time_s >= 1.0]
 
     def _who(recs):
-        return ", ".join(sorted({f"{r.controller} ({r.case})" for r in recs})) or "none"
+        return ", ".join(sorted({f"{r.controller} ({name_of[r.case]})" for r in recs})) or "none"
 
     timing = (f"Failures in the first second, during the initial transient (no voltage limit, "
               f"as in the paper): {_who(early)}. Failures later, in the steady state: "
@@ -142,7 +144,7 @@ def run_eso_kalman_study(quick: bool = False, progress=None) -> StudyOutput:
               f"gates implausible measurements.")
     claim_lines = []
     for claim, (verdict, rows_) in claim_verdicts(summary).items():
-        detail = "; ".join(f"{case}: {call} ({d})" for case, call, d in rows_) or "no condition"
+        detail = "; ".join(f"{name_of[case]}: {call} ({d})" for case, call, d in rows_) or "no condition"
         claim_lines.append(f"- needs {claim}: **{verdict}** here — {detail}.")
     gains, gain_md = _gain_section(45.0, 0.01)
     g = paper_parameters().gains
@@ -223,16 +225,18 @@ same as, the ESO's current form (whose double pole is exactly e^(−ρTs)):
 place of the ESOs (same ρ); the estimates differ from the ESOs' by about the gain mismatch
 above (about 1 % of their range; the test allows 3 %) (`tests/test_kalman.py::test_kalman_do_option_gives_the_eso_estimates`).
 """
+    # Shown by case name, as the tables are.
     metrics = {"t_final_s": t_final, "seeds": seeds, "quick": quick,
-               "controllers": ctrls, "conditions": names, "summary": summary,
-               "winners": {c: {"winner": w, "ratio": r, "why": why}
-                           for c, (w, r, why) in win.items()},
+               "controllers": ctrls, "conditions": names,
+               "summary": {name_of[key]: s for key, s in summary.items()},
+               "winners": {name_of[key]: {"winner": w, "ratio": r, "why": why}
+                           for key, (w, r, why) in win.items()},
                "gain_equivalence": gains,
-               "runs": [{k: v for k, v in rec.__dict__.items() if k != "wall_time_s"}
-                        for rec in records]}
+               "runs": [{k: (name_of[v] if k == "case" else v) for k, v in rec.__dict__.items()
+                         if k != "wall_time_s"} for rec in records]}
     headline = (f"adaptive-eso better in {len(wins['adaptive-eso'])}, kalman-vse in "
                 f"{len(wins['kalman-vse'])} of {len(names)} camera conditions")
-    timing = {"run_wall_time_s": {f"{r.case} · {r.controller} · seed {r.seed}": r.wall_time_s
+    timing = {"run_wall_time_s": {f"{name_of[r.case]} · {r.controller} · seed {r.seed}": r.wall_time_s
                                   for r in records}}
     return StudyOutput(title="ESO versus Kalman visual state estimator", markdown=md,
                        metrics=metrics, figures=figures, timing=timing, headline=headline)

@@ -34,10 +34,11 @@ def _table(rows) -> str:
 
 
 def _verdicts(rows) -> list:
-    tx, ty = TARGET_MAX_ERROR_PX["adaptive-eso"]
+    target_x, target_y = TARGET_MAX_ERROR_PX["adaptive-eso"]
     out = []
-    base = {r["engine"] + str(r["period_ms"]): r for r in rows
-            if r["controller"] == "backstepping" and r["ok"]}
+    # The baseline run of each engine and period, to compare each proposed run with.
+    baseline = {(r["engine"], r["period_ms"]): r for r in rows
+                if r["controller"] == "backstepping" and r["ok"]}
     for r in rows:
         if r["controller"] != "adaptive-eso":
             continue
@@ -45,8 +46,8 @@ def _verdicts(rows) -> list:
             out.append(f"- {r['label']}: **fails** ({r['error_type']} at t = "
                        f"{_fmt(r['error_time_s'], 3)} s): {r['error']}")
             continue
-        meets = r["max_x_px"] <= tx and r["max_y_px"] <= ty
-        ref = base.get(r["engine"] + str(r["period_ms"])) or base.get("sampled10.0")
+        meets = r["max_x_px"] <= target_x and r["max_y_px"] <= target_y
+        ref = baseline.get((r["engine"], r["period_ms"])) or baseline.get(("sampled", 10.0))
         ratio = f"; baseline/proposed x ratio {ref['max_x_px'] / r['max_x_px']:.1f}" if ref else ""
         why = ""
         if not meets:
@@ -57,7 +58,7 @@ def _verdicts(rows) -> list:
                    f"{r['max_u_ss_V']:.0f} V), so the error is set by the chattering")
         out.append(f"- {r['label']}: {r['max_x_px']:.2f} px x, {r['max_y_px']:.3f} px y → "
                    f"{'**meets**' if meets else '**does not meet**'} the target "
-                   f"(≤ {tx} px x, ≤ {ty} px y){ratio}{why}.")
+                   f"(≤ {target_x} px x, ≤ {target_y} px y){ratio}{why}.")
     return out
 
 
@@ -78,31 +79,34 @@ def run_paper_study(quick: bool = False, progress=None) -> StudyOutput:
 
     recs = [run(v, base) for v in variants]
     rows = [r.row() for r in recs]
-    by_label = {r.variant.label: r for r in recs}
+    by_key = {r.variant.key: r for r in recs}
 
     # How d̄ enters eq. 14: both readings, sampled 10 ms.
     reading = []
     for dr in (("voltage",) if quick else ("torque-rate", "voltage")):
         for ctrl in ("backstepping", "adaptive-eso"):
             rec = run(Variant(f"{ctrl} · d̄ read as {dr}", ctrl, "sampled",
-                              scenario=dict(d_reading=dr)), base)
+                              scenario=dict(d_reading=dr), key=f"{ctrl}/d-read-as-{dr}"), base)
             reading.append(rec.row() | {"d_reading": dr})
 
     # The 512 × 512 field of view, which the paper's simulation does not limit.
     fov = [run(Variant(f"{ctrl} · sampled 10 ms · field-of-view check on", ctrl,
-                       "sampled", scenario=dict(fov_check=True)), base).row()
+                       "sampled", scenario=dict(fov_check=True), key=f"{ctrl}/fov-check"),
+               base).row()
            for ctrl in ("backstepping", "adaptive-eso")]
 
-    sweep = [run(v, base).row() | {"variant": v.label} for v in period_sweep_variants(periods)]
+    sweep, sweep_series = [], {}     # rows; (label, rows) of each series, by variant key
+    for v in period_sweep_variants(periods):
+        row = run(v, base).row() | {"variant": v.label}
+        sweep.append(row)
+        sweep_series.setdefault(v.key, (v.label, []))[1].append(row)
 
     # Engine agreement on the same controller settings.
     agree = []
-    for ctrl, pc_label, s_label in (
-            ("backstepping", "standard backstepping · python-control (continuous)",
-             "standard backstepping · sampled 10 ms"),
-            ("adaptive-eso", "proposed, boundary layer 3e-6 m · python-control (continuous)",
-             "proposed, boundary layer 3e-6 m · sampled 10 ms")):
-        a, b = by_label.get(pc_label), by_label.get(s_label)
+    for ctrl, continuous_key, sampled_key in (
+            ("backstepping", "backstepping/python-control", "backstepping/sampled-10ms"),
+            ("adaptive-eso", "proposed/python-control", "proposed/sampled-10ms")):
+        a, b = by_key.get(continuous_key), by_key.get(sampled_key)
         if a is None or b is None or not (a.ok and b.ok):
             continue
         n = min(len(a.result.t), len(b.result.t))
@@ -112,13 +116,14 @@ def run_paper_study(quick: bool = False, progress=None) -> StudyOutput:
                       "max_diff_px_ss": d[mask].max(0).tolist()})
 
     figures = {}
-    pc_b = by_label["standard backstepping · python-control (continuous)"]
-    s_b = by_label["standard backstepping · sampled 10 ms"]
-    prop_pc = by_label.get("proposed, boundary layer 3e-6 m · python-control (continuous)")
-    prop_s = by_label["proposed, boundary layer 3e-6 m · sampled 10 ms"]
-    prop_fast = by_label.get("proposed, boundary layer 2e-7 m · sampled 2 ms")
-    proposed = [r.result for r in (prop_pc, prop_s, prop_fast) if r is not None and r.ok]
-    baseline = [r.result for r in (pc_b, s_b) if r.ok]
+    baseline_continuous = by_key["backstepping/python-control"]
+    baseline_sampled = by_key["backstepping/sampled-10ms"]
+    proposed_continuous = by_key.get("proposed/python-control")       # not in quick mode
+    proposed_sampled = by_key["proposed/sampled-10ms"]
+    proposed_fast = by_key.get("proposed/sampled-2ms")                 # not in quick mode
+    proposed = [r.result for r in (proposed_continuous, proposed_sampled, proposed_fast)
+                if r is not None and r.ok]
+    baseline = [r.result for r in (baseline_continuous, baseline_sampled) if r.ok]
     figures["fig3_image_plane_proposed"] = image_plane_figure(
         proposed, "Fig. 3: projection on the image plane, proposed controller")
     figures["fig4_image_plane_backstepping"] = image_plane_figure(
@@ -129,14 +134,14 @@ def run_paper_study(quick: bool = False, progress=None) -> StudyOutput:
                    "backstepping": PAPER_MAX_ERROR_PX["backstepping"]})
     figures["voltages"] = voltage_figure(baseline[:1] + proposed[:2],
                                          "Motor voltages (no limit, as in the paper)")
-    animated = [r.result for r in (s_b, prop_s) if r.ok]
+    animated = [r.result for r in (baseline_sampled, proposed_sampled) if r.ok]
     animations = ({"image_plane": image_plane_animation(
         animated, "§IV image plane", n_frames=12 if quick else 80)} if animated else {})
     figures["period_sweep"] = period_sweep_figure(
-        sweep, "Steady-state error against camera period (sampled engine)")
+        list(sweep_series.values()), "Steady-state error against camera period (sampled engine)")
 
-    px, py = PAPER_MAX_ERROR_PX["backstepping"]
-    qx, qy = PAPER_MAX_ERROR_PX["adaptive-eso"]
+    paper_baseline_x, paper_baseline_y = PAPER_MAX_ERROR_PX["backstepping"]
+    paper_proposed_x, paper_proposed_y = PAPER_MAX_ERROR_PX["adaptive-eso"]
     sweep_lines = ["| variant | period [ms] | max \\|e_x\\| [px] | max \\|e_y\\| [px] | max \\|u\\| t≥5 s [V] | outcome |",
                    "|---|---|---|---|---|---|"]
     for r in sweep:
@@ -166,8 +171,8 @@ torque-rate disturbance (d = d̄, see below), adaptation gain W = 3e-5·I, comma
 constant 10 ms (continuous engine), backward differences (sampled engine), current-form ESOs.
 Numbers produced by `ibvt-ctrl report paper{' --quick' if quick else ''}` on this run.
 
-Paper (§IV): standard backstepping **{px} px** (x), **{py} px** (y); proposed **{qx} px** (x),
-**{qy} px** (y). Target here: proposed ≤ {TARGET_MAX_ERROR_PX['adaptive-eso'][0]} px x and
+Paper (§IV): standard backstepping **{paper_baseline_x} px** (x), **{paper_baseline_y} px** (y); proposed **{paper_proposed_x} px** (x),
+**{paper_proposed_y} px** (y). Target here: proposed ≤ {TARGET_MAX_ERROR_PX['adaptive-eso'][0]} px x and
 ≤ {TARGET_MAX_ERROR_PX['adaptive-eso'][1]} px y, baseline at least 10 times worse in x.
 
 ## Maximum steady-state errors
@@ -235,9 +240,9 @@ period.
         "runs": rows, "d_reading": reading, "field_of_view": fov, "period_sweep": sweep,
         "engine_agreement": agree,
     }
-    ps, bs = by_label["proposed, boundary layer 3e-6 m · sampled 10 ms"], s_b
-    headline = (f"baseline {_fmt(bs.row().get('max_x_px'))} px x (paper 49.01); proposed at 10 ms "
-                f"{_fmt(ps.row().get('max_x_px'))} px x (paper 2.08)")
+    headline = (f"baseline {_fmt(baseline_sampled.row().get('max_x_px'))} px x (paper 49.01); "
+                f"proposed at 10 ms {_fmt(proposed_sampled.row().get('max_x_px'))} px x "
+                f"(paper 2.08)")
     return StudyOutput(title="§IV reproduction: proposed adaptive-ESO controller vs standard "
                              "backstepping", markdown=md, metrics=metrics, figures=figures,
                        timing={"run_wall_time_s": wall}, headline=headline,
