@@ -17,11 +17,13 @@ __all__ = ["SCENARIO_KEYS", "scenario_from_mapping", "SweepStudySpec", "study_fr
 #: Top-level scalar keys a scenario file may set (fields of Scenario).
 SCENARIO_KEYS = ("name", "t_final", "dt", "s0_px", "sd_px", "d_reading", "w0", "tau0",
                  "steady_state_from", "fov_check")
-_SECTIONS = {"camera": CameraParams, "robot": RobotParams, "motor": MotorParams,
-             "gains": GainParams}
-_TYPES = {"name": str, "t_final": (int, float), "dt": (int, float), "s0_px": list,
-          "sd_px": list, "d_reading": str, "w0": list, "tau0": list,
-          "steady_state_from": (int, float), "fov_check": bool}
+#: Parameter tables a scenario file may have, and the dataclass each one sets.
+_PARAMETER_SECTIONS = {"camera": CameraParams, "robot": RobotParams, "motor": MotorParams,
+                       "gains": GainParams}
+#: The type(s) each of :data:`SCENARIO_KEYS` must have in a scenario file.
+_SCENARIO_KEY_TYPES = {"name": str, "t_final": (int, float), "dt": (int, float),
+                       "s0_px": list, "sd_px": list, "d_reading": str, "w0": list,
+                       "tau0": list, "steady_state_from": (int, float), "fov_check": bool}
 
 
 def scenario_from_mapping(data: dict, source: str = "scenario file"):
@@ -35,7 +37,7 @@ def scenario_from_mapping(data: dict, source: str = "scenario file"):
     """
     if not isinstance(data, dict):
         raise ValueError(f"{source}: expected a table of keys, got {type(data).__name__}")
-    allowed = {"base", *SCENARIO_KEYS, *_SECTIONS, "camera_conditions"}
+    allowed = {"base", *SCENARIO_KEYS, *_PARAMETER_SECTIONS, "camera_conditions"}
     for key in data:
         if key not in allowed:
             raise ValueError(f"{source}: unknown key {key!r}; allowed: {sorted(allowed)}")
@@ -46,7 +48,7 @@ def scenario_from_mapping(data: dict, source: str = "scenario file"):
     for key in SCENARIO_KEYS:
         if key in data:
             value = data[key]
-            typ = _TYPES[key]
+            typ = _SCENARIO_KEY_TYPES[key]
             if isinstance(value, bool) and typ is not bool:
                 ok = False
             else:
@@ -58,7 +60,7 @@ def scenario_from_mapping(data: dict, source: str = "scenario file"):
             changes[key] = tuple(value) if isinstance(value, list) else value
     sc = get_scenario(base)
     params = sc.params
-    for section, cls in _SECTIONS.items():
+    for section, cls in _PARAMETER_SECTIONS.items():
         if section not in data:
             continue
         table = data[section]
@@ -140,7 +142,7 @@ class SweepStudySpec:
 
 _STUDY_KEYS = {"name": str, "title": str, "controllers": list, "engine": str,
                "quick_t_final": (int, float)}
-_SWEEP_SECTIONS = {**_SECTIONS, "camera_conditions": CameraConditions}
+_SWEEP_SECTIONS = {**_PARAMETER_SECTIONS, "camera_conditions": CameraConditions}
 
 
 def study_from_mapping(data: dict, source: str = "study file") -> SweepStudySpec:
@@ -197,13 +199,13 @@ def study_from_mapping(data: dict, source: str = "study file") -> SweepStudySpec
     for key in sweep:
         if key not in ("parameters", "values"):
             raise ValueError(f"{source}: unknown key sweep.{key}; allowed: ['parameters', 'values']")
-    params = sweep.get("parameters")
-    if isinstance(params, str):
-        params = [params]
-    if not isinstance(params, list) or not params:
-        raise ValueError(f"{source}: sweep.parameters = {params!r} must be a dotted field or a "
-                         f"non-empty list of them, e.g. ['gains.rho1', 'gains.rho2']")
-    for path in params:
+    parameters = sweep.get("parameters")
+    if isinstance(parameters, str):
+        parameters = [parameters]
+    if not isinstance(parameters, list) or not parameters:
+        raise ValueError(f"{source}: sweep.parameters = {parameters!r} must be a dotted field "
+                         f"or a non-empty list of them, e.g. ['gains.rho1', 'gains.rho2']")
+    for path in parameters:
         section, _, field_name = str(path).partition(".")
         cls = _SWEEP_SECTIONS.get(section)
         if cls is None or field_name not in {f.name for f in fields(cls)}:
@@ -213,9 +215,10 @@ def study_from_mapping(data: dict, source: str = "study file") -> SweepStudySpec
     values = sweep.get("values")
     if not isinstance(values, list) or not values:
         raise ValueError(f"{source}: sweep.values = {values!r} must be a non-empty list")
-    spec = SweepStudySpec(name=name, title=study.get("title", f"Sweep of {', '.join(params)}"),
+    title = study.get("title", f"Sweep of {', '.join(parameters)}")
+    spec = SweepStudySpec(name=name, title=title,
                           controllers=controllers, engine=engine, scenario=scenario,
-                          parameters=tuple(params), values=tuple(values),
+                          parameters=tuple(parameters), values=tuple(values),
                           quick_t_final=quick_t, source=source)
     for v in spec.values:                                                # validate every point
         spec.scenario_for(v)

@@ -183,63 +183,63 @@ class Scenario:
     camera_conditions: CameraConditions = field(default_factory=CameraConditions)
 
     def __post_init__(self):
-        o = "Scenario"
+        owner = "Scenario"
         if not isinstance(self.params, Parameters):
-            raise ValueError(f"{o}.params = {self.params!r} must be a Parameters")
+            raise ValueError(f"{owner}.params = {self.params!r} must be a Parameters")
         if not isinstance(self.camera_conditions, CameraConditions):
-            raise ValueError(f"{o}.camera_conditions = {self.camera_conditions!r} must be a "
+            raise ValueError(f"{owner}.camera_conditions = {self.camera_conditions!r} must be a "
                              f"CameraConditions")
         if self.model_params is not None and not isinstance(self.model_params, Parameters):
-            raise ValueError(f"{o}.model_params = {self.model_params!r} must be a "
+            raise ValueError(f"{owner}.model_params = {self.model_params!r} must be a "
                              f"Parameters or None")
         for name in ("t_final", "dt"):
             v = float(getattr(self, name))
             if not (math.isfinite(v) and v > 0):
-                raise ValueError(f"{o}.{name} = {v!r} must be finite and > 0")
+                raise ValueError(f"{owner}.{name} = {v!r} must be finite and > 0")
             object.__setattr__(self, name, v)
         if self.dt > self.t_final:
-            raise ValueError(f"{o}.dt = {self.dt!r} must be <= t_final = {self.t_final!r}")
+            raise ValueError(f"{owner}.dt = {self.dt!r} must be <= t_final = {self.t_final!r}")
         if self.steady_state_from is not None:
             ss = float(self.steady_state_from)
             if not (0.0 <= ss < self.t_final):
-                raise ValueError(f"{o}.steady_state_from = {ss!r} must be in "
+                raise ValueError(f"{owner}.steady_state_from = {ss!r} must be in "
                                  f"[0, t_final = {self.t_final!r})")
             object.__setattr__(self, "steady_state_from", ss)
         if self.d_reading not in D_READINGS:
-            raise ValueError(f"{o}.d_reading = {self.d_reading!r} must be one of {D_READINGS}")
+            raise ValueError(f"{owner}.d_reading = {self.d_reading!r} must be one of {D_READINGS}")
         for name in ("eps", "d_bar"):
             sig = getattr(self, name)
             if not isinstance(sig, VectorSignal) or sig.size != 2:
-                raise ValueError(f"{o}.{name} = {sig!r} must be a VectorSignal with 2 channels")
+                raise ValueError(f"{owner}.{name} = {sig!r} must be a VectorSignal with 2 channels")
         if self.target is None:
             if not isinstance(self.theta, VectorSignal) or self.theta.size != 2:
-                raise ValueError(f"{o}.theta = {self.theta!r} must be a VectorSignal with 2 "
+                raise ValueError(f"{owner}.theta = {self.theta!r} must be a VectorSignal with 2 "
                                  f"channels (or give a world-frame target)")
             if self.s0_px is None:
-                raise ValueError(f"{o}.s0_px is None; give the initial image point [px] "
+                raise ValueError(f"{owner}.s0_px is None; give the initial image point [px] "
                                  f"(or a world-frame target)")
-            object.__setattr__(self, "s0_px", _vec2(o, "s0_px", self.s0_px))
+            object.__setattr__(self, "s0_px", _vec2(owner, "s0_px", self.s0_px))
         else:
             if not isinstance(self.target, WorldTarget):
-                raise ValueError(f"{o}.target = {self.target!r} must be a WorldTarget")
+                raise ValueError(f"{owner}.target = {self.target!r} must be a WorldTarget")
             if self.theta is not None or self.s0_px is not None:
-                raise ValueError(f"{o}: with a world-frame target, theta and s0_px follow from "
+                raise ValueError(f"{owner}: with a world-frame target, theta and s0_px follow from "
                                  f"the geometry; pass theta=None and s0_px=None "
                                  f"(got theta={self.theta!r}, s0_px={self.s0_px!r})")
             pose = np.asarray(self.pose0, dtype=float)
             if pose.shape != (3,) or not np.all(np.isfinite(pose)):
-                raise ValueError(f"{o}.pose0 = {self.pose0!r} must be three finite numbers "
+                raise ValueError(f"{owner}.pose0 = {self.pose0!r} must be three finite numbers "
                                  f"(p_x [m], p_z [m], psi [rad])")
             object.__setattr__(self, "pose0", tuple(float(v) for v in pose))
-        object.__setattr__(self, "sd_px", _vec2(o, "sd_px", self.sd_px))
-        object.__setattr__(self, "w0", _vec2(o, "w0", self.w0))
-        object.__setattr__(self, "tau0", _vec2(o, "tau0", self.tau0))
+        object.__setattr__(self, "sd_px", _vec2(owner, "sd_px", self.sd_px))
+        object.__setattr__(self, "w0", _vec2(owner, "w0", self.w0))
+        object.__setattr__(self, "tau0", _vec2(owner, "tau0", self.tau0))
         cam = self.params.camera
         for name, s in (("initial image point", self.s0), ("sd_px", self.sd)):
             try:
                 check_image_point(s, cam, fov=True)
             except Exception as exc:
-                raise ValueError(f"{o}: {name} {np.round(cam.to_px(s), 3).tolist()} px is not "
+                raise ValueError(f"{owner}: {name} {np.round(cam.to_px(s), 3).tolist()} px is not "
                                  f"usable: {exc}") from None
 
     # ----------------------------------------------------------------- derived values

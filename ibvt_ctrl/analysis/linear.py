@@ -83,17 +83,17 @@ def frozen_delta_controller(name: str, p: Parameters, delta_hat=(0.0, 0.0),
         raise ValueError(f"sgn_boundary_layer = {p.gains.sgn_boundary_layer!r} m: the exact "
                          f"sgn of eq. 18 is not differentiable; use a boundary layer > 0")
     core = ControllerCore(name, p, options)
-    dh = np.asarray(delta_hat, dtype=float)
-    if dh.shape != (2,) or not np.all(np.isfinite(dh)) or np.any(dh < 0):
+    frozen = np.asarray(delta_hat, dtype=float)     # the frozen δ̂
+    if frozen.shape != (2,) or not np.all(np.isfinite(frozen)) or np.any(frozen < 0):
         raise ValueError(f"delta_hat = {delta_hat!r} must be two finite numbers >= 0 [m/s]")
-    nd = 2 if core.adaptive else 0
+    n_delta = 2 if core.adaptive else 0     # the δ̂ states, first in core.state_names
     n_out = len(CONTROLLER_OUTPUTS)
 
     def full(xr):
-        return np.concatenate([dh, xr]) if nd else np.asarray(xr, dtype=float)
+        return np.concatenate([frozen, xr]) if n_delta else np.asarray(xr, dtype=float)
 
     def updfcn(t, xr, meas, params):
-        return core.derivative(full(xr), meas)[nd:]
+        return core.derivative(full(xr), meas)[n_delta:]
 
     def outfcn(t, xr, meas, params):
         if not core.measurement_is_valid(meas):  # interconnect's all-zero first pass
@@ -101,10 +101,10 @@ def frozen_delta_controller(name: str, p: Parameters, delta_hat=(0.0, 0.0),
         x = full(xr)
         return core.outputs(x, core.evaluate(x, meas))
 
-    sys = ct.nlsys(updfcn, outfcn, name=block_name, states=list(core.state_names[nd:]),
+    sys = ct.nlsys(updfcn, outfcn, name=block_name, states=list(core.state_names[n_delta:]),
                    inputs=list(CONTROLLER_INPUTS), outputs=list(CONTROLLER_OUTPUTS))
     sys.core = core
-    sys.delta_hat = dh
+    sys.delta_hat = frozen
     return sys
 
 

@@ -41,9 +41,9 @@ def lyapunov_constants(res, T_m: float) -> dict:
     xi12 = float(np.max(np.linalg.norm(eps_err[mask], axis=1)))
     xi22 = float(np.max(np.linalg.norm(d_err[mask], axis=1)))
     delta = np.asarray(sc.theta.bound(), dtype=float)
-    dt = delta - res.stack(("delta_hat1", "delta_hat2"))
+    delta_tilde = delta - res.stack(("delta_hat1", "delta_hat2"))
     W = g.matrix("W")
-    beta_t = np.einsum("ki,ij,kj->k", dt, W, dt)
+    beta_t = np.einsum("ki,ij,kj->k", delta_tilde, W, delta_tilde)
     beta = float(np.max(beta_t[mask]))
     mu = beta * lam + g.sigma * (xi12**2 + xi22**2)
     return {"T_m_s": float(T_m), "lambda_min": lam, "zeta": 2.0 * lam, "sigma": g.sigma,
@@ -74,22 +74,23 @@ def check_lyapunov_bound(res, T_m_grid=(0.0, 0.5, 1.0, 2.0, 3.0, 5.0)) -> dict:
     for T_m in T_m_grid:
         if T_m >= res.t[-1]:
             continue
-        c = lyapunov_constants(res, T_m)
+        consts = lyapunov_constants(res, T_m)
         k0 = int(np.searchsorted(res.t, T_m - 1e-12))
         t = res.t[k0:]
-        B = lyapunov_bound(t, V[k0], res.t[k0], c["zeta"], c["mu"])
-        bad = np.nonzero(V[k0:] > B * (1.0 + 1e-9))[0]
+        bound = lyapunov_bound(t, V[k0], res.t[k0], consts["zeta"], consts["mu"])
+        bad = np.nonzero(V[k0:] > bound * (1.0 + 1e-9))[0]
         # Tightness: the smallest μ for which eq. 47 would still hold on this run, and the
         # largest V/(μ/ζ) over the last half of the window (how loose the ultimate bound is).
         tau = t[1:] - t[0]
-        decay = np.exp(-c["zeta"] * tau)
-        mu_needed = float(max(0.0, np.max(c["zeta"] * (V[k0 + 1:] - decay * V[k0])
+        decay = np.exp(-consts["zeta"] * tau)
+        mu_needed = float(max(0.0, np.max(consts["zeta"] * (V[k0 + 1:] - decay * V[k0])
                                           / (1.0 - decay)))) if tau.size else 0.0
         late = t >= t[0] + 0.5 * (t[-1] - t[0])
-        rows.append(c | {"holds": bad.size == 0,
-                         "first_violation_s": None if bad.size == 0 else float(t[bad[0]]),
-                         "V_Tm": float(V[k0]), "mu_needed": mu_needed,
-                         "late_V_over_ultimate": (float(np.max(V[k0:][late]) / c["mu_over_zeta"])
-                                                  if c["mu_over_zeta"] > 0 else float("inf"))})
+        late_ratio = (float(np.max(V[k0:][late]) / consts["mu_over_zeta"])
+                      if consts["mu_over_zeta"] > 0 else float("inf"))
+        rows.append(consts | {"holds": bad.size == 0,
+                              "first_violation_s": None if bad.size == 0 else float(t[bad[0]]),
+                              "V_Tm": float(V[k0]), "mu_needed": mu_needed,
+                              "late_V_over_ultimate": late_ratio})
     holds_from = next((r["T_m_s"] for r in rows if r["holds"]), None)
     return {"rows": rows, "holds_from_s": holds_from}

@@ -170,7 +170,7 @@ def loop_frequency_response(blocks: dict, cut, consumers=None, omega=None, *,
             producer.setdefault(o, sys.name)
             out_index.setdefault((sys.name, o), len(out_index))
     ny = len(out_index)
-    nu = sum(s.ninputs for s in systems)
+    nu = sum(block.ninputs for block in systems)
     m = len(cut)
     K = np.zeros((nu, ny))      # block inputs <- block outputs
     E = np.zeros((nu, m))       # block inputs <- injected cut signals
@@ -185,10 +185,10 @@ def loop_frequency_response(blocks: dict, cut, consumers=None, omega=None, *,
     rows = [out_index[(producer[s], s)] for s in cut]
     H = np.zeros((omega.size, ny, nu), dtype=complex)
     r = c = 0
-    for s in systems:
-        H[:, c:c + s.noutputs, r:r + s.ninputs] = frequency_response(s, omega)
-        r += s.ninputs
-        c += s.noutputs
+    for block in systems:
+        H[:, c:c + block.noutputs, r:r + block.ninputs] = frequency_response(block, omega)
+        r += block.ninputs
+        c += block.noutputs
     Y = np.linalg.solve(np.eye(ny) - H @ K, H @ E)
     return -Y[:, rows, :]
 

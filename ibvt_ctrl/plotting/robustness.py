@@ -29,7 +29,7 @@ def mismatch_figure(records_by_level: dict, threshold_px: float, title: str) -> 
                 top = max(top, max(r["summary"].max_error_px))
     top *= 3.0
     fail_labelled = False
-    for i, (level, recs) in enumerate(records_by_level.items()):
+    for i, recs in enumerate(records_by_level.values()):
         for j, c in enumerate(ctrls):
             rs = [r for r in recs if r["summary"].controller == c]
             x0 = i * (len(ctrls) + 1) + j

@@ -137,7 +137,7 @@ def _write_study(folder: Path, out: StudyOutput, wall: float, svg: bool = True) 
     (folder / "report.md").write_text(f"# {out.title}\n\n{out.markdown.strip()}\n")
 
 
-_IMG = re.compile(r'<img alt="([^"]*)" src="([^"/]+\.(png|gif))"\s*/?>')
+_IMG_TAG = re.compile(r'<img alt="([^"]*)" src="([^"/]+\.(png|gif))"\s*/?>')
 
 
 def _study_html(folder: Path) -> str:
@@ -153,7 +153,7 @@ def _study_html(folder: Path) -> str:
         return (f'<figure><img alt="{m.group(1)}" src="data:image/{m.group(3)};base64,{data}">'
                 f'<figcaption>{m.group(1)}</figcaption></figure>')
 
-    return _IMG.sub(inline, body)
+    return _IMG_TAG.sub(inline, body)
 
 
 _CSS = """body{font-family:system-ui,sans-serif;max-width:1200px;margin:2em auto;padding:0 1em;

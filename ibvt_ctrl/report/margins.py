@@ -54,24 +54,24 @@ def _pole_summary(poles, gains):
 
 
 def _margin_set(sc, controller, omega, latency=0.0, mimo_delay=True):
-    b = lin.linear_blocks(sc, controller)
-    Lu_ss = mg.loop_transfer(b, VOLTAGES, latency=latency)
+    blocks = lin.linear_blocks(sc, controller)
+    Lu_ss = mg.loop_transfer(blocks, VOLTAGES, latency=latency)
     stable = mg.closed_loop_is_stable(Lu_ss)
     out = {"stable": stable}
     if not stable:
-        return out, b
-    lat_u = mg.loop_at_a_time(b, VOLTAGES, omega=omega, latency=latency)
-    lat_t = mg.loop_at_a_time(b, TORQUES, ["robot"], omega=omega, latency=latency)
-    Lu = mg.loop_frequency_response(b, VOLTAGES, omega=omega, latency=latency)
-    Lt = mg.loop_frequency_response(b, TORQUES, ["robot"], omega=omega, latency=latency)
+        return out, blocks
+    lat_u = mg.loop_at_a_time(blocks, VOLTAGES, omega=omega, latency=latency)
+    lat_t = mg.loop_at_a_time(blocks, TORQUES, ["robot"], omega=omega, latency=latency)
+    Lu = mg.loop_frequency_response(blocks, VOLTAGES, omega=omega, latency=latency)
+    Lt = mg.loop_frequency_response(blocks, TORQUES, ["robot"], omega=omega, latency=latency)
     out.update({
         "loop_at_a_time": {k: v.as_dict() for k, v in (lat_u | lat_t).items()},
         "disk_voltages": mg.disk_margin(Lu, omega), "disk_torques": mg.disk_margin(Lt, omega),
     })
     if mimo_delay:
-        out["mimo_delay_ms_voltages"] = mg.mimo_delay_margin(b, VOLTAGES)
-        out["mimo_delay_ms_torques"] = mg.mimo_delay_margin(b, TORQUES, ["robot"])
-    return out, b
+        out["mimo_delay_ms_voltages"] = mg.mimo_delay_margin(blocks, VOLTAGES)
+        out["mimo_delay_ms_torques"] = mg.mimo_delay_margin(blocks, TORQUES, ["robot"])
+    return out, blocks
 
 
 @register_study("margins", "Linearized closed loop: poles, loop margins, disk margins, delay")

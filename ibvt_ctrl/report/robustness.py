@@ -134,7 +134,7 @@ def run_actuator_limits_study(quick: bool = False) -> StudyOutput:
     free = {r["controller"]: r for r in runs if r["limit_V"] is None}
     umax = {c: (r["transient"]["max_abs_voltage_V"] if r["transient"] else None) for c, r in free.items()}
     uss = {c: (r["transient"]["steady_max_abs_voltage_V"] if r["transient"] else None) for c, r in free.items()}
-    ad = [r for r in runs if r["controller"] == "adaptive-eso" and r["limit_V"] is not None and r["transient"]]
+    limited_adaptive = [r for r in runs if r["controller"] == "adaptive-eso" and r["limit_V"] is not None and r["transient"]]
     d_true = free["adaptive-eso"]["transient"]["d_max_ss"] if free.get("adaptive-eso", {}).get("transient") else None
     bs = [r for r in runs if r["controller"] == "backstepping" and r["summary"].completed]
     bs_free = next((r for r in bs if r["limit_V"] is None), None)
@@ -148,11 +148,11 @@ def run_actuator_limits_study(quick: bool = False) -> StudyOutput:
                    "The standard backstepping, which integrates nothing, loses steady-state accuracy "
                    "progressively as the limit tightens (table).")
     windup = ""
-    if ad and d_true is not None:
+    if limited_adaptive and d_true is not None:
         windup = ("With a limit, the proposed controller's steady-state error is far worse than without: "
                   + "; ".join(f"±{r['limit_V']:g} V: δ̂ ends at [{r['transient']['delta_hat_final'][0]:.1f}, "
                               f"{r['transient']['delta_hat_final'][1]:.1f}] m/s and ‖d̂‖ reaches "
-                              f"{r['transient']['d_hat_max_ss']:.3g} N·m/s" for r in ad)
+                              f"{r['transient']['d_hat_max_ss']:.3g} N·m/s" for r in limited_adaptive)
                   + f" (true bound [0.5, 3.6] m/s, true ‖d‖ ≤ {d_true:.2f} N·m/s). The bound estimate of "
                   "eq. 19 only grows, so the large errors of a saturated transient wind it up; the numbers are "
                   "consistent with the larger δ̂ keeping the command saturated, and the torque-rate estimate "
@@ -160,12 +160,12 @@ def run_actuator_limits_study(quick: bool = False) -> StudyOutput:
                   "anti-windup (leakage or projection on δ̂, a bounded disturbance estimate); not tried here.")
     # Rounding sensitivity: the same limited adaptive-eso runs on the other backend, which
     # differs from the default (compiled) one in the last bit of tanh (docs/performance.md).
-    limited = tuple(r["limit_V"] for r in ad)
+    limited = tuple(r["limit_V"] for r in limited_adaptive)
     other = rb.actuator_limit_runs(limited, ("adaptive-eso",), base=base, engine=ENGINE,
                                    engine_kwargs=dict(substeps=SUBSTEPS, backend="numpy"),
                                    band_px=band) if limited else []
     spread = []
-    for r, o in zip(ad, other):
+    for r, o in zip(limited_adaptive, other):
         a = r["summary"].max_error_px[0]
         b = o["summary"].max_error_px[0] if o["summary"].completed else float("nan")
         spread.append({"limit_V": r["limit_V"], "compiled_px": a, "numpy_px": b,
@@ -230,10 +230,10 @@ def run_lyapunov_study(quick: bool = False) -> StudyOutput:
                      f"{'yes' if r['holds'] else 'no, first at ' + _fmt(r['first_violation_s']) + ' s'} | "
                      f"{r['mu_needed']:.3g} | {r['late_V_over_ultimate']:.2e} |")
     g = sc.params.gains
-    r2 = next((r for r in rows if r["T_m_s"] == 2.0), rows[-1])
+    row_2s = next((r for r in rows if r["T_m_s"] == 2.0), rows[-1])
     holds_all = all(r["holds"] for r in rows)
-    terms = {"βλmin(Γ)": r2["beta"] * r2["lambda_min"], "σξ12² (ε ESO, rad/s²)": g.sigma * r2["xi12"] ** 2,
-             "σξ22² (d ESO, N·m/s)": g.sigma * r2["xi22"] ** 2}
+    terms = {"βλmin(Γ)": row_2s["beta"] * row_2s["lambda_min"], "σξ12² (ε ESO, rad/s²)": g.sigma * row_2s["xi12"] ** 2,
+             "σξ22² (d ESO, N·m/s)": g.sigma * row_2s["xi22"] ** 2}
     dominant = max(terms, key=terms.get)
     early = ", ".join(f"ξ12 = {r['xi12']:.3g}, ξ22 = {r['xi22']:.3g} from T_m = {r['T_m_s']:g} s"
                       for r in rows if r["T_m_s"] < 1.0)
@@ -255,10 +255,10 @@ T_m. **Choice:** ξ12 = max_(t ≥ T_m) ‖ε − ε̂‖ and ξ22 = max_(t ≥ 
 {chr(10).join(lines)}
 
 **Result.** {'The bound of eq. 47 holds at every sample from every T_m tried' if holds_all else 'The bound of eq. 47 holds from T_m = ' + _fmt(chk['holds_from_s']) + ' s'}
-({'from t = 0' if chk['holds_from_s'] == 0.0 else ''}), but only because μ is large: with T_m = {r2['T_m_s']:g} s,
-μ = {r2['mu']:.3g} (dominated by {dominant} = {terms[dominant]:.3g}) while the smallest μ
-that would still make eq. 47 hold on this run is {r2['mu_needed']:.3g}; late in the run V stays
-{r2['late_V_over_ultimate']:.1e} times the ultimate bound μ/ζ. In the first second the ESOs peak
+({'from t = 0' if chk['holds_from_s'] == 0.0 else ''}), but only because μ is large: with T_m = {row_2s['T_m_s']:g} s,
+μ = {row_2s['mu']:.3g} (dominated by {dominant} = {terms[dominant]:.3g}) while the smallest μ
+that would still make eq. 47 hold on this run is {row_2s['mu_needed']:.3g}; late in the run V stays
+{row_2s['late_V_over_ultimate']:.1e} times the ultimate bound μ/ζ. In the first second the ESOs peak
 ({early}), so μ and the bound are huge there: the theorem's "after a finite time T_m" matters. The bound mixes units (m², (rad/s)², (N·m)²) as
 the paper's proof does; V is dominated by e2 and e3, so the image error is barely visible in it.
 
@@ -268,7 +268,7 @@ the paper's proof does; V is dominated by e2 and e3, so the image error is barel
                "holds_from_s": chk["holds_from_s"], "V_max": float(np.max(res["V"])),
                "V_final": float(res["V"][-1])}
     headline = (f"eq. 47 holds from t = {chk['holds_from_s']:g} s with ζ = 2λmin(Γ), "
-                f"μ = {r2['mu']:.3g} (needed: {r2['mu_needed']:.3g})"
+                f"μ = {row_2s['mu']:.3g} (needed: {row_2s['mu_needed']:.3g})"
                 if chk["holds_from_s"] is not None else "eq. 47 does not hold on this run")
     return StudyOutput(title="Lyapunov function V(t) (eq. 42) and the bound of eq. 47",
                        markdown=md, metrics=metrics, figures=figures, headline=headline)

@@ -71,8 +71,8 @@ field-of-view check on. Numbers from `ibvt-ctrl report{" --quick" if quick else 
 ![errors](errors.png)
 """
     if "adaptive-eso" in runs:
-        m = metrics["runs"]["adaptive-eso"]["max_abs_error_px"]
-        headline = f"adaptive-eso keeps the walking target within {m['x']:.2f} px (x)"
+        max_error = metrics["runs"]["adaptive-eso"]["max_abs_error_px"]
+        headline = f"adaptive-eso keeps the walking target within {max_error['x']:.2f} px (x)"
     else:
         headline = "adaptive-eso failed"
     return StudyOutput(title="A target walking in the world: top view and image plane",
