@@ -1,8 +1,8 @@
-"""Benchmark of the simulation engines on the paper scenario (issue 6).
+"""Benchmark of the simulation engines on the paper scenario (issues 6 and 11).
 
 For both controllers: wall time per run of the ``"python-control"``, ``"sampled"`` and
-``"batch"`` engines (the sampled and batch engines with their compiled and numpy
-backends), the ratio to python-control, runs per second of the batch engine for
+``"batch"`` engines (the sampled engine compiled, run as Python (``"numpy"``) and the
+per-sample ``"reference"`` engine; the batch engine compiled and, for N = 10, as Python), the ratio to python-control, runs per second of the batch engine for
 N = 1, 100, 1000 (compiled: on all cores and on one thread), a 1000-run sweep over a
 process pool, the one-off cost of numba's compilation (cold, empty cache) and of loading
 the cached machine code (warm), and peak memory. The timed calls come after a warm-up
@@ -246,7 +246,7 @@ def main(argv=None) -> int:
     ap.add_argument("--no-sweep", action="store_true", help="skip the process-pool sweep")
     ap.add_argument("--no-traces", action="store_true", help="skip the traces-memory run")
     ap.add_argument("--no-numpy-batch", action="store_true",
-                    help="skip the numpy backend of the batch engine (N = 100)")
+                    help="skip the numpy (Python) backend of the batch engine (N = 10)")
     ap.add_argument("--no-progress", action="store_true", help="no progress bars")
     ap.add_argument("--pc-methods", nargs="+", default=["LSODA", "RK45"],
                     help="solve_ivp methods of the python-control engine (LSODA: its default)")
@@ -275,13 +275,14 @@ def main(argv=None) -> int:
                                  cache_dir=os.path.join(cold_dir, c)))
         for method in args.pc_methods:
             jobs.append(dict(common, kind="python-control", method=method))
-        for backend in ("compiled", "numpy"):
+        for backend in ("compiled", "numpy", "reference"):
             jobs.append(dict(common, kind="sampled", backend=backend))
         for n in args.sizes:
             jobs.append(dict(common, kind="batch", n=n, backend="compiled"))
         jobs.append(dict(common, kind="batch", n=big, backend="compiled", threads=1))
         if not args.no_numpy_batch:
-            jobs.append(dict(common, kind="batch", n=min(big, 100), backend="numpy"))
+            # The same loop as Python, run after run: ~1.3 s a run, so a small batch.
+            jobs.append(dict(common, kind="batch", n=min(big, 10), backend="numpy"))
         if not args.no_sweep:
             jobs.append(dict(common, kind="sweep", n=big, workers=args.workers,
                              backend="compiled"))

@@ -4,15 +4,13 @@ from __future__ import annotations
 import control as ct
 import numpy as np
 
-from ..laws.controller import (CONTROLLER_INPUTS, CONTROLLER_OUTPUTS, ControllerCore,
+from ..laws.controller import (CONTROLLER_INPUTS, ControllerCore,
                                ControllerOptions)
 from ..params import Parameters
-from .plant import PLANT_OUTPUTS
 
-__all__ = ["make_controller", "make_closed_loop", "CLOSED_LOOP_INPUTS", "CLOSED_LOOP_OUTPUTS"]
+__all__ = ["make_controller", "make_closed_loop", "CLOSED_LOOP_INPUTS"]
 
 CLOSED_LOOP_INPUTS = ("theta1", "theta2", "eps1", "eps2", "d1", "d2", "x_d", "y_d")
-CLOSED_LOOP_OUTPUTS = PLANT_OUTPUTS + CONTROLLER_OUTPUTS
 
 
 def make_controller(name: str, p: Parameters, options: ControllerOptions | None = None, *,

@@ -25,7 +25,8 @@ import numpy as np
 from ..kernels import kernel, prange
 from ..laws.step import controller_step
 from ..model.camera import depth_of_row
-from ..model.plant import plant_derivative, world_plant_derivative
+from ..model.plant import (PLANT_H, PLANT_LAM, plant_derivative,
+                           world_plant_derivative)
 from .integrators import rk4_stage_point, rk4_update
 
 __all__ = ["STATUS_NAMES", "sample_status", "camera_point", "sampled_loop", "batch_loop"]
@@ -143,7 +144,7 @@ def sampled_loop(x0, xc0, exo_half, q_half, n_sub, offsets, elapsed, dt_next, ke
         Whole pixels.
     latency : int
         Frames of latency (the ring buffer holds ``latency + 1`` image points).
-    prm : ndarray (17,)
+    prm : ndarray (PLANT_VECTOR_SIZE,)
         Plant vector (:func:`~ibvt_ctrl.model.plant.plant_vector`).
     pitch : float
         The camera's pixel pitch [m] (the true camera: the image it delivers).
@@ -187,8 +188,8 @@ def sampled_loop(x0, xc0, exo_half, q_half, n_sub, offsets, elapsed, dt_next, ke
     xs = np.empty(nx)
     u = np.zeros(2)
     ring = np.empty((latency + 1, 2))
-    lam = prm[0]
-    h_cam = prm[1]
+    lam = prm[PLANT_LAM]
+    h_cam = prm[PLANT_H]
     held = (x0[0], x0[1], depth_of_row(x0[1], lam, h_cam))
     rejected = 0
     for k in range(n + 1):
