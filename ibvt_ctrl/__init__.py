@@ -5,18 +5,34 @@ Tracking Adaptive Control for Mobile Robots". See docs/design.md §1 for units a
 """
 from . import analysis, errors, model, signals
 from .analysis.metrics import steady_state_metrics
-from .blocks import (make_camera, make_motor, make_plant, make_robot, make_world,
-                     make_world_plant)
+from .blocks import make_camera, make_motor, make_plant, make_robot, make_world, make_world_plant
 from .blocks.controllers import make_closed_loop, make_controller
+from .errors import (
+                     DivergenceError,
+                     IbvtError,
+                     SimulationError,
+                     SingularInteractionError,
+                     TargetLostError,
+)
 from .laws.controller import CONTROLLERS, ControllerOptions
-from .errors import (DivergenceError, IbvtError, SimulationError, SingularInteractionError,
-                     TargetLostError)
-from .params import (CameraParams, GainParams, MotorParams, Parameters, RobotParams,
-                     paper_parameters)
-from .scenario import (SCENARIOS, Scenario, WorldTarget, get_scenario, paper_scenario,
-                       still_scenario, world_line_scenario)
-from .sim import (BatchResult, RunFailure, SimulationResult, run_sweep, simulate_batch,
-                  simulate_open_loop)
+from .params import CameraParams, GainParams, MotorParams, Parameters, RobotParams, paper_parameters
+from .scenario import (
+                     SCENARIOS,
+                     Scenario,
+                     WorldTarget,
+                     get_scenario,
+                     paper_scenario,
+                     still_scenario,
+                     world_line_scenario,
+)
+from .sim import (
+                     BatchResult,
+                     RunFailure,
+                     SimulationResult,
+                     run_sweep,
+                     simulate_batch,
+                     simulate_open_loop,
+)
 from .sim.engines import ENGINES, simulate
 
 __version__ = "0.1.0"

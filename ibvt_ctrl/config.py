@@ -153,7 +153,7 @@ def study_from_mapping(data: dict, source: str = "study file") -> SweepStudySpec
     (``parameters``: a list of dotted fields, ``values``: the list of values). Every key,
     type and value is checked: the error names the key, the value and what is allowed.
     """
-    from .laws.controller import CONTROLLERS   # noqa: PLC0415 (config stays import-light)
+    from .laws.controller import CONTROLLERS  # noqa: PLC0415 (config stays import-light)
 
     if not isinstance(data, dict):
         raise ValueError(f"{source}: expected a table of keys, got {type(data).__name__}")

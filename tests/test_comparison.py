@@ -3,8 +3,15 @@ from concurrent.futures import ThreadPoolExecutor
 
 import pytest
 
-from ibvt_ctrl.analysis.comparison import (CameraCase, CaseRecord, camera_cases, run_case,
-                                           run_cases, summarize, winners)
+from ibvt_ctrl.analysis.comparison import (
+    CameraCase,
+    CaseRecord,
+    camera_cases,
+    run_case,
+    run_cases,
+    summarize,
+    winners,
+)
 from ibvt_ctrl.sensing import CameraConditions
 
 

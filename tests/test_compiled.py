@@ -16,15 +16,19 @@ import numpy as np
 import pytest
 
 import ibvt_ctrl as ib
+from ibvt_ctrl.kernels import NUMBA_DISABLE_ENV, compiled, components, is_kernel, kernel, stack
 from ibvt_ctrl.laws.controller import ControllerCore
-from ibvt_ctrl.kernels import (NUMBA_DISABLE_ENV, compiled, components, is_kernel, kernel,
-                               stack)
 from ibvt_ctrl.model.plant import plant_derivative, plant_rhs, plant_vector
 from ibvt_ctrl.sensing import CameraConditions
 from ibvt_ctrl.sim import loop as L
 from ibvt_ctrl.sim.engines import loop_function, run_loop
-from ibvt_ctrl.sim.sampling import (DIVERGENCE_IMAGE_FACTOR, failure_exception, measurement,
-                                    prepare_run, sampled_options)
+from ibvt_ctrl.sim.sampling import (
+    DIVERGENCE_IMAGE_FACTOR,
+    failure_exception,
+    measurement,
+    prepare_run,
+    sampled_options,
+)
 
 RTOL = 1e-9
 

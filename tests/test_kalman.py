@@ -4,10 +4,17 @@ import pytest
 
 import ibvt_ctrl as ib
 from ibvt_ctrl.laws.eso import DiscreteESO
-from ibvt_ctrl.laws.kalman import (KalmanDisturbanceObserver, KalmanVSEParams,
-                                   continuous_do_gain, discrete_do_gain,
-                                   do_process_noise_for_eso, vse_initial, vse_predict,
-                                   vse_transition, vse_update)
+from ibvt_ctrl.laws.kalman import (
+    KalmanDisturbanceObserver,
+    KalmanVSEParams,
+    continuous_do_gain,
+    discrete_do_gain,
+    do_process_noise_for_eso,
+    vse_initial,
+    vse_predict,
+    vse_transition,
+    vse_update,
+)
 from ibvt_ctrl.model import camera_rhs, wheel_to_body
 from ibvt_ctrl.sensing import CameraConditions, frame_schedule, measured_image_px
 

@@ -8,9 +8,18 @@ import numpy as np
 import pytest
 
 import ibvt_ctrl as ib
-from ibvt_ctrl.laws import (ControllerCore, ControllerOptions, DiscreteESO, bound_rate,
-                            eso_rhs, lyapunov, smooth_sign, virtual_torque,
-                            virtual_wheel_speed, voltage_law)
+from ibvt_ctrl.laws import (
+    ControllerCore,
+    ControllerOptions,
+    DiscreteESO,
+    bound_rate,
+    eso_rhs,
+    lyapunov,
+    smooth_sign,
+    virtual_torque,
+    virtual_wheel_speed,
+    voltage_law,
+)
 from ibvt_ctrl.model import camera_rhs, motor_rhs, robot_rhs, wheel_to_body
 
 P = ib.paper_parameters().replace(gains=ib.GainParams(W=3e-5, sgn_boundary_layer=2e-6))

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 import ibvt_ctrl as ib
-from ibvt_ctrl.blocks import make_robot_eso
 from ibvt_ctrl.analysis import eso_poles as ep
 from ibvt_ctrl.analysis import linear as lin
+from ibvt_ctrl.blocks import make_robot_eso
 
 
 # --------------------------------------------------------------------------- the ESO

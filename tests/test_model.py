@@ -5,9 +5,19 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import ibvt_ctrl as ib
-from ibvt_ctrl.model import (camera_rhs, coriolis_matrix, image_jacobian, interaction_matrices,
-                             motor_rhs, project, robot_rhs, target_velocity_in_camera,
-                             torque_rate_disturbance, wheel_to_body, world_to_camera)
+from ibvt_ctrl.model import (
+    camera_rhs,
+    coriolis_matrix,
+    image_jacobian,
+    interaction_matrices,
+    motor_rhs,
+    project,
+    robot_rhs,
+    target_velocity_in_camera,
+    torque_rate_disturbance,
+    wheel_to_body,
+    world_to_camera,
+)
 
 P = ib.paper_parameters()
 CAM, ROBOT, MOTOR = P.camera, P.robot, P.motor

@@ -29,8 +29,12 @@ import numpy as np
 
 from ..blocks.controllers import make_closed_loop
 from ..blocks.plant import make_camera, make_motor, make_plant, make_robot
-from ..laws.controller import (CONTROLLER_INPUTS, CONTROLLER_OUTPUTS, ControllerCore,
-                               ControllerOptions)
+from ..laws.controller import (
+    CONTROLLER_INPUTS,
+    CONTROLLER_OUTPUTS,
+    ControllerCore,
+    ControllerOptions,
+)
 from ..model.camera import depth_of_row
 from ..params import Parameters
 from ..scenario import Scenario, still_scenario

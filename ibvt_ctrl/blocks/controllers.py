@@ -4,8 +4,7 @@ from __future__ import annotations
 import control as ct
 import numpy as np
 
-from ..laws.controller import (CONTROLLER_INPUTS, ControllerCore,
-                               ControllerOptions)
+from ..laws.controller import CONTROLLER_INPUTS, ControllerCore, ControllerOptions
 from ..params import Parameters
 
 __all__ = ["make_controller", "make_closed_loop", "CLOSED_LOOP_INPUTS"]

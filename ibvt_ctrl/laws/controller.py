@@ -37,17 +37,41 @@ import numpy as np
 from ..kernels import components, matrix_components, stack
 from ..model.camera import check_image_point, depth_of_row
 from ..params import Parameters
-from .backstepping import (COMPENSATION_NONE, COMPENSATION_SGN, COMPENSATION_THETA,
-                           bound_rate, lyapunov, motor_zoh_rate_gain)
-
+from .backstepping import (
+    COMPENSATION_NONE,
+    COMPENSATION_SGN,
+    COMPENSATION_THETA,
+    bound_rate,
+    lyapunov,
+    motor_zoh_rate_gain,
+)
 from .eso import DiscreteESO, eso_rhs
 from .kalman import KalmanDisturbanceObserver, vse_dim, vse_initial, vse_update
 from .layout import ControllerLayout
-from .options import (CONTROLLER_INPUTS, CONTROLLER_OUTPUTS, CONTROLLERS, DERIVATIVES,
-                      VSE_OUTPUTS, ControllerKind, ControllerOptions)
-from .step import (CONTROLLER_FLAGS, CONTROLLER_VECTOR, CORRECTION_ESO, CORRECTION_KALMAN,
-                   CORRECTION_NONE, VECTOR_OFFSETS, VECTOR_SIZE, bound_estimate_step,
-                   command_rate, controller_step, law_terms, next_command_memory, saturate)
+from .options import (
+    CONTROLLER_INPUTS,
+    CONTROLLER_OUTPUTS,
+    CONTROLLERS,
+    DERIVATIVES,
+    VSE_OUTPUTS,
+    ControllerKind,
+    ControllerOptions,
+)
+from .step import (
+    CONTROLLER_FLAGS,
+    CONTROLLER_VECTOR,
+    CORRECTION_ESO,
+    CORRECTION_KALMAN,
+    CORRECTION_NONE,
+    VECTOR_OFFSETS,
+    VECTOR_SIZE,
+    bound_estimate_step,
+    command_rate,
+    controller_step,
+    law_terms,
+    next_command_memory,
+    saturate,
+)
 
 __all__ = [
     "CONTROLLERS",

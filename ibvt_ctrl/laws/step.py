@@ -26,10 +26,19 @@ import numpy as np
 
 from ..kernels import kernel
 from ..model.camera import depth_of_row
-from .backstepping import (COMPENSATION_NONE, COMPENSATION_SGN, COMPENSATION_THETA,
-                           bound_rate_components, error_feedback, lyapunov_components,
-                           observer_known_terms, torque_command, transposed_product,
-                           voltage_command, wheel_speed_command)
+from .backstepping import (
+    COMPENSATION_NONE,
+    COMPENSATION_SGN,
+    COMPENSATION_THETA,
+    bound_rate_components,
+    error_feedback,
+    lyapunov_components,
+    observer_known_terms,
+    torque_command,
+    transposed_product,
+    voltage_command,
+    wheel_speed_command,
+)
 from .eso import eso_correct, eso_predict_current, eso_predict_linear
 from .kalman import do_correct, do_predict, vse_correct_entries, vse_predict_entries
 from .layout import STATE_BLOCK_NAMES

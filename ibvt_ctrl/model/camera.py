@@ -19,6 +19,7 @@ import numpy as np
 
 from ..errors import DivergenceError, SingularInteractionError, TargetLostError
 from ..kernels import kernel, stack
+
 # depth_of_row (Z = λh/y) is defined with the parameters, below this layer, so that
 # CameraParams.depth needs no import of the model (docs/layers.md); re-exported here.
 from ..params import CameraParams, RobotParams, depth_of_row

@@ -4,15 +4,26 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..analysis.comparison import (TIE_RATIO, COMPARED_CONTROLLERS, IDEAL_CASE, camera_cases,
-                                   claim_verdicts, run_cases, summarize, winners)
+from ..analysis.comparison import (
+    COMPARED_CONTROLLERS,
+    IDEAL_CASE,
+    TIE_RATIO,
+    camera_cases,
+    claim_verdicts,
+    run_cases,
+    summarize,
+    winners,
+)
 from ..errors import IbvtError
 from ..laws.eso import DiscreteESO
-from ..laws.kalman import (KalmanVSEParams, continuous_do_gain, discrete_do_gain,
-                           do_process_noise_for_eso)
+from ..laws.kalman import (
+    KalmanVSEParams,
+    continuous_do_gain,
+    discrete_do_gain,
+    do_process_noise_for_eso,
+)
 from ..params import paper_parameters
-from ..plotting.comparison import (condition_bars_figure, condition_traces_figure,
-                                   estimator_figure)
+from ..plotting.comparison import condition_bars_figure, condition_traces_figure, estimator_figure
 from ..sim.engines import simulate
 from .framework import StudyOutput, register_study
 

@@ -3,11 +3,21 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..analysis.paper import (PAPER_MAX_ERROR_PX, TARGET_MAX_ERROR_PX, Variant,
-                              reproduction_variants, period_sweep_variants, run_variant)
+from ..analysis.paper import (
+    PAPER_MAX_ERROR_PX,
+    TARGET_MAX_ERROR_PX,
+    Variant,
+    period_sweep_variants,
+    reproduction_variants,
+    run_variant,
+)
 from ..plotting.animation import image_plane_animation
-from ..plotting.paper import (image_plane_figure, period_sweep_figure, tracking_error_figure,
-                              voltage_figure)
+from ..plotting.paper import (
+    image_plane_figure,
+    period_sweep_figure,
+    tracking_error_figure,
+    voltage_figure,
+)
 from ..scenario import paper_scenario
 from .framework import StudyOutput, register_study
 

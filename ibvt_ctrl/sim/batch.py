@@ -31,9 +31,17 @@ from .batch_result import BATCH_METRICS, RUN_STATUSES, BatchResult, RunFailure
 from .engines import loop_function, register_engine, resolve_backend
 from .loop import batch_loop
 from .result import SimulationResult, window_metrics
-from .sampling import (DIVERGENCE_IMAGE_FACTOR, controller_failure, delta_bound,
-                       failure_exception, initial_controller_state, inputs_key, jit_warm_up,
-                       prepare_run, sampled_options)
+from .sampling import (
+    DIVERGENCE_IMAGE_FACTOR,
+    controller_failure,
+    delta_bound,
+    failure_exception,
+    initial_controller_state,
+    inputs_key,
+    jit_warm_up,
+    prepare_run,
+    sampled_options,
+)
 
 __all__ = ["BATCH_METRICS", "KEEP_MODES", "RUN_STATUSES", "RunFailure", "BatchResult",
            "simulate_batch"]

@@ -30,14 +30,22 @@ from ..blocks.plant import PLANT_STATES, make_plant
 from ..blocks.world import WORLD_STATES, make_world_plant
 from ..errors import DivergenceError, SimulationError
 from ..kernels import compiled, numba_available
-from ..model.plant import plant_vector
 from ..laws.controller import ControllerCore, ControllerOptions
+from ..model.plant import plant_vector
 from ..scenario import EXOGENOUS_SIGNALS, Scenario
 from .checks import check_trajectory
 from .loop import sampled_loop
 from .result import SimulationResult
-from .sampling import (DIVERGENCE_IMAGE_FACTOR, delta_bound, failure_exception, jit_warm_up,
-                       measurement, prepare_run, sampled_options, sampled_signals)
+from .sampling import (
+    DIVERGENCE_IMAGE_FACTOR,
+    delta_bound,
+    failure_exception,
+    jit_warm_up,
+    measurement,
+    prepare_run,
+    sampled_options,
+    sampled_signals,
+)
 
 __all__ = ["ENGINES", "BACKENDS", "register_engine", "simulate", "measurement",
            "compiled_backend_reason", "resolve_backend", "loop_function"]

@@ -25,8 +25,7 @@ import numpy as np
 from ..kernels import kernel, prange
 from ..laws.step import controller_step
 from ..model.camera import depth_of_row
-from ..model.plant import (PLANT_H, PLANT_LAM, plant_derivative,
-                           world_plant_derivative)
+from ..model.plant import PLANT_H, PLANT_LAM, plant_derivative, world_plant_derivative
 from .integrators import rk4_stage_point, rk4_update
 
 __all__ = ["STATUS_NAMES", "sample_status", "camera_point", "sampled_loop", "batch_loop"]

@@ -18,18 +18,27 @@ import numpy as np
 from ..blocks.plant import PLANT_STATES
 from ..blocks.world import WORLD_STATES
 from ..errors import SimulationError
+from ..laws.backstepping import bound_rate
 from ..laws.controller import ControllerCore, ControllerOptions, LawTerms
 from ..laws.kalman import vse_predict
 from ..laws.step import bound_estimate_step, next_command_memory
-from ..laws.backstepping import bound_rate
 from ..model.camera import depth_of_row
 from ..model.plant import plant_rhs
 from ..scenario import Scenario
 from ..sensing import camera_streams, frame_schedule, measured_image_px
 from .integrators import rk4_stage_point, rk4_update
 from .result import SimulationResult
-from .sampling import (between_samples, check_controller_state, check_sample, delta_bound,
-                       frame_grids, measurement, sampled_options, sampled_signals, world_rhs)
+from .sampling import (
+    between_samples,
+    check_controller_state,
+    check_sample,
+    delta_bound,
+    frame_grids,
+    measurement,
+    sampled_options,
+    sampled_signals,
+    world_rhs,
+)
 
 __all__ = ["reference_next_state", "simulate_reference"]
 

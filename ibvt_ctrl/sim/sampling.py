@@ -20,12 +20,12 @@ import numpy as np
 from ..blocks.plant import PLANT_STATES
 from ..blocks.world import WORLD_STATES
 from ..errors import DivergenceError, SimulationError, SingularInteractionError, TargetLostError
+from ..kernels import components, stack
 from ..laws.controller import ControllerCore, ControllerOptions, step_failure
 from ..model.camera import check_image_point, depth_of_row
 from ..model.plant import plant_rhs, plant_vector, world_plant_derivative
 from ..model.robot import wheel_to_body
 from ..model.world import target_velocity_in_camera
-from ..kernels import components, stack
 from ..scenario import EXOGENOUS_SIGNALS, Scenario
 from ..sensing import camera_errors_px, camera_streams, frame_schedule
 from .integrators import rk4_stage_point
