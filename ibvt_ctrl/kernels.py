@@ -26,7 +26,7 @@ import types
 
 import numpy as np
 
-__all__ = ["kernel", "is_kernel", "compiled", "numba_available", "code_digest",
+__all__ = ["kernel", "is_kernel", "compiled", "numba_available", "numba_module", "code_digest",
            "components", "matrix_components", "stack", "prange", "NUMBA_DISABLE_ENV"]
 
 #: ``range`` in a kernel run as Python; ``numba.prange`` (threads) in a kernel compiled
@@ -63,7 +63,7 @@ def numba_available() -> bool:
     return True
 
 
-def _numba():
+def numba_module():
     """numba, with a fork-safe threading layer chosen before its first parallel launch."""
     import numba
 
@@ -105,7 +105,7 @@ def compiled(fn, *, parallel: bool = False):
     with _LOCK:
         if key in _COMPILED:
             return _COMPILED[key]
-        numba = _numba()
+        numba = numba_module()
         namespace = dict(fn.__globals__)
         for name in fn.__code__.co_names:
             obj = namespace.get(name)

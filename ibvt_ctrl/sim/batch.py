@@ -23,7 +23,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from ..errors import SimulationError
-from ..kernels import _numba, numba_available
+from ..kernels import numba_available, numba_module
 from ..laws.controller import ControllerCore, ControllerOptions
 from ..model.plant import plant_vector
 from ..scenario import Scenario
@@ -44,7 +44,7 @@ from .sampling import (
 )
 
 __all__ = ["BATCH_METRICS", "KEEP_MODES", "RUN_STATUSES", "RunFailure", "BatchResult",
-           "simulate_batch"]
+           "simulate_batch", "check_batch_scenarios"]
 
 #: What a batch keeps: per-run metrics only, or metrics and (decimated) traces.
 KEEP_MODES = ("metrics", "traces")
@@ -186,7 +186,10 @@ def _simulate_chunk(runs, chunk, cores, backend, parallel, n_sub, substeps, max_
     return wall, jit, lost, list(rejected)
 
 
-def _check_batch(scenarios) -> list:
+def check_batch_scenarios(scenarios) -> list:
+    """The runs of a batch as a list, checked: Scenarios that share ``t_final``, ``dt``
+    and being world-frame or not, with uniform frames (raises ``ValueError`` naming the
+    run and the field otherwise)."""
     if isinstance(scenarios, Scenario):
         return [scenarios]
     try:
@@ -269,7 +272,7 @@ def simulate_batch(scenarios: Sequence[Scenario] | Scenario, controller: str = "
         Bad input: the message names the field, its value and what is allowed. A run
         that fails does not raise: it is reported in ``status`` and ``failures``.
     """
-    runs = _check_batch(scenarios)
+    runs = check_batch_scenarios(scenarios)
     if keep not in KEEP_MODES:
         raise ValueError(f"keep = {keep!r} must be one of {KEEP_MODES}")
     if isinstance(decimate, bool) or not isinstance(decimate, (int, np.integer)) or decimate < 1:
@@ -324,7 +327,7 @@ def simulate_batch(scenarios: Sequence[Scenario] | Scenario, controller: str = "
     old_threads = None
     try:
         if parallel and threads is not None:
-            numba = _numba()
+            numba = numba_module()
             old_threads = numba.get_num_threads()
             numba.set_num_threads(int(threads))
         for lo in range(0, N, per_chunk):
@@ -340,7 +343,7 @@ def simulate_batch(scenarios: Sequence[Scenario] | Scenario, controller: str = "
     finally:
         if parallel:
             if old_threads is not None:
-                _numba().set_num_threads(old_threads)
+                numba_module().set_num_threads(old_threads)
             _PARALLEL_LOCK.release()
     status = np.array(["ok" if f is None else f.status for f in failures], dtype="<U11")
     return BatchResult(

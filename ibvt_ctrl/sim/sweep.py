@@ -20,7 +20,7 @@ from typing import Callable, Sequence
 
 from ..laws.controller import ControllerOptions
 from ..scenario import Scenario
-from .batch import BatchResult, _check_batch, simulate_batch
+from .batch import BatchResult, check_batch_scenarios, simulate_batch
 
 __all__ = ["DEFAULT_MAX_BATCH", "run_sweep", "split_batches"]
 
@@ -71,7 +71,7 @@ def run_sweep(scenarios: Sequence[Scenario], controller: str = "adaptive-eso", *
         All runs in input order; ``wall_time_s`` is the sweep's elapsed time and
         ``info["cpu_batch_time_s"]`` the sum of the batches' own wall times.
     """
-    runs = _check_batch(scenarios)
+    runs = check_batch_scenarios(scenarios)
     if batch_size is not None:
         if isinstance(batch_size, bool) or not isinstance(batch_size, int) or batch_size < 1:
             raise ValueError(f"batch_size = {batch_size!r} must be None or an integer >= 1")
