@@ -71,6 +71,7 @@ from .step import (
     law_terms,
     next_command_memory,
     saturate,
+    step_work_arrays,
 )
 
 __all__ = [
@@ -496,7 +497,8 @@ class ControllerCore:
         with np.errstate(all="ignore"):
             code = controller_step(xc, meas[0:2], meas[2], meas[3:5], meas[5:7], meas[7:9],
                                    bool(image), Ts if elapsed is None else float(elapsed), dt,
-                                   self.memory_keep(dt), bool(last), flags, cv, out)
+                                   self.memory_keep(dt), bool(last), flags, cv, out,
+                                   *step_work_arrays(flags))
         if code != 0:
             raise step_failure(self, int(code), state, meas, image)
         return out, xc

@@ -45,7 +45,8 @@ from .layout import STATE_BLOCK_NAMES
 
 __all__ = ["CONTROLLER_FLAGS", "CONTROLLER_VECTOR", "STEP_STATUS", "CORRECTION_NONE",
            "CORRECTION_ESO", "CORRECTION_KALMAN", "command_rate", "next_command_memory",
-           "saturate", "bound_estimate_step", "law_terms", "controller_step"]
+           "saturate", "bound_estimate_step", "law_terms", "controller_step",
+           "step_work_arrays"]
 
 #: Integer vector of a controller: its parts, realization flags, the VSE dimension, and
 #: the offset of each state block (``at_<block>``, -1 when absent).
@@ -227,8 +228,16 @@ def law_terms(s, Z, w, tau, sd, delta_hat, theta_hat, x1, x2, z1, z2, cov1, cov2
 
 # --------------------------------------------------------------------------- the step
 @kernel
+def step_work_arrays(flags):
+    """The work arrays of :func:`controller_step` for a controller's ``flags`` (a kernel):
+    the Kalman VSE's state and covariance (size 1 without the VSE)."""
+    n = max(flags[F_VSE_DIM], 1)
+    return np.zeros(n), np.zeros((n, n))
+
+
+@kernel
 def controller_step(xc, s, Z, w, tau, sd, image, elapsed, dt_next, keep, last, flags, cv,
-                    out):
+                    out, vse_x, vse_P):
     """One frame of a sampled controller (a kernel, one run).
 
     Parameters
@@ -257,6 +266,9 @@ def controller_step(xc, s, Z, w, tau, sd, image, elapsed, dt_next, keep, last, f
         :meth:`~ibvt_ctrl.laws.controller.ControllerCore.kernel_vectors`.
     out : ndarray (n_outputs,)
         Out: the output row (``ControllerCore.output_names``).
+    vse_x, vse_P : ndarray (n,), (n, n)
+        Work arrays of the Kalman VSE's state dimension n (:func:`step_work_arrays`;
+        unused without the VSE), so that a step allocates nothing.
 
     Returns
     -------
@@ -277,8 +289,8 @@ def controller_step(xc, s, Z, w, tau, sd, image, elapsed, dt_next, keep, last, f
         delta = _pair(xc, flags[AT_DELTA_HAT])
     # ---- the Kalman VSE's correction: the law then uses ŝ, Z(ŷ) and θ̂
     n_v = flags[F_VSE_DIM]
-    xv = np.zeros(max(n_v, 1))
-    Pv = np.zeros((max(n_v, 1), max(n_v, 1)))
+    xv = vse_x
+    Pv = vse_P
     s_law = (s[0], s[1])
     Z_law = Z
     theta_hat = zero2

@@ -97,10 +97,13 @@ def _simulate_chunk(runs, chunk, cores, backend, parallel, n_sub, substeps, max_
     n_half = max(p[0].exo_half.shape[0] for p in prepared)
     exo_all = np.zeros((n_in, n_half, 6))
     q_all = np.zeros((n_in, n_half, 2))
+    filled = np.zeros(n_in, dtype=bool)
     for r, (run, _, _) in enumerate(prepared):
-        m = run.exo_half.shape[0]
-        exo_all[in_idx[r], :m] = run.exo_half
-        q_all[in_idx[r], :m] = run.q_half
+        if not filled[in_idx[r]]:      # one copy per distinct set of inputs
+            m = run.exo_half.shape[0]
+            exo_all[in_idx[r], :m] = run.exo_half
+            q_all[in_idx[r], :m] = run.q_half
+            filled[in_idx[r]] = True
     n = prepared[0][0].n_sub.size
     n_c = prepared[0][1].size
     n_out = len(prepared[0][2].output_names)
@@ -130,9 +133,11 @@ def _simulate_chunk(runs, chunk, cores, backend, parallel, n_sub, substeps, max_
     sd = np.stack([np.asarray(sc.sd, dtype=float) for sc in scs])
     fov = np.array([sc.fov_check for sc in scs], dtype=np.bool_)
     half = np.stack([sc.params.camera.half_extent for sc in scs])
-    states = np.full((R, n + 1, nx), np.nan)
-    outs = np.full((R, n + 1, n_out), np.nan)
-    measured = np.full((R, n + 1, 3), np.nan)
+    # The loop writes every sample of a run that finishes; a failed run's rows from its
+    # failure on are set to NaN below.
+    states = np.empty((R, n + 1, nx))
+    outs = np.empty((R, n + 1, n_out))
+    measured = np.empty((R, n + 1, 3))
     fail = np.zeros((R, 9 + n_c + 5))
     result = np.zeros((R, 4), dtype=np.int64)
     sel = np.flatnonzero(started)
@@ -159,9 +164,19 @@ def _simulate_chunk(runs, chunk, cores, backend, parallel, n_sub, substeps, max_
     rejected = np.zeros(R, dtype=np.int64)
     for r, i in enumerate(chunk):
         code, kf, jf, rejected[r] = (int(v) for v in result[r])
-        if not started[r] or code == 0:
+        if not started[r]:
+            states[r] = outs[r] = measured[r] = np.nan
+            continue
+        if code == 0:
             continue
         ok[r] = False
+        # Rows not recorded: after the failure frame kf, and at kf the states (sample check
+        # failed: codes 1-3) or the outputs (the controller step failed: 6, 7).
+        states[r, kf + 1:] = outs[r, kf + 1:] = measured[r, kf + 1:] = np.nan
+        if code in (1, 2, 3):
+            states[r, kf] = outs[r, kf] = measured[r, kf] = np.nan
+        elif code in (6, 7):
+            outs[r, kf] = np.nan
         run, _, core = prepared[r]
         exc = failure_exception(code, kf, jf, fail[r], run, runs[i], core)
         if not isinstance(exc, SimulationError):   # numpy's LinAlgError
@@ -173,8 +188,11 @@ def _simulate_chunk(runs, chunk, cores, backend, parallel, n_sub, substeps, max_
         okr = np.flatnonzero(ok)
         pitch_ok = pitch[okr]
         sd_px = np.array([runs[i].sd_px for i in pos[okr]])
-        e_px = states[okr][:, :, 0:2] / pitch_ok[:, None, None] - sd_px[:, None, :]
-        m = window_metrics(t, e_px, outs[okr][:, :, 0:2],
+        every = okr.size == R
+        s_xy = states[:, :, 0:2] if every else states[okr, :, 0:2]
+        u = outs[:, :, 0:2] if every else outs[okr, :, 0:2]
+        e_px = s_xy / pitch_ok[:, None, None] - sd_px[:, None, :]
+        m = window_metrics(t, e_px, u,
                            np.array([runs[i].steady_state_start for i in pos[okr]]))
         for name, values in m.items():
             metrics[name][pos[okr]] = values

@@ -23,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..kernels import kernel, prange
-from ..laws.step import controller_step
+from ..laws.step import controller_step, step_work_arrays
 from ..model.camera import depth_of_row
 from ..model.plant import PLANT_H, PLANT_LAM, plant_derivative, world_plant_derivative
 from .integrators import rk4_stage_point, rk4_update
@@ -187,6 +187,7 @@ def sampled_loop(x0, xc0, exo_half, q_half, n_sub, offsets, elapsed, dt_next, ke
     xs = np.empty(nx)
     u = np.zeros(2)
     ring = np.empty((latency + 1, 2))
+    vse_x, vse_P = step_work_arrays(flags)
     lam = prm[PLANT_LAM]
     h_cam = prm[PLANT_H]
     held = (x0[0], x0[1], depth_of_row(x0[1], lam, h_cam))
@@ -223,7 +224,7 @@ def sampled_loop(x0, xc0, exo_half, q_half, n_sub, offsets, elapsed, dt_next, ke
         last = k == n
         code = controller_step(xc, (held[0], held[1]), held[2], (x[2], x[3]), (x[4], x[5]),
                                sd, fresh, elapsed[k], dt_next[k], keep[k], last, flags, cv,
-                               outs[k])
+                               outs[k], vse_x, vse_P)
         if code != 0:
             _fail(fail, x, xc, u, held)
             return code, k, 0, rejected
