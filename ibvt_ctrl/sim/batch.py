@@ -133,11 +133,11 @@ def _simulate_chunk(runs, chunk, cores, backend, parallel, n_sub, substeps, max_
     sd = np.stack([np.asarray(sc.sd, dtype=float) for sc in scs])
     fov = np.array([sc.fov_check for sc in scs], dtype=np.bool_)
     half = np.stack([sc.params.camera.half_extent for sc in scs])
-    # The loop writes every sample of a run that finishes; a failed run's rows from its
-    # failure on are set to NaN below.
-    states = np.empty((R, n + 1, nx))
-    outs = np.empty((R, n + 1, n_out))
-    measured = np.empty((R, n + 1, 3))
+    # NaN where a run records nothing (after its failure); filled here, the pages are
+    # touched before the loop's threads write them.
+    states = np.full((R, n + 1, nx), np.nan)
+    outs = np.full((R, n + 1, n_out), np.nan)
+    measured = np.full((R, n + 1, 3), np.nan)
     fail = np.zeros((R, 9 + n_c + 5))
     result = np.zeros((R, 4), dtype=np.int64)
     sel = np.flatnonzero(started)
@@ -164,19 +164,9 @@ def _simulate_chunk(runs, chunk, cores, backend, parallel, n_sub, substeps, max_
     rejected = np.zeros(R, dtype=np.int64)
     for r, i in enumerate(chunk):
         code, kf, jf, rejected[r] = (int(v) for v in result[r])
-        if not started[r]:
-            states[r] = outs[r] = measured[r] = np.nan
-            continue
-        if code == 0:
+        if not started[r] or code == 0:
             continue
         ok[r] = False
-        # Rows not recorded: after the failure frame kf, and at kf the states (sample check
-        # failed: codes 1-3) or the outputs (the controller step failed: 6, 7).
-        states[r, kf + 1:] = outs[r, kf + 1:] = measured[r, kf + 1:] = np.nan
-        if code in (1, 2, 3):
-            states[r, kf] = outs[r, kf] = measured[r, kf] = np.nan
-        elif code in (6, 7):
-            outs[r, kf] = np.nan
         run, _, core = prepared[r]
         exc = failure_exception(code, kf, jf, fail[r], run, runs[i], core)
         if not isinstance(exc, SimulationError):   # numpy's LinAlgError

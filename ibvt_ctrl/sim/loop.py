@@ -188,6 +188,11 @@ def sampled_loop(x0, xc0, exo_half, q_half, n_sub, offsets, elapsed, dt_next, ke
     u = np.zeros(2)
     ring = np.empty((latency + 1, 2))
     vse_x, vse_P = step_work_arrays(flags)
+    # The step writes its outputs into a row of this run's own, copied into outs[k] (a
+    # view outs[k] per frame would take a reference to the chunk's array, which the
+    # threads of a parallel batch share).
+    n_out = outs.shape[1]
+    row = np.empty(n_out)
     lam = prm[PLANT_LAM]
     h_cam = prm[PLANT_H]
     held = (x0[0], x0[1], depth_of_row(x0[1], lam, h_cam))
@@ -224,14 +229,16 @@ def sampled_loop(x0, xc0, exo_half, q_half, n_sub, offsets, elapsed, dt_next, ke
         last = k == n
         code = controller_step(xc, (held[0], held[1]), held[2], (x[2], x[3]), (x[4], x[5]),
                                sd, fresh, elapsed[k], dt_next[k], keep[k], last, flags, cv,
-                               outs[k], vse_x, vse_P)
+                               row, vse_x, vse_P)
         if code != 0:
             _fail(fail, x, xc, u, held)
             return code, k, 0, rejected
+        for i in range(n_out):
+            outs[k, i] = row[i]
         if last:
             break
-        u[0] = outs[k, 0]
-        u[1] = outs[k, 1]
+        u[0] = row[0]
+        u[1] = row[1]
         # ---- the plant: n_sub[k] RK4 steps with u held. The four stages are written
         # out: as a loop over a stage array, or with the check and the failure record in
         # helper kernels, the compiled loop ran 1.6-1.8× slower (measured 2026-12-13).
