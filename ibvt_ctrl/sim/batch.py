@@ -111,18 +111,30 @@ def _simulate_chunk(runs, chunk, cores, backend, parallel, n_sub, substeps, max_
     def per_run(get, dtype=float):
         return np.ascontiguousarray(np.stack([get(*p) for p in prepared]).astype(dtype))
 
+    def shared(keys, get, dtype=float):
+        """One array per distinct key (runs with the same frames or camera share it)."""
+        count, index = _distinct(keys)
+        first = [int(np.flatnonzero(index == g)[0]) for g in range(count)]
+        stacked = np.stack([get(*prepared[r]) for r in first]).astype(dtype)
+        return np.ascontiguousarray(stacked), index
+
     x0 = per_run(lambda run, xc0, core: run.x0)
     xc0 = per_run(lambda run, xc0, core: xc0)
-    n_subs = per_run(lambda run, xc0, core: run.n_sub, np.int64)
-    offsets = per_run(lambda run, xc0, core: run.offsets[:n + 1], np.int64)
-    elapsed = per_run(lambda run, xc0, core: run.elapsed)
-    dt_next = per_run(lambda run, xc0, core: run.dt_next)
-    keep = per_run(lambda run, xc0, core: run.keep)
+    # Frame times and substeps: the same for every run of an ideal camera (one set).
+    frame_keys = [(run.grid_key, run.keep.tobytes()) for run, _, _ in prepared]
+    n_subs, frame_idx = shared(frame_keys, lambda run, xc0, core: run.n_sub, np.int64)
+    offsets, _ = shared(frame_keys, lambda run, xc0, core: run.offsets[:n + 1], np.int64)
+    elapsed, _ = shared(frame_keys, lambda run, xc0, core: run.elapsed)
+    dt_next, _ = shared(frame_keys, lambda run, xc0, core: run.dt_next)
+    keep, _ = shared(frame_keys, lambda run, xc0, core: run.keep)
+    # The camera's draws: each camera with conditions its own, the ideal cameras one set.
+    camera_keys = [("ideal",) if not run.camera_on else ("camera", r)
+                   for r, (run, _, _) in enumerate(prepared)]
+    delivered, camera_idx = shared(camera_keys, lambda run, xc0, core: run.delivered, np.bool_)
+    source, _ = shared(camera_keys, lambda run, xc0, core: run.source, np.int64)
+    noise, _ = shared(camera_keys, lambda run, xc0, core: run.noise)
+    outlier, _ = shared(camera_keys, lambda run, xc0, core: run.outlier)
     camera_on = per_run(lambda run, xc0, core: run.camera_on, np.bool_)
-    delivered = per_run(lambda run, xc0, core: run.delivered, np.bool_)
-    source = per_run(lambda run, xc0, core: run.source, np.int64)
-    noise = per_run(lambda run, xc0, core: run.noise)
-    outlier = per_run(lambda run, xc0, core: run.outlier)
     quantize = per_run(lambda run, xc0, core: run.quantize, np.bool_)
     latency = per_run(lambda run, xc0, core: run.latency, np.int64)
     flags = per_run(lambda run, xc0, core: core.kernel_vectors()[0], np.int64)
@@ -148,14 +160,14 @@ def _simulate_chunk(runs, chunk, cores, backend, parallel, n_sub, substeps, max_
         sub = (lambda a: a) if sel.size == R else (lambda a: np.ascontiguousarray(a[sel]))
         outs_s = [sub(a) for a in (states, outs, measured, fail, result)]
         head = (sub(x0), sub(xc0), exo_all, sub(in_idx), q_all, sub(in_idx))
-        body = (sub(offsets), sub(elapsed), sub(dt_next), sub(keep), sub(camera_on),
-                sub(delivered), sub(source), sub(noise), sub(outlier), sub(quantize),
-                sub(latency), sub(prm), sub(pitch), sub(flags), sub(cv), sub(sd), sub(fov),
-                sub(half[:, 0]), sub(half[:, 1]), DIVERGENCE_IMAGE_FACTOR, world, *outs_s)
-        jit = jit_warm_up(loop, lambda: loop(*head, np.ascontiguousarray(sub(n_subs)[:, :0]),
+        body = (offsets, elapsed, dt_next, keep, sub(frame_idx), sub(camera_on), delivered,
+                source, noise, outlier, sub(camera_idx), sub(quantize), sub(latency), sub(prm),
+                sub(pitch), sub(flags), sub(cv), sub(sd), sub(fov), sub(half[:, 0]),
+                sub(half[:, 1]), DIVERGENCE_IMAGE_FACTOR, world, *outs_s)
+        jit = jit_warm_up(loop, lambda: loop(*head, np.ascontiguousarray(n_subs[:, :0]),
                                              *body))
         start = time.perf_counter()
-        loop(*head, sub(n_subs), *body)
+        loop(*head, n_subs, *body)
         wall = time.perf_counter() - start
         if sel.size != R:
             for full, part in zip((states, outs, measured, fail, result), outs_s):

@@ -276,17 +276,22 @@ def sampled_loop(x0, xc0, exo_half, q_half, n_sub, offsets, elapsed, dt_next, ke
 
 @kernel
 def batch_loop(x0, xc0, exo_all, exo_idx, q_all, q_idx, n_sub, offsets, elapsed, dt_next,
-               keep, camera_on, delivered, source, noise, outlier, quantize, latency, prm,
-               pitch, flags, cv, sd, fov, half_x, half_y, factor, world, states, outs,
-               measured, fail, result):
+               keep, frame_idx, camera_on, delivered, source, noise, outlier, camera_idx,
+               quantize, latency, prm, pitch, flags, cv, sd, fov, half_x, half_y, factor,
+               world, states, outs, measured, fail, result):
     """:func:`sampled_loop` for each run ``r`` of a chunk (threads over runs when compiled
-    with ``parallel=True``): per-run arrays along the first axis; ``exo_all[exo_idx[r]]``
-    and ``q_all[q_idx[r]]`` are run r's inputs; ``result[r]`` = (status, k, j, rejected)."""
+    with ``parallel=True``): per-run arrays along the first axis; inputs that runs share
+    are indexed: ``exo_all[exo_idx[r]]``, ``q_all[q_idx[r]]`` (exogenous signals),
+    ``n_sub[frame_idx[r]]`` … ``keep[frame_idx[r]]`` (frame times and substeps),
+    ``delivered[camera_idx[r]]`` … ``outlier[camera_idx[r]]`` (the camera's draws);
+    ``result[r]`` = (status, k, j, rejected)."""
     for r in prange(x0.shape[0]):
+        f = frame_idx[r]
+        c = camera_idx[r]
         st, kf, jf, rej = sampled_loop(
-            x0[r], xc0[r], exo_all[exo_idx[r]], q_all[q_idx[r]], n_sub[r], offsets[r],
-            elapsed[r], dt_next[r], keep[r], camera_on[r], delivered[r], source[r], noise[r],
-            outlier[r], quantize[r], latency[r], prm[r], pitch[r], flags[r], cv[r], sd[r],
+            x0[r], xc0[r], exo_all[exo_idx[r]], q_all[q_idx[r]], n_sub[f], offsets[f],
+            elapsed[f], dt_next[f], keep[f], camera_on[r], delivered[c], source[c], noise[c],
+            outlier[c], quantize[r], latency[r], prm[r], pitch[r], flags[r], cv[r], sd[r],
             fov[r], half_x[r], half_y[r], factor, world, states[r], outs[r], measured[r],
             fail[r])
         result[r, 0] = st
