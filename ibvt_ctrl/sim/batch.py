@@ -121,7 +121,8 @@ def _simulate_chunk(runs, chunk, cores, backend, parallel, n_sub, substeps, max_
     x0 = per_run(lambda run, xc0, core: run.x0)
     xc0 = per_run(lambda run, xc0, core: xc0)
     # Frame times and substeps: the same for every run of an ideal camera (one set).
-    frame_keys = [(run.grid_key, run.keep.tobytes()) for run, _, _ in prepared]
+    frame_keys = [(run.grid_key, run.keep[0] if not run.camera_on else run.keep.tobytes())
+                  for run, _, _ in prepared]
     n_subs, frame_idx = shared(frame_keys, lambda run, xc0, core: run.n_sub, np.int64)
     offsets, _ = shared(frame_keys, lambda run, xc0, core: run.offsets[:n + 1], np.int64)
     elapsed, _ = shared(frame_keys, lambda run, xc0, core: run.elapsed)

@@ -211,17 +211,21 @@ def prepare_run(scenario: Scenario, core: ControllerCore, n_sub: int, substeps,
     world = scenario.target is not None
     x0 = np.concatenate([scenario.initial_plant_state(), scenario.pose0 if world else []])
     if cond.ideal:
-        t = np.arange(n + 1) * Ts
-        n_subs = np.full(n, n_sub, dtype=np.int64)
-        offsets = (2 * n_sub) * np.arange(n + 1, dtype=np.int64)
-        grid = np.arange(2 * n * n_sub + 1) * (Ts / n_sub / 2)
-        elapsed = np.full(n + 1, Ts)
-        dt_next = np.full(n + 1, Ts)
-        keep = np.full(n + 1, core.memory_keep(Ts))
-        delivered = np.ones(n + 1, dtype=np.bool_)
-        source = np.arange(n + 1, dtype=np.int64)
-        noise = outlier = np.zeros((n + 1, 2))
-        grid_key = ("uniform", n, n_sub)
+        grid_key = ("uniform", n, n_sub, Ts)
+        frames_key = ("frames", grid_key, core.memory_keep(Ts))
+        frames = None if inputs_cache is None else inputs_cache.get(frames_key)
+        if frames is None:          # the same for every ideal camera of this grid
+            frames = (np.arange(n + 1) * Ts, np.full(n, n_sub, dtype=np.int64),
+                      (2 * n_sub) * np.arange(n + 1, dtype=np.int64),
+                      np.arange(2 * n * n_sub + 1) * (Ts / n_sub / 2), np.full(n + 1, Ts),
+                      np.full(n + 1, Ts), np.full(n + 1, core.memory_keep(Ts)),
+                      np.ones(n + 1, dtype=np.bool_), np.arange(n + 1, dtype=np.int64),
+                      np.zeros((n + 1, 2)))
+            if inputs_cache is not None:
+                inputs_cache[frames_key] = frames
+        (t, n_subs, offsets, grid, elapsed, dt_next, keep, delivered, source,
+         noise) = frames
+        outlier = noise
     else:
         rng_jitter, rng_drop, rng = camera_streams(cond.seed)
         sched = frame_schedule(cond, Ts, scenario.t_final, rng_jitter, rng_drop)
