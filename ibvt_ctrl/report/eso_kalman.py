@@ -160,9 +160,7 @@ def run_eso_kalman_study(quick: bool = False, progress=None) -> StudyOutput:
     gains, gain_md = _gain_section(45.0, 0.01)
     g = paper_parameters().gains
     vp = KalmanVSEParams()
-    md = f"""# ESO versus Kalman visual state estimator
-
-The paper argues (§I) that a Kalman-filter visual state estimator (its ref. [9]) needs
+    md = f"""The paper argues (§I) that a Kalman-filter visual state estimator (its ref. [9]) needs
 Gaussian noise, smooth motion and uniform sampling, while its adaptive law and ESOs do not.
 Here the three controllers run on the paper's scenario ({t_final:g} s{", quick mode" if quick else ""};
 steady state from {0.25 * t_final:g} s; sampled engine, 10 ms camera) under each camera condition, with
@@ -170,7 +168,8 @@ steady state from {0.25 * t_final:g} s; sampled engine, 10 ms camera) under each
 
 - **adaptive-eso**: the paper's controller (eqs. 39–41, update law 19, ESOs 25 and 34 with
   ρ1 = ρ2 = {g.rho1:g}), boundary layer ϵ = {g.sgn_boundary_layer:g} m, motor-ZOH compensation.
-- **kalman-vse**: a Kalman filter (filterpy) on s(k+1) = s(k) + Δt(Φθ + Jϖ) with θ a random
+- **kalman-vse**: a Kalman filter (the sampled loop's kernels of filterpy's predict and
+  Joseph-form update, tested against filterpy) on s(k+1) = s(k) + Δt(Φθ + Jϖ) with θ a random
   walk (q_θ = {vp.q_theta:g} (m/s)²/s, assumed pixel noise {vp.pixel_noise_px:g} px), eqs. 39–41 with
   the feed-forward −Φθ̂ in place of the sgn·δ̂ term, the same ESOs for ε and d.
 - **backstepping**: the paper's standard backstepping baseline.
