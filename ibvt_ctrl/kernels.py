@@ -26,7 +26,7 @@ import types
 
 import numpy as np
 
-__all__ = ["kernel", "is_kernel", "compiled", "numba_available", "numba_module", "code_digest",
+__all__ = ["kernel", "is_kernel", "compiled", "numba_available", "numba_module", "code_digest", "layout_offsets",
            "components", "matrix_components", "stack", "prange", "NUMBA_DISABLE_ENV"]
 
 #: ``range`` in a kernel run as Python; ``numba.prange`` (threads) in a kernel compiled
@@ -152,6 +152,16 @@ def code_digest(fn) -> str:
             if isinstance(value, (bool, int, float, str, tuple)):
                 h.update(f"{name}={value!r}".encode())
     return h.hexdigest()[:12]
+
+
+def layout_offsets(layout) -> tuple:
+    """``({name: offset}, total size)`` of a flat vector's ``(name, size)`` layout (the
+    parameter vectors the compiled kernels read by offset)."""
+    offsets, size = {}, 0
+    for name, n in layout:
+        offsets[name] = size
+        size += n
+    return offsets, size
 
 
 # --------------------------------------------------------------------------- numpy side

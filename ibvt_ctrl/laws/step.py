@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..kernels import kernel
+from ..kernels import kernel, layout_offsets
 from ..model.camera import depth_of_row
 from .backstepping import (
     COMPENSATION_NONE,
@@ -45,7 +45,7 @@ from .layout import STATE_BLOCK_NAMES
 
 __all__ = ["CONTROLLER_FLAGS", "CONTROLLER_VECTOR", "STEP_STATUS", "CORRECTION_NONE",
            "CORRECTION_ESO", "CORRECTION_KALMAN", "command_rate", "next_command_memory",
-           "saturate", "bound_estimate_step", "law_terms", "controller_step",
+           "saturate", "bound_estimate_step", "observer_correction", "law_terms", "controller_step",
            "step_work_arrays"]
 
 #: Integer vector of a controller: its parts, realization flags, the VSE dimension, and
@@ -72,15 +72,7 @@ CONTROLLER_VECTOR = (
     ("voltage_limit", 1), ("delta_bound", 2))
 
 
-def _offsets(entries):
-    index, k = {}, 0
-    for name, size in entries:
-        index[name] = k
-        k += size
-    return index, k
-
-
-VECTOR_OFFSETS, VECTOR_SIZE = _offsets(CONTROLLER_VECTOR)
+VECTOR_OFFSETS, VECTOR_SIZE = layout_offsets(CONTROLLER_VECTOR)
 (V_LAM, V_H, V_PITCH, V_JBAR, V_M, V_B, V_C, V_R, V_K1, V_K2, V_GAMMA1, V_GAMMA2, V_GAMMA3,
  V_W, V_W_INV, V_SIGMA, V_SGN_WIDTH, V_KAPPA, V_ESO1, V_ESO2, V_ESO1_AD, V_ESO1_BD,
  V_ESO2_AD, V_ESO2_BD, V_DO1, V_DO2, V_VSE_Q, V_VSE_R, V_FILTER_RATE, V_LIMIT,
@@ -138,6 +130,25 @@ def _quad(v, i):
 
 # --------------------------------------------------------------------------- the law
 @kernel
+def observer_correction(x1, x2, y, cov, gains, correction):
+    """A sampled observer's correction with this frame's measurement ``y`` of x1 (a
+    kernel, both channels): none, the ESO current form (``gains = (l1, l2/Ts)``) or the
+    Kalman disturbance observer (``gains = (r/Ts, -)``, covariance ``cov`` = ``(p11,
+    p12, p22)`` per channel). Returns the posterior ``x̂1, x̂2, cov``."""
+    if correction == CORRECTION_ESO:
+        a1, b1 = eso_correct(x1[0], x2[0], y[0], gains[0], gains[1])
+        a2, b2 = eso_correct(x1[1], x2[1], y[1], gains[0], gains[1])
+        return (a1, a2), (b1, b2), cov
+    if correction == CORRECTION_KALMAN:
+        a1, b1, p11a, p12a, p22a = do_correct(x1[0], x2[0], y[0], cov[0][0], cov[1][0],
+                                              cov[2][0], gains[0])
+        a2, b2, p11b, p12b, p22b = do_correct(x1[1], x2[1], y[1], cov[0][1], cov[1][1],
+                                              cov[2][1], gains[0])
+        return (a1, a2), (b1, b2), ((p11a, p11b), (p12a, p12b), (p22a, p22b))
+    return x1, x2, cov
+
+
+@kernel
 def law_terms(s, Z, w, tau, sd, delta_hat, theta_hat, x1, x2, z1, z2, cov1, cov2, w_mem,
               tau_mem, gain, compensation, observers, correction, lam, sgn_width, Gamma1,
               Gamma2, Gamma3, J_bar, M, c, B, R, K1, K2, kappa, sigma, eso1, eso2, limit,
@@ -184,37 +195,13 @@ def law_terms(s, Z, w, tau, sd, delta_hat, theta_hat, x1, x2, z1, z2, cov1, cov2
                                           sgn_width, Gamma1, J_bar)
     e2 = (w[0] - w_d[0], w[1] - w_d[1])
     w_d_dot = (command_rate(w_d[0], w_mem[0], gain), command_rate(w_d[1], w_mem[1], gain))
-    if correction == CORRECTION_ESO:
-        a1, b1 = eso_correct(x1[0], x2[0], e2[0], eso1[0], eso1[1])
-        a2, b2 = eso_correct(x1[1], x2[1], e2[1], eso1[0], eso1[1])
-        x1 = (a1, a2)
-        x2 = (b1, b2)
-    elif correction == CORRECTION_KALMAN:
-        a1, b1, p11a, p12a, p22a = do_correct(x1[0], x2[0], e2[0], cov1[0][0], cov1[1][0],
-                                              cov1[2][0], eso1[0])
-        a2, b2, p11b, p12b, p22b = do_correct(x1[1], x2[1], e2[1], cov1[0][1], cov1[1][1],
-                                              cov1[2][1], eso1[0])
-        x1 = (a1, a2)
-        x2 = (b1, b2)
-        cov1 = ((p11a, p11b), (p12a, p12b), (p22a, p22b))
+    x1, x2, cov1 = observer_correction(x1, x2, e2, cov1, eso1, correction)
     feedback2 = error_feedback(e2, Gamma2, transposed_product(J, e1), x2, observers, sigma)
     tau_d = torque_command(w, w_d_dot, feedback2, M, c)
     e3 = (tau[0] - tau_d[0], tau[1] - tau_d[1])
     tau_d_dot = (command_rate(tau_d[0], tau_mem[0], gain),
                  command_rate(tau_d[1], tau_mem[1], gain))
-    if correction == CORRECTION_ESO:
-        a1, b1 = eso_correct(z1[0], z2[0], e3[0], eso2[0], eso2[1])
-        a2, b2 = eso_correct(z1[1], z2[1], e3[1], eso2[0], eso2[1])
-        z1 = (a1, a2)
-        z2 = (b1, b2)
-    elif correction == CORRECTION_KALMAN:
-        a1, b1, p11a, p12a, p22a = do_correct(z1[0], z2[0], e3[0], cov2[0][0], cov2[1][0],
-                                              cov2[2][0], eso2[0])
-        a2, b2, p11b, p12b, p22b = do_correct(z1[1], z2[1], e3[1], cov2[0][1], cov2[1][1],
-                                              cov2[2][1], eso2[0])
-        z1 = (a1, a2)
-        z2 = (b1, b2)
-        cov2 = ((p11a, p11b), (p12a, p12b), (p22a, p22b))
+    z1, z2, cov2 = observer_correction(z1, z2, e3, cov2, eso2, correction)
     feedback3 = error_feedback(e3, Gamma3, transposed_product(B, e2), z2, observers, sigma)
     u_cmd = voltage_command(tau, w, tau_d_dot, feedback3, R, K1, K2, kappa)
     if limited:

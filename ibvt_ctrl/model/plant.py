@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import DivergenceError
-from ..kernels import components, kernel, stack
+from ..kernels import components, kernel, layout_offsets, stack
 from ..params import Parameters
 from .camera import check_image_point, depth_of_row, image_velocity
 from .motor import torque_rate
@@ -27,16 +27,7 @@ PLANT_VECTOR = (("lam", 1), ("h", 1), ("J_bar", 4), ("c", 1), ("B", 4), ("R", 2)
                 ("K2", 2))
 
 
-def _offsets(layout) -> tuple:
-    """``({name: offset}, total size)`` of a ``(name, size)`` layout."""
-    offsets, size = {}, 0
-    for name, n in layout:
-        offsets[name] = size
-        size += n
-    return offsets, size
-
-
-_OFFSETS, PLANT_VECTOR_SIZE = _offsets(PLANT_VECTOR)
+_OFFSETS, PLANT_VECTOR_SIZE = layout_offsets(PLANT_VECTOR)
 # Offsets of the entries of PLANT_VECTOR in the plant vector. Module-level ints, so that
 # the compiled kernels have them frozen into their machine code (ibvt_ctrl.kernels).
 PLANT_LAM = _OFFSETS["lam"]
