@@ -281,7 +281,7 @@ def main(argv=None) -> int:
             jobs.append(dict(common, kind="batch", n=n, backend="compiled"))
         jobs.append(dict(common, kind="batch", n=big, backend="compiled", threads=1))
         if not args.no_numpy_batch:
-            # The same loop as Python, run after run: ~1.3 s a run, so a small batch.
+            # The same loop as Python, run after run: ~0.9 s a run, so a small batch.
             jobs.append(dict(common, kind="batch", n=min(big, 10), backend="numpy"))
         if not args.no_sweep:
             jobs.append(dict(common, kind="sweep", n=big, workers=args.workers,

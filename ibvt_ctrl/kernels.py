@@ -7,7 +7,7 @@ of any (broadcasting) shape, which is how the numpy functions of :mod:`ibvt_ctrl
 and :mod:`ibvt_ctrl.laws` and the python-control blocks use it. :func:`compiled` gives the
 *same code object* compiled by numba in nopython mode, with every kernel it calls replaced
 by that kernel's compiled version; the compiled simulation engines
-(:mod:`ibvt_ctrl.sim.compiled`) call those. So each equation has one source, and the
+(:mod:`ibvt_ctrl.sim.loop`) call those. So each equation has one source, and the
 compiled and the numpy engines can be cross-checked against each other.
 
 Kernels index their vector arguments component-first: a 2-vector argument ``v`` is read

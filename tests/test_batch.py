@@ -1,8 +1,8 @@
 """The batch engine: a batch of one is the sampled engine, a batch of different runs is
 those runs one by one, failures stay in their run, memory modes, bad input — for both
-backends: compiled (numba, each run by the compiled loop) against the compiled sampled
-engine, numpy (vectorized) against the numpy sampled engine. tests/test_compiled.py
-cross-checks the two backends against each other.
+backends: compiled (numba) and numpy (the same loop kernel run as Python), each against
+the sampled engine on the same backend. tests/test_compiled.py checks the loop against
+the reference engine.
 
 Horizons are short (1–2 s of the paper scenario) to keep the suite fast.
 """
@@ -154,8 +154,7 @@ def test_metrics_only_by_default_and_decimated_traces(short, sampled, backend):
     assert d.states.shape == (21, 1, 6) and d.outputs.shape == (21, 1, 17)
     np.testing.assert_array_equal(d.run(0)["x"], ref["x"][::10])
     np.testing.assert_array_equal(d.run(0)["u1"], ref["u1"][::10])
-    # Metrics do not depend on the decimation of the traces (nor on the batch size, but
-    # for the last bits of the vectorized arithmetic).
+    # Metrics do not depend on the decimation of the traces (nor on the batch size).
     for k in BATCH_METRICS:
         assert d.metrics[k][0] == pytest.approx(b.metrics[k][0], rel=RTOL)
 

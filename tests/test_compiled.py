@@ -1,5 +1,6 @@
 """The sampled loop (ibvt_ctrl.sim.loop), compiled and run as Python, against the
-independent per-sample numpy engine (ibvt_ctrl.sim.reference) and against itself.
+per-sample numpy engine (ibvt_ctrl.sim.reference: its own loop, camera, state update,
+filterpy VSE and numpy plant; the law's kernels are shared) and against itself.
 
 The kernels are the numpy functions' own equations (ibvt_ctrl.kernels), so the loop and
 the reference run the same operations in the same order; they differ where numpy's
@@ -257,13 +258,14 @@ def _paper_run(t_final=0.1, controller="adaptive-eso"):
     return sc, core, prepare_run(sc, core, n_sub, None, 1e-3)
 
 
-def _fail_vector(core, x, xc, u=(0.0, 0.0), held=(0.0, 0.0, 0.0)):
+def _fail_vector(core, x, xc, u=(0.0, 0.0), held=(0.0, 0.0, 0.0), fresh=True):
     """What the loop records at a failure (sim.loop._fail)."""
-    f = np.zeros(9 + core.layout.size + 5)
+    f = np.zeros(9 + core.layout.size + 6)
     f[:len(x)] = x
     f[9:9 + xc.size] = xc
     f[9 + xc.size:11 + xc.size] = u
-    f[11 + xc.size:] = held
+    f[11 + xc.size:14 + xc.size] = held
+    f[14 + xc.size] = 1.0 if fresh else 0.0
     return f
 
 
@@ -327,3 +329,76 @@ def test_the_step_kernel_equals_the_numpy_evaluation_and_update():
                                        rtol=1e-12, atol=1e-300)
             xc = nxt
             meas = meas + 1e-5 * k
+
+
+def test_a_kalman_vse_failure_on_a_rejected_frame_is_the_reference_engines():
+    # Noise of 20 px pushes a delivered point past the horizon (the frame is rejected,
+    # the last image held) and the VSE's estimate follows at t = 0.35 s: the loop
+    # reconstructs the exception with the image flag the step ran with.
+    sc = ib.paper_scenario(t_final=3.0, sd_px=(0.0, 3.0)).replace(
+        camera_conditions=CameraConditions(noise_px=20.0, seed=13))
+    with pytest.raises(ib.SingularInteractionError) as ref:
+        ib.simulate(sc, "kalman-vse", "sampled", backend="reference")
+    for backend in ("compiled", "numpy"):
+        with pytest.raises(ib.SingularInteractionError, match=r"y <= 0") as got:
+            ib.simulate(sc, "kalman-vse", "sampled", backend=backend)
+        assert got.value.t == pytest.approx(ref.value.t, abs=1e-12) == pytest.approx(0.35)
+        assert got.value.signal == ref.value.signal == "y"
+    b = ib.simulate_batch([sc, ib.paper_scenario(t_final=3.0)], "kalman-vse")
+    assert list(b.status) == ["target_lost", "ok"]
+    assert b.failures[0].error_type == "SingularInteractionError"
+    assert b.failures[0].t == pytest.approx(0.35)
+
+
+def test_sample_failures_codes_1_and_3():
+    sc, core, run = _paper_run()
+    x = sc.initial_plant_state()
+    held = measurement(x, sc)[0:3]
+    bad = np.r_[x[:3], np.nan, x[4:]]
+    e = failure_exception(1, 4, 0, _fail_vector(core, bad, run.xc0, held=held), run, sc, core)
+    assert isinstance(e, ib.DivergenceError) and e.signal == "w2" and e.t == pytest.approx(0.04)
+    above = np.r_[x[0], -1e-4, x[2:]]
+    e = failure_exception(3, 7, 0, _fail_vector(core, above, run.xc0, held=held), run, sc, core)
+    assert isinstance(e, ib.TargetLostError) and e.signal == "x, y" and e.t == pytest.approx(0.07)
+
+
+def test_the_step_checks_its_measurement_and_holds_the_vse_on_a_lost_frame():
+    from ibvt_ctrl.sim.reference import reference_next_state
+
+    sc, core, run = _paper_run()
+    meas = measurement(sc.initial_plant_state(), sc)
+    below = meas.copy()
+    below[1] = -1e-4
+    with pytest.raises(ib.SingularInteractionError, match=r"y <= 0"):
+        core.step(run.xc0, below)
+    sc, core, run = _paper_run(controller="kalman-vse")
+    out, nxt = core.step(run.xc0, meas, image=False)
+    terms = core.evaluate(run.xc0, meas, image=False)
+    np.testing.assert_allclose(out, core.outputs(run.xc0, terms), rtol=1e-12, atol=1e-300)
+    np.testing.assert_allclose(nxt, reference_next_state(core, run.xc0, meas, terms, sc.dt),
+                               rtol=1e-12, atol=1e-300)
+    # without the image, the VSE's posterior is its prior (no correction)
+    prior = core.layout.split(run.xc0)["vse_x"]
+    np.testing.assert_array_equal(terms.vse_x, prior)
+
+
+def test_each_part_of_the_state_is_updated_by_its_own_flag(monkeypatch):
+    # A controller with the bound estimator and no observers (not one of the shipped
+    # ones): the step still integrates δ̂ (eq. 19), as the continuous derivative does.
+    from ibvt_ctrl.laws import controller as C
+    from ibvt_ctrl.sim.reference import reference_next_state
+
+    monkeypatch.setitem(C.CONTROLLERS, "bound-only", C.ControllerKind(True, False, False))
+    sc = ib.paper_scenario(t_final=0.1)
+    core = ControllerCore("bound-only", sc.controller_params, ib.ControllerOptions(period=0.01))
+    assert core.layout.offset("delta_hat") == 0 and not core.layout.has("x1_hat")
+    meas = measurement(sc.initial_plant_state(), sc)
+    xc0 = core.initial_state(meas)
+    _, nxt = core.step(xc0, meas)
+    rate = C.ControllerCore("bound-only", sc.controller_params).derivative(
+        core.layout.join({"w_mem": xc0[2:4], "tau_mem": xc0[4:6]}), meas)[0:2]
+    np.testing.assert_allclose(nxt[0:2], 0.01 * rate, rtol=1e-12)
+    assert np.all(nxt[0:2] > 0)
+    np.testing.assert_allclose(nxt, reference_next_state(core, xc0, meas,
+                                                         core.evaluate(xc0, meas), 0.01),
+                               rtol=1e-12)

@@ -71,3 +71,9 @@ def test_the_layout_of_a_part_set():
     assert layout.state_names == ("delta_hat1", "delta_hat2", "w_mem1", "w_mem2", "tau_mem1",
                                   "tau_mem2")
     assert layout.offset("vse_x") == -1 and not layout.has("vse_x") and layout.vse_dim == 0
+
+
+def test_an_unknown_part_is_refused():
+    with pytest.raises(ValueError, match=r"controller parts \['bound_estimatr'\] are not "
+                                         r"among \['bound_estimator', "):
+        ControllerLayout({"bound_estimatr"})

@@ -27,7 +27,7 @@ def assert_same_batch(a, b):
     assert a.status.tolist() == b.status.tolist()
     assert len(a) == len(b) and a.scenarios == b.scenarios  # input order kept
     for k in BATCH_METRICS:
-        # Batches of other sizes may differ in the last bits of the vectorized arithmetic.
+        # (Each run is the same loop kernel whatever the batch size.)
         np.testing.assert_allclose(a.metrics[k], b.metrics[k], rtol=1e-9)
     assert [None if f is None else (f.t, f.signal) for f in a.failures] == \
         [None if f is None else (f.t, f.signal) for f in b.failures]

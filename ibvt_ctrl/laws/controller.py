@@ -177,7 +177,8 @@ class ControllerCore:
         if self.derivative_estimate == "backward" and not self.sampled:
             raise ValueError("derivative = 'backward' needs a sampled controller "
                              "(options.period = None is continuous); use 'filter'")
-        self.delta_bound = None if delta_bound is None else np.asarray(delta_bound, dtype=float)
+        self._delta_bound = None if delta_bound is None else np.asarray(delta_bound,
+                                                                         dtype=float)
         g = params.gains
         self.W = g.matrix("W")
         self.W_inv = np.linalg.inv(self.W)
@@ -207,6 +208,12 @@ class ControllerCore:
         self._cache_key = None
         self._cache_val = None
         self._vectors = None
+
+    @property
+    def delta_bound(self):
+        """The true bound δ [m/s] of the diagnostic V (eq. 42), or None; fixed at
+        construction (the kernel vectors are built from it once)."""
+        return self._delta_bound
 
     # ----------------------------------------------------------------- helpers
     @staticmethod
@@ -493,6 +500,8 @@ class ControllerCore:
                              f"measurement ({len(CONTROLLER_INPUTS)},); got {xc.shape} and "
                              f"{meas.shape}")
         dt = Ts if dt is None else float(dt)
+        if not self.has_visual_kalman:     # (the VSE's estimate is checked by the kernel)
+            check_image_point(meas[0:2], self.params.camera)
         out = np.empty(len(self.output_names))
         with np.errstate(all="ignore"):
             code = controller_step(xc, meas[0:2], meas[2], meas[3:5], meas[5:7], meas[7:9],

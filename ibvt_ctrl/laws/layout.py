@@ -81,6 +81,11 @@ class ControllerLayout:
     """
 
     def __init__(self, parts, vse_dim: int = 4):
+        known = {needs for _, needs, _ in STATE_BLOCKS if needs is not None}
+        unknown = set(parts) - known
+        if unknown:
+            raise ValueError(f"controller parts {sorted(unknown)} are not among "
+                             f"{sorted(known)}")
         blocks, offset = [], 0
         for name, needs, names in STATE_BLOCKS:
             if needs is not None and needs not in parts:

@@ -42,6 +42,10 @@ from .backstepping import (
 from .eso import eso_correct, eso_predict_current, eso_predict_linear
 from .kalman import do_correct, do_predict, vse_correct_entries, vse_predict_entries
 from .layout import STATE_BLOCK_NAMES
+from .options import CONTROLLER_OUTPUTS
+
+#: Outputs of every controller (``CONTROLLER_OUTPUTS``); the Kalman VSE adds four.
+N_LAW_OUTPUTS = len(CONTROLLER_OUTPUTS)
 
 __all__ = ["CONTROLLER_FLAGS", "CONTROLLER_VECTOR", "STEP_STATUS", "CORRECTION_NONE",
            "CORRECTION_ESO", "CORRECTION_KALMAN", "command_rate", "next_command_memory",
@@ -255,7 +259,7 @@ def controller_step(xc, s, Z, w, tau, sd, image, elapsed, dt_next, keep, last, f
         Out: the output row (``ControllerCore.output_names``).
     vse_x, vse_P : ndarray (n,), (n, n)
         Work arrays of the Kalman VSE's state dimension n (:func:`step_work_arrays`;
-        unused without the VSE), so that a step allocates nothing.
+        unused without the VSE), allocated once per run by the caller.
 
     Returns
     -------
@@ -332,7 +336,7 @@ def controller_step(xc, s, Z, w, tau, sd, image, elapsed, dt_next, keep, last, f
         gains1, gains2, cv[V_LIMIT], flags[F_LIMITED] == 1)
     if J[0] * J[3] - J[1] * J[2] == 0.0:   # numpy's solve raises here
         return 6
-    # ---- outputs (ControllerCore.output_names)
+    # ---- outputs, in the order of CONTROLLER_OUTPUTS (then VSE_OUTPUTS)
     dtil = zero2
     with_delta = flags[F_WITH_DELTA] == 1
     if with_delta:
@@ -342,13 +346,13 @@ def controller_step(xc, s, Z, w, tau, sd, image, elapsed, dt_next, keep, last, f
     row = (u[0], u[1], e1[0] / pitch, e1[1] / pitch, e2[0], e2[1], e3[0], e3[1],
            delta[0], delta[1], x2[0], x2[1], kappa[0] * z2[0], kappa[1] * z2[1], V,
            u_cmd[0], u_cmd[1])
-    for i in range(17):
+    for i in range(N_LAW_OUTPUTS):
         out[i] = row[i]
-    if vse:
-        out[17] = xv[2]
-        out[18] = xv[3]
-        out[19] = xv[0] / pitch
-        out[20] = xv[1] / pitch
+    if vse:                                  # VSE_OUTPUTS
+        out[N_LAW_OUTPUTS] = xv[2]
+        out[N_LAW_OUTPUTS + 1] = xv[3]
+        out[N_LAW_OUTPUTS + 2] = xv[0] / pitch
+        out[N_LAW_OUTPUTS + 3] = xv[1] / pitch
     if last:
         return 0
     for i in range(xc.shape[0]):
@@ -360,8 +364,6 @@ def controller_step(xc, s, Z, w, tau, sd, image, elapsed, dt_next, keep, last, f
     for ch in range(2):
         xc[am + ch] = next_command_memory(w_d[ch], w_mem[ch], keep, deriv_filter)
         xc[at + ch] = next_command_memory(tau_d[ch], tau_mem[ch], keep, deriv_filter)
-    if not observers:
-        return 0
     if bound:
         r1, r2 = bound_rate_components(Phi, e1, _quad(cv, V_W_INV))
         ad = flags[AT_DELTA_HAT]
@@ -375,6 +377,8 @@ def controller_step(xc, s, Z, w, tau, sd, image, elapsed, dt_next, keep, last, f
             xc[a + i] = xv[i]
             for j in range(n_v):
                 xc[b + n_v * i + j] = Pv[i, j]
+    if not observers:
+        return 0
     ax1 = flags[AT_X1_HAT]
     ax2 = flags[AT_EPS_HAT]
     az1 = flags[AT_Z1_HAT]

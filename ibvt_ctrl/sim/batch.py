@@ -151,7 +151,7 @@ def _simulate_chunk(runs, chunk, cores, backend, parallel, n_sub, substeps, max_
     states = np.full((R, n + 1, nx), np.nan)
     outs = np.full((R, n + 1, n_out), np.nan)
     measured = np.full((R, n + 1, 3), np.nan)
-    fail = np.zeros((R, 9 + n_c + 5))
+    fail = np.zeros((R, 9 + n_c + 6))
     result = np.zeros((R, 4), dtype=np.int64)
     sel = np.flatnonzero(started)
     loop = loop_function(batch_loop, backend, parallel=parallel)

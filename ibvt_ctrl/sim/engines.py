@@ -12,7 +12,7 @@
     The loop is :func:`.loop.sampled_loop` (every controller, every camera condition):
     ``backend="compiled"`` runs it compiled by numba, ``"numpy"`` runs the same kernels as
     Python, ``"auto"`` (default) compiles where numba is installed; ``"reference"`` is
-    the independent per-sample numpy engine of :mod:`.reference` (filterpy's Kalman
+    the per-sample numpy engine of :mod:`.reference` (filterpy's Kalman
     filter, the controller's numpy evaluation) that the tests compare the loop against.
 
 Further engines register with :func:`register_engine` (the batch engine does).
@@ -197,7 +197,7 @@ def run_loop(loop, run, scenario: Scenario, core: ControllerCore):
     states = np.empty((n + 1, run.x0.size))
     outs = np.empty((n + 1, len(core.output_names)))
     measured = np.empty((n + 1, 3))
-    fail = np.zeros(9 + core.layout.size + 5)
+    fail = np.zeros(9 + core.layout.size + 6)
 
     def call(frames):
         return loop(run.x0, run.xc0, run.exo_half, run.q_half, run.n_sub[:frames],

@@ -23,17 +23,18 @@ from __future__ import annotations
 import numpy as np
 
 from ..kernels import kernel, prange
-from ..laws.step import controller_step, step_work_arrays
+from ..laws.step import STEP_STATUS, controller_step, step_work_arrays
 from ..model.camera import depth_of_row
 from ..model.plant import PLANT_H, PLANT_LAM, plant_derivative, world_plant_derivative
 from .integrators import rk4_stage_point, rk4_update
 
-__all__ = ["STATUS_NAMES", "sample_status", "camera_point", "sampled_loop", "batch_loop"]
+__all__ = ["STATUS_NAMES", "sample_status", "camera_point", "usable_point", "sampled_loop",
+           "batch_loop"]
 
-#: Status codes of a run (4, 6 and 7 are the controller step's).
+#: Status codes of a run (4, 6 and 7 are the controller step's, :data:`STEP_STATUS`).
 STATUS_NAMES = ("ok", "state not finite", "image point beyond the divergence limit",
-                "target lost", "controller state not finite", "between samples",
-                "J = T J̄ singular", "Kalman VSE estimate at or above the horizon")
+                "target lost", STEP_STATUS[4], "between samples", STEP_STATUS[6],
+                STEP_STATUS[7])
 
 
 @kernel
@@ -95,9 +96,17 @@ def camera_point(x, y, pitch, noise, outlier, quantize):
 
 
 @kernel
-def _fail(fail, x, xc, u, s):
+def usable_point(x, y):
+    """A reported image point the controller can use: finite and below the horizon
+    (y > 0, so that Z = λh/y > 0); noise can push one past it."""
+    return y > 0.0 and np.isfinite(x) and np.isfinite(y)
+
+
+@kernel
+def _fail(fail, x, xc, u, s, fresh):
     """Record the states of a failure: plant (and pose) state, controller state,
-    voltages, the image point and depth the controller was given."""
+    voltages, the image point and depth the controller was given, and whether it was a
+    fresh image (1.0) or the last one held (0.0)."""
     for i in range(x.shape[0]):
         fail[i] = x[i]
     for i in range(xc.shape[0]):
@@ -108,6 +117,7 @@ def _fail(fail, x, xc, u, s):
     fail[n + 2] = s[0]
     fail[n + 3] = s[1]
     fail[n + 4] = s[2]
+    fail[n + 5] = 1.0 if fresh else 0.0
 
 
 @kernel
@@ -166,9 +176,10 @@ def sampled_loop(x0, xc0, exo_half, q_half, n_sub, offsets, elapsed, dt_next, ke
     measured : ndarray (n + 1, 3)
         Out: the image point given to the controller [px] and 1.0 where it was a fresh,
         usable image (0.0: a lost or rejected frame, the last image held).
-    fail : ndarray (9 + n_c + 5,)
+    fail : ndarray (9 + n_c + 6,)
         Out: where a run failed, the plant state, controller state, voltages and the
-        image point and depth the controller was given (:func:`_fail`).
+        image point and depth the controller was given and its fresh-image flag
+        (:func:`_fail`).
 
     Returns
     -------
@@ -196,11 +207,12 @@ def sampled_loop(x0, xc0, exo_half, q_half, n_sub, offsets, elapsed, dt_next, ke
     lam = prm[PLANT_LAM]
     h_cam = prm[PLANT_H]
     held = (x0[0], x0[1], depth_of_row(x0[1], lam, h_cam))
+    fresh = True
     rejected = 0
     for k in range(n + 1):
         code = sample_status(x, fov, half_x, half_y, factor)
         if code != 0:
-            _fail(fail, x, xc, u, held)
+            _fail(fail, x, xc, u, held, fresh)
             return code, k, 0, rejected
         for i in range(nx):
             states[k, i] = x[i]
@@ -215,7 +227,7 @@ def sampled_loop(x0, xc0, exo_half, q_half, n_sub, offsets, elapsed, dt_next, ke
                                   quantize)
             fresh = delivered[k]
             if fresh:
-                if my > 0.0 and np.isfinite(mx) and np.isfinite(my):
+                if usable_point(mx, my):
                     held = (mx, my, depth_of_row(my, lam, h_cam))
                 else:                      # noise pushed y to or above the horizon
                     fresh = False
@@ -231,7 +243,7 @@ def sampled_loop(x0, xc0, exo_half, q_half, n_sub, offsets, elapsed, dt_next, ke
                                sd, fresh, elapsed[k], dt_next[k], keep[k], last, flags, cv,
                                row, vse_x, vse_P)
         if code != 0:
-            _fail(fail, x, xc, u, held)
+            _fail(fail, x, xc, u, held, fresh)
             return code, k, 0, rejected
         for i in range(n_out):
             outs[k, i] = row[i]
@@ -248,25 +260,25 @@ def sampled_loop(x0, xc0, exo_half, q_half, n_sub, offsets, elapsed, dt_next, ke
         for j in range(m):
             i0 = base + 2 * j
             if not _stage_ok(x, u, exo_half[i0], q_half[i0], world):
-                _fail(fail, x, xc, u, held)
+                _fail(fail, x, xc, u, held, fresh)
                 return 5, k, j, rejected
             _stage(x, u, exo_half[i0], q_half[i0], prm, world, k1)
             for i in range(nx):
                 xs[i] = rk4_stage_point(x[i], k1[i], h / 2)
             if not _stage_ok(xs, u, exo_half[i0 + 1], q_half[i0 + 1], world):
-                _fail(fail, x, xc, u, held)
+                _fail(fail, x, xc, u, held, fresh)
                 return 5, k, j, rejected
             _stage(xs, u, exo_half[i0 + 1], q_half[i0 + 1], prm, world, k2)
             for i in range(nx):
                 xs[i] = rk4_stage_point(x[i], k2[i], h / 2)
             if not _stage_ok(xs, u, exo_half[i0 + 1], q_half[i0 + 1], world):
-                _fail(fail, x, xc, u, held)
+                _fail(fail, x, xc, u, held, fresh)
                 return 5, k, j, rejected
             _stage(xs, u, exo_half[i0 + 1], q_half[i0 + 1], prm, world, k3)
             for i in range(nx):
                 xs[i] = rk4_stage_point(x[i], k3[i], h)
             if not _stage_ok(xs, u, exo_half[i0 + 2], q_half[i0 + 2], world):
-                _fail(fail, x, xc, u, held)
+                _fail(fail, x, xc, u, held, fresh)
                 return 5, k, j, rejected
             _stage(xs, u, exo_half[i0 + 2], q_half[i0 + 2], prm, world, k4)
             for i in range(nx):

@@ -1,4 +1,4 @@
-"""The per-sample numpy engine: the independent reference the sampled loop is tested against.
+"""The per-sample numpy engine: the reference the sampled loop is tested against.
 
 ``simulate(..., engine="sampled", backend="reference")``. It restates, on purpose, what
 :func:`~ibvt_ctrl.sim.loop.sampled_loop` does, in numpy and one frame at a time: the
@@ -6,8 +6,12 @@ camera (the frame schedule and noise drawn as the camera delivers each frame), t
 controller through its numpy evaluation
 (:meth:`~ibvt_ctrl.laws.controller.ControllerCore.evaluate`, filterpy's Kalman filter for
 the VSE) and the state update of :func:`reference_next_state`, and the plant by the
-numpy right-hand side (:func:`~ibvt_ctrl.model.plant.plant_rhs`). It is slow (about 1.5 s
-for a 20 s run) and exists to be compared with; the engines run the loop.
+numpy right-hand side (:func:`~ibvt_ctrl.model.plant.plant_rhs`). It shares the law's
+kernels with the loop (:func:`~ibvt_ctrl.laws.step.law_terms` through ``evaluate``), so it
+checks the loop's step order, camera, state update, Kalman VSE (filterpy's) and plant
+integration, not the law's equations (those are tested on their own, against the paper's
+formulas, in ``tests/test_laws.py``). It is slow (1.7–1.8 s for a 20 s run) and exists to
+be compared with; the engines run the loop.
 """
 from __future__ import annotations
 
@@ -32,6 +36,7 @@ from .sampling import (
     between_samples,
     check_controller_state,
     check_sample,
+    controller_failure,
     delta_bound,
     frame_grids,
     measurement,
@@ -54,8 +59,6 @@ def reference_next_state(core: ControllerCore, state, meas, terms: LawTerms,
     keep = core.memory_keep(dt)
     new = dict(w_mem=next_command_memory(t.w_d, blocks["w_mem"], keep, filtered),
                tau_mem=next_command_memory(t.tau_d, blocks["tau_mem"], keep, filtered))
-    if not core.has_disturbance_observers:
-        return core.layout.join(new)
     if core.has_bound_estimator:
         new["delta_hat"] = bound_estimate_step(blocks["delta_hat"],
                                                bound_rate(t.Phi, t.e1, core.W_inv), dt)
@@ -63,6 +66,8 @@ def reference_next_state(core: ControllerCore, state, meas, terms: LawTerms,
         w = np.asarray(meas, dtype=float)[3:5]
         new["vse_x"], new["vse_P"] = vse_predict(t.vse_x, t.vse_P, w, dt, core.params.camera,
                                                  core.params.robot, core.options.kalman)
+    if not core.has_disturbance_observers:
+        return core.layout.join(new)
     o1, o2 = core.observer1, core.observer2
     if core.has_kalman_observers:
         new["x1_hat"], new["eps_hat"], cov1 = o1.predict(t.x1_hat, t.eps_hat, t.known1,
@@ -147,7 +152,10 @@ def simulate_reference(scenario: Scenario, controller: str, options: ControllerO
         if xc is None:
             xc = core.initial_state(meas)
         elapsed = None if (ideal or k == 0) else tk - t_frames[k - 1]
-        terms = core.evaluate(xc, meas, elapsed=elapsed, image=fresh)
+        try:
+            terms = core.evaluate(xc, meas, elapsed=elapsed, image=fresh)
+        except SimulationError as exc:   # at this frame, in this plant state
+            raise controller_failure(exc, tk, x) from None
         outs[k] = core.outputs(xc, terms)
         if k == n:
             break

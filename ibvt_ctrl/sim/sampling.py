@@ -29,7 +29,7 @@ from ..model.world import target_velocity_in_camera
 from ..scenario import EXOGENOUS_SIGNALS, Scenario
 from ..sensing import camera_errors_px, camera_streams, frame_schedule
 from .integrators import rk4_stage_point
-from .loop import STATUS_NAMES, camera_point, sample_status
+from .loop import STATUS_NAMES, camera_point, sample_status, usable_point
 
 __all__ = ["DIVERGENCE_IMAGE_FACTOR", "RunInputs", "delta_bound", "measurement", "world_rhs",
            "check_sample", "check_controller_state", "between_samples", "sampled_options",
@@ -271,7 +271,7 @@ def initial_controller_state(scenario: Scenario, core: ControllerCore,
     if run.camera_on:
         mx, my = camera_point(x0[0], x0[1], cam.pixel_pitch, run.noise[0], run.outlier[0],
                               run.quantize)
-        if my > 0.0 and np.isfinite(mx) and np.isfinite(my):
+        if usable_point(mx, my):
             meas0[0:3] = (mx, my, depth_of_row(my, cam.focal_length, cam.height))
     return core.initial_state(meas0)
 def sampled_signals(t, states, outs, scenario: Scenario, output_names, measured=None) -> dict:
@@ -317,6 +317,7 @@ def failure_exception(code: int, k: int, j: int, fail, run: RunInputs, scenario:
     xc = fail[9:9 + nc]
     u = fail[9 + nc:11 + nc]
     held = fail[11 + nc:14 + nc]
+    fresh = bool(fail[14 + nc])   # the image flag the step ran with
     try:
         if code in (1, 2, 3):
             check_sample(tk, x, names, scenario.params.camera, scenario.fov_check)
@@ -325,7 +326,7 @@ def failure_exception(code: int, k: int, j: int, fail, run: RunInputs, scenario:
         elif code in (6, 7):
             meas = measurement(x[:6], scenario)
             meas[0:3] = held
-            exc = step_failure(core, code, xc, meas, bool(run.delivered[k]))
+            exc = step_failure(core, code, xc, meas, fresh)
             if code == 6 and isinstance(exc, np.linalg.LinAlgError):
                 return exc
             if isinstance(exc, SimulationError):
