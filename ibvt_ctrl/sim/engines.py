@@ -48,7 +48,7 @@ from .sampling import (
 )
 
 __all__ = ["ENGINES", "BACKENDS", "register_engine", "simulate", "measurement",
-           "compiled_backend_reason", "resolve_backend", "loop_function"]
+           "compiled_backend_reason", "resolve_backend", "loop_function", "run_loop"]
 
 #: Backends of the sampled and batch engines (``"reference"``: the sampled engine only).
 BACKENDS = ("auto", "compiled", "numpy", "reference")
