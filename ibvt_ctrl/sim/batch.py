@@ -108,36 +108,39 @@ def _simulate_chunk(runs, chunk, cores, backend, parallel, n_sub, substeps, max_
     n_c = prepared[0][1].size
     n_out = len(prepared[0][2].output_names)
 
+    inputs = [run for run, _, _ in prepared]
+
     def per_run(get, dtype=float):
         return np.ascontiguousarray(np.stack([get(*p) for p in prepared]).astype(dtype))
 
-    def shared(keys, get, dtype=float):
-        """One array per distinct key (runs with the same frames or camera share it)."""
+    def grouped(keys):
+        """Index of each run's group and the first run of each group."""
         count, index = _distinct(keys)
-        first = [int(np.flatnonzero(index == g)[0]) for g in range(count)]
-        stacked = np.stack([get(*prepared[r]) for r in first]).astype(dtype)
-        return np.ascontiguousarray(stacked), index
+        return index, [inputs[int(np.flatnonzero(index == g)[0])] for g in range(count)]
 
-    x0 = per_run(lambda run, xc0, core: run.x0)
+    def stacked(group, name, dtype=float):
+        return np.ascontiguousarray(np.stack([getattr(r, name) for r in group]).astype(dtype))
+
+    x0 = stacked(inputs, "x0")
     xc0 = per_run(lambda run, xc0, core: xc0)
     # Frame times and substeps: the same for every run of an ideal camera (one set).
-    frame_keys = [(run.grid_key, run.keep[0] if not run.camera_on else run.keep.tobytes())
-                  for run, _, _ in prepared]
-    n_subs, frame_idx = shared(frame_keys, lambda run, xc0, core: run.n_sub, np.int64)
-    offsets, _ = shared(frame_keys, lambda run, xc0, core: run.offsets[:n + 1], np.int64)
-    elapsed, _ = shared(frame_keys, lambda run, xc0, core: run.elapsed)
-    dt_next, _ = shared(frame_keys, lambda run, xc0, core: run.dt_next)
-    keep, _ = shared(frame_keys, lambda run, xc0, core: run.keep)
+    frame_idx, frames = grouped([(r.grid_key, r.keep[0] if not r.camera_on
+                                  else r.keep.tobytes()) for r in inputs])
+    n_subs = stacked(frames, "n_sub", np.int64)
+    offsets = stacked(frames, "offsets", np.int64)
+    elapsed = stacked(frames, "elapsed")
+    dt_next = stacked(frames, "dt_next")
+    keep = stacked(frames, "keep")
     # The camera's draws: each camera with conditions its own, the ideal cameras one set.
-    camera_keys = [("ideal",) if not run.camera_on else ("camera", r)
-                   for r, (run, _, _) in enumerate(prepared)]
-    delivered, camera_idx = shared(camera_keys, lambda run, xc0, core: run.delivered, np.bool_)
-    source, _ = shared(camera_keys, lambda run, xc0, core: run.source, np.int64)
-    noise, _ = shared(camera_keys, lambda run, xc0, core: run.noise)
-    outlier, _ = shared(camera_keys, lambda run, xc0, core: run.outlier)
-    camera_on = per_run(lambda run, xc0, core: run.camera_on, np.bool_)
-    quantize = per_run(lambda run, xc0, core: run.quantize, np.bool_)
-    latency = per_run(lambda run, xc0, core: run.latency, np.int64)
+    camera_idx, cameras = grouped([("ideal",) if not r.camera_on else ("camera", i)
+                                   for i, r in enumerate(inputs)])
+    delivered = stacked(cameras, "delivered", np.bool_)
+    source = stacked(cameras, "source", np.int64)
+    noise = stacked(cameras, "noise")
+    outlier = stacked(cameras, "outlier")
+    camera_on = stacked(inputs, "camera_on", np.bool_)
+    quantize = stacked(inputs, "quantize", np.bool_)
+    latency = stacked(inputs, "latency", np.int64)
     flags = per_run(lambda run, xc0, core: core.kernel_vectors()[0], np.int64)
     cv = per_run(lambda run, xc0, core: core.kernel_vectors()[1])
     scs = [runs[i] for i in chunk]
