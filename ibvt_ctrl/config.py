@@ -8,6 +8,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass, fields, replace
 
+from .laws.kalman import KalmanVSEParams
+from .laws.options import ControllerOptions
+from .laws.robust import RobustTuning
 from .params import CameraParams, GainParams, MotorParams, RobotParams
 from .scenario import SCENARIOS, get_scenario
 from .sensing import CameraConditions
@@ -33,11 +36,17 @@ def scenario_from_mapping(data: dict, source: str = "scenario file"):
     :data:`SCENARIO_KEYS`, the tables ``[camera]``, ``[robot]``, ``[motor]``, ``[gains]``
     whose keys are the fields of the matching parameter dataclass, and
     ``[camera_conditions]`` with the fields of
-    :class:`~ibvt_ctrl.sensing.CameraConditions` (``occlusions = [[t0, t1], ...]``).
+    :class:`~ibvt_ctrl.sensing.CameraConditions` (``occlusions = [[t0, t1], ...]``), and
+    ``[controller]`` with the fields of :class:`~ibvt_ctrl.laws.options.ControllerOptions`
+    but ``period`` (the scenario's ``dt`` sets it), its sub-tables ``[controller.kalman]``
+    (:class:`~ibvt_ctrl.laws.kalman.KalmanVSEParams`) and ``[controller.robust]``
+    (:class:`~ibvt_ctrl.laws.robust.RobustTuning`): the scenario's
+    ``controller_options``, on top of the base scenario's.
     """
     if not isinstance(data, dict):
         raise ValueError(f"{source}: expected a table of keys, got {type(data).__name__}")
-    allowed = {"base", *SCENARIO_KEYS, *_PARAMETER_SECTIONS, "camera_conditions"}
+    allowed = {"base", *SCENARIO_KEYS, *_PARAMETER_SECTIONS, "camera_conditions",
+               "controller"}
     for key in data:
         if key not in allowed:
             raise ValueError(f"{source}: unknown key {key!r}; allowed: {sorted(allowed)}")
@@ -94,7 +103,50 @@ def scenario_from_mapping(data: dict, source: str = "scenario file"):
             changes["camera_conditions"] = replace(sc.camera_conditions, **table)
         except ValueError as exc:
             raise ValueError(f"{source}: {exc}") from None
+    if "controller" in data:
+        changes["controller_options"] = _controller_options(
+            data["controller"], sc.controller_options or ControllerOptions(), source)
     return sc.replace(params=params, **changes)
+
+
+#: Sub-tables of ``[controller]`` and the dataclass each one sets.
+_CONTROLLER_TABLES = {"kalman": KalmanVSEParams, "robust": RobustTuning}
+
+
+def _controller_options(table, base: ControllerOptions, source: str) -> ControllerOptions:
+    """``base`` with the keys of a ``[controller]`` table set (checked)."""
+    if not isinstance(table, dict):
+        raise ValueError(f"{source}: [controller] must be a table, got {table!r}")
+    names = {f.name for f in fields(ControllerOptions)} - {"period"}
+    changes = {}
+    for key, value in table.items():
+        if key == "period":
+            raise ValueError(f"{source}: controller.period is set by the scenario's dt "
+                             f"(the camera period); remove it and set dt instead")
+        if key not in names:
+            raise ValueError(f"{source}: unknown key controller.{key}; allowed: {sorted(names)}")
+        if key in _CONTROLLER_TABLES:
+            cls = _CONTROLLER_TABLES[key]
+            if not isinstance(value, dict):
+                raise ValueError(f"{source}: [controller.{key}] must be a table, got {value!r}")
+            sub = {f.name for f in fields(cls)}
+            for k in value:
+                if k not in sub:
+                    raise ValueError(f"{source}: unknown key controller.{key}.{k}; allowed: "
+                                     f"{sorted(sub)}")
+            try:
+                value = replace(getattr(base, key), **{k: tuple(v) if isinstance(v, list)
+                                                       else v for k, v in value.items()})
+            except ValueError as exc:
+                raise ValueError(f"{source}: controller.{key}: {exc}") from None
+        elif isinstance(value, dict):
+            raise ValueError(f"{source}: controller.{key} = {value!r} must be a value, not a "
+                             f"table")
+        changes[key] = value
+    try:
+        return replace(base, **changes)
+    except (ValueError, TypeError) as exc:
+        raise ValueError(f"{source}: controller: {exc}") from None
 
 
 # --------------------------------------------------------------------------- study files

@@ -12,6 +12,7 @@ from functools import cached_property
 
 import numpy as np
 
+from .laws.options import ControllerOptions
 from .model.camera import check_image_point
 from .model.motor import torque_rate_disturbance
 from .model.world import project, world_to_camera
@@ -33,6 +34,9 @@ __all__ = [
     "paper_d_bar",
     "still_scenario",
     "world_line_scenario",
+    "ROBOT_VOLTAGE_LIMIT",
+    "robot_target",
+    "robot_scenario",
     "SCENARIOS",
     "get_scenario",
 ]
@@ -161,6 +165,10 @@ class Scenario:
     camera_conditions : CameraConditions
         Noise, quantization, latency, jitter and lost frames of the controller's camera
         (sampled engine; default the ideal camera of the paper).
+    controller_options : ControllerOptions or None
+        The controller options runs of this scenario use (e.g. the ±12 V limit of the
+        ``robot`` scenario); None for the defaults. ``simulate(..., options=...)`` given
+        explicitly replaces them; the sampled engines set the period to ``dt``.
     """
 
     name: str = "custom"
@@ -181,9 +189,14 @@ class Scenario:
     model_params: Parameters | None = None
     fov_check: bool = True
     camera_conditions: CameraConditions = field(default_factory=CameraConditions)
+    controller_options: ControllerOptions | None = None
 
     def __post_init__(self):
         owner = "Scenario"
+        if self.controller_options is not None and not isinstance(self.controller_options,
+                                                                  ControllerOptions):
+            raise ValueError(f"{owner}.controller_options = {self.controller_options!r} must be "
+                             f"a ControllerOptions or None")
         if not isinstance(self.params, Parameters):
             raise ValueError(f"{owner}.params = {self.params!r} must be a Parameters")
         if not isinstance(self.camera_conditions, CameraConditions):
@@ -307,6 +320,16 @@ class Scenario:
         """``[x, y, w1, w2, tau1, tau2]`` at t = 0 (SI)."""
         return np.concatenate([self.s0, self.w0, self.tau0])
 
+    def options_for_run(self, options: ControllerOptions | None = None) -> ControllerOptions:
+        """The controller options of a run: ``options`` when given, else
+        :attr:`controller_options`, else the defaults."""
+        if options is not None:
+            if not isinstance(options, ControllerOptions):
+                raise ValueError(f"options = {options!r} must be a ControllerOptions or None")
+            return options
+        return self.controller_options if self.controller_options is not None else (
+            ControllerOptions())
+
     def replace(self, **changes) -> "Scenario":
         """A copy with some fields changed (validated again)."""
         return replace(self, **changes)
@@ -361,6 +384,61 @@ def world_line_scenario(**changes) -> Scenario:
     return Scenario(**base)
 
 
+#: The ``robot`` scenario's supply: ±12 V [V].
+ROBOT_VOLTAGE_LIMIT = 12.0
+
+
+def robot_target() -> WorldTarget:
+    """A target that walks like a person [m]: ``q_x = 4.3 sin(0.18t) + 0.6 sin(0.55t)``,
+    ``q_z = 2.5 sin(0.11t) + 0.4 cos(0.45t)``; speed 0.01–1.19 m/s (mean 0.57), with
+    slow-downs and turns, over a 9 m × 6 m area (it never leaves it, so a ten-minute run
+    stays near the origin)."""
+    return WorldTarget(VectorSignal((
+        Signal((Harmonic(4.3, 0.18), Harmonic(0.6, 0.55))),
+        Signal((Harmonic(2.5, 0.11), Harmonic(0.4, 0.45, cosine=True))),
+    )))
+
+
+def robot_scenario(distance: float = 2.0, x0_px: float = 0.0, **changes) -> Scenario:
+    """A scenario a real robot can meet: the paper's robot and motors with a ±12 V supply
+    (``controller_options``), a 100 Hz camera with the field-of-view check on, a target
+    that walks like a person (:func:`robot_target`) with the paper's ε and d̄ (read as a
+    torque rate), ten minutes.
+
+    Parameters
+    ----------
+    distance : float
+        The target's initial distance along the optical axis [m] (the grid of the robot
+        study: 1, 2, 3 m).
+    x0_px : float
+        The target's initial image column [px] (the grid: -150, 0, 150 px). The robot's
+        initial pose puts the target there; it faces +z.
+    **changes
+        Any other :class:`Scenario` field.
+
+    Returns
+    -------
+    Scenario
+        ``s_d = (0, 25)`` px: the target centred, about 2 m away (y = λh/Z, h = 0.1 m);
+        steady state from 20 s; robust-eso's defaults with the ±12 V limit.
+    """
+    d = float(distance)
+    if not (np.isfinite(d) and 0.3 <= d <= 6.0):
+        raise ValueError(f"robot_scenario: distance = {distance!r} must be in [0.3, 6] m")
+    params = changes.pop("params", paper_parameters())
+    cam = params.camera
+    X0 = float(x0_px) * cam.pixel_pitch * d / cam.focal_length
+    q0 = robot_target().position(0.0)
+    base = dict(name="robot", params=params, t_final=600.0, dt=0.01, s0_px=None,
+                sd_px=(0.0, 25.0), theta=None, target=robot_target(),
+                pose0=(float(q0[0]) - X0, float(q0[1]) - d, 0.0), eps=paper_eps(),
+                d_bar=paper_d_bar(), d_reading="torque-rate", steady_state_from=20.0,
+                fov_check=True,
+                controller_options=ControllerOptions(voltage_limit=ROBOT_VOLTAGE_LIMIT))
+    base.update(changes)
+    return Scenario(**base)
+
+
 #: Step times of :func:`maneuver_theta` [s]: θ1 flips at the first and third, θ2 at the
 #: second and fourth.
 MANEUVER_STEP_TIMES = (6.0, 8.0, 12.0, 14.0)
@@ -389,7 +467,8 @@ def maneuver_scenario(step_times=MANEUVER_STEP_TIMES, **changes) -> Scenario:
 
 #: Named scenarios for the CLI and the reports.
 SCENARIOS = {"paper": paper_scenario, "still": still_scenario,
-             "world-line": world_line_scenario, "maneuver": maneuver_scenario}
+             "world-line": world_line_scenario, "maneuver": maneuver_scenario,
+             "robot": robot_scenario}
 
 
 def get_scenario(name: str, **changes) -> Scenario:

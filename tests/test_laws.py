@@ -206,7 +206,7 @@ def test_controller_core_states_and_validation():
     core = ControllerCore("adaptive-eso", P)
     assert core.state_names[:2] == ("delta_hat1", "delta_hat2") and len(core.state_names) == 14
     assert ControllerCore("backstepping", P).state_names == ("w_mem1", "w_mem2", "tau_mem1", "tau_mem2")
-    with pytest.raises(ValueError, match=r"controller = 'pid' is not one of \['adaptive-eso', 'backstepping', 'kalman-vse'\]"):
+    with pytest.raises(ValueError, match=r"controller = 'pid' is not one of \['adaptive-eso', 'backstepping', 'kalman-vse', 'robust-eso'\]"):
         ControllerCore("pid", P)
     with pytest.raises(ValueError, match=r"derivative = 'backward' needs a sampled controller"):
         ControllerCore("adaptive-eso", P, ControllerOptions(derivative="backward"))

@@ -75,7 +75,7 @@ def test_scenario_validation(changes, match):
 
 def test_get_scenario():
     assert ib.get_scenario("still").name == "still"
-    with pytest.raises(ValueError, match=r"scenario = 'nope' is not one of \['maneuver', 'paper', 'still', 'world-line'\]"):
+    with pytest.raises(ValueError, match=r"scenario = 'nope' is not one of \['maneuver', 'paper', 'robot', 'still', 'world-line'\]"):
         ib.get_scenario("nope")
 
 

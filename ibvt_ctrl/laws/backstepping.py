@@ -76,10 +76,16 @@ def bound_rate_components(Phi, e1, W_inv):
 
 @kernel
 def wheel_speed_command(s, sd, Z, lam, compensation, delta_hat, theta_hat, width, Gamma1,
-                        J_bar):
+                        J_bar, feedforward, layer_gain):
     """Step 1 (eqs. 15, 17, 18, 39) in components (a kernel):
-    ``ϖ_d = -J⁻¹(Γ1 e1 + g)`` with J = T J̄ (eq. 7) and the compensation g: none, the
-    sgn·δ̂ term ``Φ sgn(Φᵀe1) ⊙ δ̂`` (eq. 18), or ``Φθ̂`` (``compensation`` = 0, 1, 2).
+    ``ϖ_d = -J⁻¹(Γ1 e1 + g + f)`` with J = T J̄ (eq. 7), the compensation g: none, the
+    sgn·δ̂ term ``Φ sgn(Φᵀe1) ⊙ δ̂`` (eq. 18), or ``Φθ̂`` (``compensation`` = 0, 1, 2),
+    and an image-velocity feed-forward f [m/s] (robust-eso's ``η̂ - ṡ_r``,
+    :mod:`.robust`; zero in the paper's law). ``sd`` is the point e1 is taken from.
+    ``layer_gain`` > 0 (robust-eso's scaled boundary layer) widens channel i's layer to
+    ``max(width, δ̂_i|Φ_i|²/layer_gain)`` (Φ_i the i-th column of Φ), so that the sgn·δ̂
+    term's gain on e1 never passes ``layer_gain`` [1/s] whatever δ̂ and the depth; 0
+    keeps the fixed width (the paper's layer).
 
     Returns
     -------
@@ -95,14 +101,21 @@ def wheel_speed_command(s, sd, Z, lam, compensation, delta_hat, theta_hat, width
     e1x = s[0] - sd[0]
     e1y = s[1] - sd[1]
     p11, p12, p21, j11, j12, j21, j22 = jacobian_entries(s[0], s[1], Z, lam, J_bar)
-    dem1 = Gamma1[0] * e1x + Gamma1[1] * e1y
-    dem2 = Gamma1[2] * e1x + Gamma1[3] * e1y
+    dem1 = Gamma1[0] * e1x + Gamma1[1] * e1y + feedforward[0]
+    dem2 = Gamma1[2] * e1x + Gamma1[3] * e1y + feedforward[1]
     if compensation == 2:
         dem1 = dem1 + (p11 * theta_hat[0] + p12 * theta_hat[1])
         dem2 = dem2 + p21 * theta_hat[0]
     elif compensation == 1:
-        c1 = sign_function(p11 * e1x + p21 * e1y, width) * delta_hat[0]
-        c2 = sign_function(p12 * e1x, width) * delta_hat[1]
+        w1 = width
+        w2 = width
+        if layer_gain > 0.0:
+            # (a floor of 1e-15 m keeps the layer a tanh at δ̂ = 0 for any width)
+            w1 = np.maximum(max(width, 1e-15), delta_hat[0] * (p11 * p11 + p21 * p21)
+                            / layer_gain)
+            w2 = np.maximum(max(width, 1e-15), delta_hat[1] * (p12 * p12) / layer_gain)
+        c1 = sign_function(p11 * e1x + p21 * e1y, w1) * delta_hat[0]
+        c2 = sign_function(p12 * e1x, w2) * delta_hat[1]
         dem1 = dem1 + (p11 * c1 + p12 * c2)
         dem2 = dem2 + p21 * c1
     det = j11 * j22 - j12 * j21
@@ -277,7 +290,7 @@ def virtual_wheel_speed(s, sd, delta_hat, camera: CameraParams, robot: RobotPara
         e1, Phi4, J4, w_d = wheel_speed_command(
             components(s), components(sd), Z, lam, mode, dh, th,
             gains.sgn_boundary_layer, matrix_components(gains.matrix("Gamma1")),
-            matrix_components(robot.J_bar_matrix))
+            matrix_components(robot.J_bar_matrix), (0.0, 0.0), 0.0)
     det = J4[0] * J4[3] - J4[1] * J4[2]
     if np.any(det == 0.0):
         raise np.linalg.LinAlgError("Singular matrix")   # numpy's words, as solve() said

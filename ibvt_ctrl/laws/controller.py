@@ -57,6 +57,7 @@ from .options import (
     ControllerKind,
     ControllerOptions,
 )
+from .robust import bounded_rate, reference_velocity
 from .step import (
     CONTROLLER_FLAGS,
     CONTROLLER_VECTOR,
@@ -115,6 +116,10 @@ class LawTerms(NamedTuple):
     vse_P: np.ndarray | None = None
     cov1: tuple | None = None           # Kalman disturbance observers' posterior covariances
     cov2: tuple | None = None
+    s_hat: np.ndarray | None = None     # robust-eso's visual observer (posterior)
+    eta_hat: np.ndarray | None = None
+    s_ref_dot: np.ndarray | None = None  # robust-eso's reference velocity ṡ_r
+    image_error: np.ndarray | None = None  # s - s_d [m] (e1 is s - s_r under a reference)
 
 
 def _matrix(a):
@@ -166,6 +171,10 @@ class ControllerCore:
         self.has_bound_estimator = kind.bound_estimator
         self.has_disturbance_observers = kind.disturbance_observers
         self.has_visual_kalman = kind.visual_kalman
+        #: robust-eso's modifications, each on or off (:data:`~.robust.MODIFICATIONS`).
+        self.modifications = self.options.modifications(kind)
+        self.has_visual_observer = self.modifications["visual_observer"]
+        self.has_reference = self.modifications["reference_trajectory"]
         Ts = self.options.period
         self.sampled = Ts is not None
         if self.has_visual_kalman and not self.sampled:
@@ -188,7 +197,16 @@ class ControllerCore:
                           if self.sampled and self.options.motor_zoh_compensation else 1.0)
         self.has_kalman_observers = (self.has_visual_kalman
                                      and self.options.kalman.disturbance_observer == "kalman")
-        self.observer1 = self.observer2 = None
+        self.observer1 = self.observer2 = self.visual_eso = None
+        rob = self.options.robust
+        if self.sampled and self.has_visual_observer:
+            self.visual_eso = DiscreteESO(rob.visual_bandwidth, Ts, self.options.eso_form)
+        lim = self.options.voltage_limit
+        #: ϖ_d cap of the command limits [rad/s] (inf without them or without a limit).
+        self.wheel_speed_limit = np.inf
+        if self.modifications["command_limits"] and lim is not None:
+            R, K1, K2 = params.motor.diagonals
+            self.wheel_speed_limit = float(rob.speed_margin * np.min(K2 * lim / K1))
         if self.sampled and self.has_disturbance_observers:
             if self.has_kalman_observers:
                 r_w, r_tau = self.options.kalman.do_noise
@@ -199,6 +217,8 @@ class ControllerCore:
                 self.observer2 = DiscreteESO(g.rho2, Ts, self.options.eso_form)
         parts = {part for part, on in (
             ("bound_estimator", self.has_bound_estimator),
+            ("reference_trajectory", self.has_reference),
+            ("visual_observer", self.has_visual_observer),
             ("disturbance_observers", self.has_disturbance_observers),
             ("visual_kalman", self.has_visual_kalman),
             ("kalman_observers", self.has_kalman_observers)) if on}
@@ -302,23 +322,35 @@ class ControllerCore:
             cov2 = tuple(components(c[..., 2 * k:2 * k + 2]) for k in range(3, 6))
         gains1, correction = self._observer_gains(self.observer1)
         gains2, _ = self._observer_gains(self.observer2)
+        gains_v, vis_correction = self._observer_gains(self.visual_eso)
+        if not image:
+            vis_correction = CORRECTION_NONE
+        sr, sr_dot = components(sd), (zeros[..., 0], zeros[..., 1])
+        if self.has_reference:
+            sr = components(blocks["s_ref"])
+            rob = self.options.robust
+            sr_dot = reference_velocity(sr, components(sd), rob.reference_gain,
+                                        cam.from_px(rob.reference_speed_px))
+        v1 = components(blocks.get("s_hat", zeros))
+        v2 = components(blocks.get("eta_hat", zeros))
         R, K1, K2 = p.motor.diagonals
         lim = self.options.voltage_limit
         with np.errstate(divide="ignore", invalid="ignore"):
             r = law_terms(
-                components(s), Z, components(w), components(tau), components(sd),
-                components(delta), theta_hat, components(x1), components(x2), components(z1),
-                components(z2), cov1, cov2, components(blocks["w_mem"]),
+                components(s), Z, components(w), components(tau), sr, sr_dot,
+                components(delta), theta_hat, v1, v2, components(x1), components(x2),
+                components(z1), components(z2), cov1, cov2, components(blocks["w_mem"]),
                 components(blocks["tau_mem"]), self.derivative_gain(elapsed), mode, observers,
-                correction, cam.focal_length, g.sgn_boundary_layer,
+                correction, vis_correction, cam.focal_length, g.sgn_boundary_layer,
+                self.options.robust.layer_gain if self.modifications["scaled_layer"] else 0.0,
                 matrix_components(g.matrix("Gamma1")), matrix_components(g.matrix("Gamma2")),
                 matrix_components(g.matrix("Gamma3")), matrix_components(p.robot.J_bar_matrix),
                 matrix_components(p.robot.M_matrix), p.robot.coriolis_coeff,
                 matrix_components(p.robot.B_matrix), _channels(R), _channels(K1),
-                _channels(K2), _channels(self.rate_gain), g.sigma, gains1, gains2,
-                np.inf if lim is None else lim, lim is not None)
+                _channels(K2), _channels(self.rate_gain), g.sigma, gains_v, gains1, gains2,
+                self.wheel_speed_limit, np.inf if lim is None else lim, lim is not None)
         (e1, Phi, J, w_d, w_d_dot, e2, x1, x2, cov1, tau_d, tau_d_dot, e3, z1, z2, cov2, u_cmd,
-         u, known1, known2) = r
+         u, known1, known2, v1, v2) = r
         det = J[0] * J[3] - J[1] * J[2]
         if np.any(det == 0.0):
             raise np.linalg.LinAlgError("Singular matrix")   # numpy's words, as solve() said
@@ -328,7 +360,11 @@ class ControllerCore:
             stack(*e2), stack(*x2), stack(*x1), stack(*tau_d), stack(*tau_d_dot), stack(*e3),
             stack(*z2), stack(*z1), stack(*u_cmd), stack(*u), stack(*known1), stack(*known2),
             vse_x, vse_P, tuple(stack(*c) for c in cov1) if kalman else None,
-            tuple(stack(*c) for c in cov2) if kalman else None)
+            tuple(stack(*c) for c in cov2) if kalman else None,
+            stack(*v1) if self.has_visual_observer else None,
+            stack(*v2) if self.has_visual_observer else None,
+            stack(*np.broadcast_arrays(*sr_dot)) if self.has_reference else None,
+            np.asarray(s, dtype=float) - np.asarray(sd, dtype=float))
 
     def evaluate_cached(self, state, meas) -> LawTerms:
         """:meth:`evaluate` with a one-entry cache (python-control evaluates a block's
@@ -354,6 +390,10 @@ class ControllerCore:
             cov = (self.observer1.initial_covariance(batch + (2,))
                    + self.observer2.initial_covariance(batch + (2,)))
             fixed["do_cov"] = np.concatenate(cov, axis=-1)
+        if self.has_reference:          # the reference starts at the first image point
+            fixed["s_ref"] = meas[..., 0:2]
+        if self.has_visual_observer:    # ŝ at the first image point, η̂ = 0
+            fixed["s_hat"] = meas[..., 0:2]
         join = self.layout.join
         state = join(fixed, batch)
         # Two passes: the first finds ϖ_d (independent of the memories), the second τ_d.
@@ -378,6 +418,19 @@ class ControllerCore:
         g = self.params.gains
         if self.has_bound_estimator:
             rates["delta_hat"] = bound_rate(t.Phi, t.e1, self.W_inv)
+            if self.modifications["bounded_adaptation"]:
+                rob = self.options.robust
+                rates["delta_hat"] = stack(*bounded_rate(
+                    components(blocks["delta_hat"]), components(rates["delta_hat"]),
+                    components(t.e1), self.params.camera.from_px(rob.dead_zone_px),
+                    rob.leakage, rob.delta_max))
+        if self.has_reference:
+            rates["s_ref"] = t.s_ref_dot
+        if self.has_visual_observer:
+            s = np.asarray(meas, dtype=float)[..., 0:2]
+            known = np.einsum("...ij,...j->...i", t.J, np.asarray(meas, dtype=float)[..., 3:5])
+            rates["s_hat"], rates["eta_hat"] = eso_rhs(t.s_hat, t.eta_hat, s, known,
+                                                       self.options.robust.visual_bandwidth)
         if self.has_disturbance_observers:
             rates["x1_hat"], rates["eps_hat"] = eso_rhs(t.x1_hat, t.eps_hat, t.e2, t.known1,
                                                         g.rho1)
@@ -411,7 +464,7 @@ class ControllerCore:
                     derivative_filter=self.derivative_estimate == "filter",
                     voltage_limited=o.voltage_limit is not None,
                     lyapunov_with_delta=self.has_bound_estimator and self.delta_bound is not None,
-                    vse_dim=self.layout.vse_dim)
+                    vse_dim=self.layout.vse_dim, **self.modifications)
         for b in self.layout.blocks:
             flag[f"at_{b.name}"] = b.offset
         for name in CONTROLLER_FLAGS:
@@ -458,6 +511,18 @@ class ControllerCore:
         put("voltage_limit", np.inf if o.voltage_limit is None else o.voltage_limit)
         if self.delta_bound is not None:
             put("delta_bound", self.delta_bound)
+        rob = o.robust
+        if self.visual_eso is not None:
+            put("vis_gains", (self.visual_eso.l1, self.visual_eso.l2 / self.visual_eso.period))
+            put("vis_Ad", self.visual_eso.Ad)
+            put("vis_Bd", self.visual_eso.Bd)
+        put("delta_max", rob.delta_max)
+        put("leakage", rob.leakage)
+        put("dead_zone", p.camera.from_px(rob.dead_zone_px))
+        put("ref_gain", rob.reference_gain)
+        put("ref_speed", p.camera.from_px(rob.reference_speed_px))
+        put("w_max", self.wheel_speed_limit)
+        put("layer_gain", rob.layer_gain)
         flags.setflags(write=False)
         v.setflags(write=False)
         self._vectors = (flags, v)
@@ -522,7 +587,7 @@ class ControllerCore:
         zeros = np.zeros(np.shape(state)[:-1] + (2,))
         delta = self.layout.split(state).get("delta_hat", zeros)
         cam = self.params.camera
-        e1_px = cam.to_px(terms.e1)
+        e1_px = cam.to_px(terms.e1 if terms.image_error is None else terms.image_error)
         dt = (None if self.delta_bound is None or not self.has_bound_estimator
               else self.delta_bound - delta)
         V = lyapunov(terms.e1, terms.e2, terms.e3, dt, self.W)

@@ -35,11 +35,16 @@ def _do_cov_names(n):
 
 #: The blocks of a controller state, in order: (block, the part that needs it, names of
 #: its entries as a tuple or as a function of the Kalman VSE's state dimension n).
-#: Parts: ``bound_estimator`` (δ̂, eq. 19), ``visual_kalman`` (the Kalman VSE),
+#: Parts: ``bound_estimator`` (δ̂, eq. 19), ``reference_trajectory`` (s_r) and
+#: ``visual_observer`` (ŝ, η̂ of the visual ESO) of :mod:`.robust`,
+#: ``visual_kalman`` (the Kalman VSE),
 #: ``disturbance_observers`` (ESOs 25, 34 or Kalman observers), ``kalman_observers``
 #: (their covariances), ``None`` (every controller: the derivative-estimate memories).
 STATE_BLOCKS = (
     ("delta_hat", "bound_estimator", ("delta_hat1", "delta_hat2")),
+    ("s_ref", "reference_trajectory", ("s_ref1", "s_ref2")),
+    ("s_hat", "visual_observer", ("s_hat1", "s_hat2")),
+    ("eta_hat", "visual_observer", ("eta_hat1", "eta_hat2")),
     ("vse_x", "visual_kalman", _vse_x_names),
     ("vse_P", "visual_kalman", _vse_P_names),
     ("x1_hat", "disturbance_observers", ("x1_hat1", "x1_hat2")),
@@ -74,8 +79,9 @@ class ControllerLayout:
     Parameters
     ----------
     parts : set of str
-        The parts the controller has (``"bound_estimator"``, ``"visual_kalman"``,
-        ``"disturbance_observers"``, ``"kalman_observers"``).
+        The parts the controller has (``"bound_estimator"``, ``"reference_trajectory"``,
+        ``"visual_observer"``, ``"visual_kalman"``, ``"disturbance_observers"``,
+        ``"kalman_observers"``).
     vse_dim : int
         State dimension of the Kalman VSE (4 or 6; ignored without ``visual_kalman``).
     """

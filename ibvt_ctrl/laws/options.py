@@ -8,6 +8,7 @@ import numpy as np
 
 from .eso import ESO_FORMS
 from .kalman import KalmanVSEParams
+from .robust import MODIFICATIONS, ROBUST_DEFAULTS, RobustTuning
 
 __all__ = ["CONTROLLERS", "CONTROLLER_INPUTS", "CONTROLLER_OUTPUTS", "VSE_OUTPUTS",
            "DERIVATIVES", "ControllerKind", "ControllerOptions"]
@@ -25,16 +26,21 @@ class ControllerKind:
         Estimates of ε and d (ESOs 25, 34 or Kalman observers) and the σ damping terms.
     visual_kalman : bool
         The Kalman visual state estimator of ŝ, θ̂ and the −Φθ̂ feed-forward.
+    robust : bool
+        The modifications of :mod:`.robust` are on by default (each ``ControllerOptions``
+        field of :data:`~ibvt_ctrl.laws.robust.MODIFICATIONS` left at None).
     """
 
     bound_estimator: bool
     disturbance_observers: bool
     visual_kalman: bool
+    robust: bool = False
 
 
 #: name -> what the controller is made of.
 CONTROLLERS = {
     "adaptive-eso": ControllerKind(True, True, False),
+    "robust-eso": ControllerKind(True, True, False, robust=True),
     "backstepping": ControllerKind(False, False, False),
     "kalman-vse": ControllerKind(False, True, True),
 }
@@ -74,6 +80,16 @@ class ControllerOptions:
         Default on; no effect in continuous time.
     kalman : KalmanVSEParams
         Tuning of the ``"kalman-vse"`` controller's filters (ignored by the others).
+    visual_observer, bounded_adaptation, scaled_layer, command_limits, reference_trajectory : bool or None
+        The modifications of :mod:`~ibvt_ctrl.laws.robust` (``docs/robust.md``). None: the
+        controller's own default, for ``"robust-eso"`` its
+        :data:`~ibvt_ctrl.laws.robust.ROBUST_DEFAULTS` (all on but the reference
+        trajectory) and off for the others (so ``"adaptive-eso"`` stays the paper's
+        design). They apply to the controllers with a
+        bound estimator (``"adaptive-eso"``, ``"robust-eso"``); True for another is an
+        error. ``command_limits`` acts only with a ``voltage_limit``.
+    robust : RobustTuning
+        Tuning of those modifications.
     """
 
     period: float | None = None
@@ -82,6 +98,12 @@ class ControllerOptions:
     voltage_limit: float | None = None
     motor_zoh_compensation: bool = True
     kalman: KalmanVSEParams = field(default_factory=KalmanVSEParams)
+    visual_observer: bool | None = None
+    bounded_adaptation: bool | None = None
+    scaled_layer: bool | None = None
+    command_limits: bool | None = None
+    reference_trajectory: bool | None = None
+    robust: RobustTuning = field(default_factory=RobustTuning)
 
     def __post_init__(self):
         o = "ControllerOptions"
@@ -102,5 +124,33 @@ class ControllerOptions:
             object.__setattr__(self, "voltage_limit", v)
         if not isinstance(self.kalman, KalmanVSEParams):
             raise ValueError(f"{o}.kalman = {self.kalman!r} must be a KalmanVSEParams")
+        if not isinstance(self.robust, RobustTuning):
+            raise ValueError(f"{o}.robust = {self.robust!r} must be a RobustTuning")
+        for name in MODIFICATIONS:
+            v = getattr(self, name)
+            if v is not None and not isinstance(v, (bool, np.bool_)):
+                raise ValueError(f"{o}.{name} = {v!r} must be None, True or False")
+            if v is not None:
+                object.__setattr__(self, name, bool(v))
+
+    def modifications(self, kind: ControllerKind) -> dict:
+        """Each modification of :data:`~ibvt_ctrl.laws.robust.MODIFICATIONS` on or off for
+        a controller of ``kind`` (None resolved to the controller's default).
+
+        Raises
+        ------
+        ValueError
+            A modification asked (True) of a controller without a bound estimator, or
+            the visual observer together with the Kalman VSE.
+        """
+        out = {}
+        for name in MODIFICATIONS:
+            v = getattr(self, name)
+            on = (kind.robust and ROBUST_DEFAULTS[name]) if v is None else v
+            if on and not kind.bound_estimator:
+                raise ValueError(f"ControllerOptions.{name} = True applies to the controllers "
+                                 f"with a bound estimator ('adaptive-eso', 'robust-eso')")
+            out[name] = bool(on)
+        return out
 
 

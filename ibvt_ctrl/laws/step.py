@@ -43,6 +43,13 @@ from .eso import eso_correct, eso_predict_current, eso_predict_linear
 from .kalman import do_correct, do_predict, vse_correct_entries, vse_predict_entries
 from .layout import STATE_BLOCK_NAMES
 from .options import CONTROLLER_OUTPUTS
+from .robust import (
+    bounded_bound_step,
+    bounded_rate,
+    command_scale,
+    reference_step,
+    reference_velocity,
+)
 
 #: Outputs of every controller (``CONTROLLER_OUTPUTS``); the Kalman VSE adds four.
 N_LAW_OUTPUTS = len(CONTROLLER_OUTPUTS)
@@ -56,13 +63,17 @@ __all__ = ["CONTROLLER_FLAGS", "CONTROLLER_VECTOR", "STEP_STATUS", "CORRECTION_N
 #: the offset of each state block (``at_<block>``, -1 when absent).
 CONTROLLER_FLAGS = ("bound_estimator", "disturbance_observers", "visual_kalman",
                     "kalman_observers", "eso_linear", "derivative_filter", "voltage_limited",
-                    "lyapunov_with_delta", "vse_dim") + tuple(f"at_{b}" for b in
-                                                              STATE_BLOCK_NAMES)
+                    "lyapunov_with_delta", "vse_dim", "visual_observer", "bounded_adaptation",
+                    "scaled_layer", "command_limits", "reference_trajectory") + tuple(
+                        f"at_{b}" for b in STATE_BLOCK_NAMES)
 (F_BOUND, F_OBSERVERS, F_VSE, F_KALMAN_OBSERVERS, F_ESO_LINEAR, F_DERIV_FILTER,
- F_LIMITED, F_WITH_DELTA, F_VSE_DIM, AT_DELTA_HAT, AT_VSE_X, AT_VSE_P, AT_X1_HAT,
- AT_EPS_HAT, AT_Z1_HAT, AT_D_HAT, AT_DO_COV, AT_W_MEM, AT_TAU_MEM) = range(
-    len(CONTROLLER_FLAGS))
-assert CONTROLLER_FLAGS[AT_TAU_MEM] == "at_tau_mem" and len(CONTROLLER_FLAGS) == 19
+ F_LIMITED, F_WITH_DELTA, F_VSE_DIM, F_VISUAL, F_BOUNDED, F_SCALED_LAYER, F_CMD_LIMITS,
+ F_REFERENCE,
+ AT_DELTA_HAT, AT_S_REF, AT_S_HAT, AT_ETA_HAT, AT_VSE_X, AT_VSE_P, AT_X1_HAT, AT_EPS_HAT,
+ AT_Z1_HAT, AT_D_HAT, AT_DO_COV, AT_W_MEM, AT_TAU_MEM) = range(len(CONTROLLER_FLAGS))
+assert CONTROLLER_FLAGS[AT_TAU_MEM] == "at_tau_mem" and len(CONTROLLER_FLAGS) == 27
+assert CONTROLLER_FLAGS[AT_S_HAT] == "at_s_hat" and CONTROLLER_FLAGS[F_REFERENCE] == (
+    "reference_trajectory")
 
 #: Float vector of a controller: (name, size) in order. The controller's model (camera,
 #: robot, motor), its gains, the derived quantities (W⁻¹, κ, the observer gains) and the
@@ -73,14 +84,17 @@ CONTROLLER_VECTOR = (
     ("W_inv", 4), ("sigma", 1), ("sgn_width", 1), ("kappa", 2), ("eso1_gains", 2),
     ("eso2_gains", 2), ("eso1_Ad", 4), ("eso1_Bd", 4), ("eso2_Ad", 4), ("eso2_Bd", 4),
     ("do1", 3), ("do2", 3), ("vse_q", 1), ("vse_r", 1), ("filter_rate", 1),
-    ("voltage_limit", 1), ("delta_bound", 2))
+    ("voltage_limit", 1), ("delta_bound", 2), ("vis_gains", 2), ("vis_Ad", 4),
+    ("vis_Bd", 4), ("delta_max", 2), ("leakage", 1), ("dead_zone", 1), ("ref_gain", 1),
+    ("ref_speed", 1), ("w_max", 1), ("layer_gain", 1))
 
 
 VECTOR_OFFSETS, VECTOR_SIZE = layout_offsets(CONTROLLER_VECTOR)
 (V_LAM, V_H, V_PITCH, V_JBAR, V_M, V_B, V_C, V_R, V_K1, V_K2, V_GAMMA1, V_GAMMA2, V_GAMMA3,
  V_W, V_W_INV, V_SIGMA, V_SGN_WIDTH, V_KAPPA, V_ESO1, V_ESO2, V_ESO1_AD, V_ESO1_BD,
  V_ESO2_AD, V_ESO2_BD, V_DO1, V_DO2, V_VSE_Q, V_VSE_R, V_FILTER_RATE, V_LIMIT,
- V_DELTA) = (VECTOR_OFFSETS[name] for name, _ in CONTROLLER_VECTOR)
+ V_DELTA, V_VIS, V_VIS_AD, V_VIS_BD, V_DELTA_MAX, V_LEAKAGE, V_DEAD_ZONE, V_REF_GAIN,
+ V_REF_SPEED, V_W_MAX, V_LAYER_GAIN) = (VECTOR_OFFSETS[name] for name, _ in CONTROLLER_VECTOR)
 
 #: Status codes of :func:`controller_step` (0: fine), numbered as the loop's statuses.
 STEP_STATUS = {4: "controller state not finite", 6: "J = T J̄ singular",
@@ -153,22 +167,28 @@ def observer_correction(x1, x2, y, cov, gains, correction):
 
 
 @kernel
-def law_terms(s, Z, w, tau, sd, delta_hat, theta_hat, x1, x2, z1, z2, cov1, cov2, w_mem,
-              tau_mem, gain, compensation, observers, correction, lam, sgn_width, Gamma1,
-              Gamma2, Gamma3, J_bar, M, c, B, R, K1, K2, kappa, sigma, eso1, eso2, limit,
-              limited):
+def law_terms(s, Z, w, tau, sr, sr_dot, delta_hat, theta_hat, v1, v2, x1, x2, z1, z2, cov1,
+              cov2, w_mem, tau_mem, gain, compensation, observers, correction,
+              vis_correction, lam, sgn_width, layer_gain, Gamma1, Gamma2, Gamma3, J_bar, M, c,
+              B, R, K1, K2, kappa, sigma, vis, eso1, eso2, w_max, limit, limited):
     """One evaluation of the law, in components (a kernel; arrays broadcast).
 
     Parameters
     ----------
-    s, sd : 2 components
-        Image point used by the law (measured, or the VSE's ŝ) and the desired one [m].
+    s : 2 components
+        Image point used by the law (measured, or the VSE's ŝ) [m].
+    sr, sr_dot : 2 components
+        The point the law tracks [m] (s_d, or robust-eso's reference s_r) and its
+        velocity ṡ_r fed forward [m/s] (zero for s_d).
     Z : float
         Depth used by the law [m].
     w, tau : 2 components
         Measured wheel speeds [rad/s] and torques [N·m].
     delta_hat, theta_hat : 2 components
         δ̂ (eq. 18) and θ̂ (the VSE's feed-forward) [m/s]; ``compensation`` picks one.
+    v1, v2 : 2 components
+        The visual observer's ŝ [m] and η̂ [m/s] (priors in sampled time; zero without
+        it), corrected by ``vis_correction`` with gains ``vis``; η̂ is fed forward.
     x1, x2, z1, z2 : 2 components
         Observer states (priors in sampled time; ignored without ``observers``).
     cov1, cov2 : 3 × 2 components
@@ -192,11 +212,15 @@ def law_terms(s, Z, w, tau, sd, delta_hat, theta_hat, x1, x2, z1, z2, cov1, cov2
     -------
     tuple
         ``(e1, Φ, J, ϖ_d, ϖ̇_d, e2, x̂1, x̂2, cov1, τ_d, τ̇_d, e3, ẑ1, ẑ2, cov2, u_cmd, u,
-        known1, known2)``, the observer entries posterior where corrected. J is not
-        checked: a caller tests ``det J = 0``.
+        known1, known2, ŝ, η̂)``, the observer entries posterior where corrected; e1 is
+        ``s - sr``. J is not checked: a caller tests ``det J = 0``.
     """
-    e1, Phi, J, w_d = wheel_speed_command(s, sd, Z, lam, compensation, delta_hat, theta_hat,
-                                          sgn_width, Gamma1, J_bar)
+    v1, v2, _ = observer_correction(v1, v2, s, ((0.0, 0.0),) * 3, vis, vis_correction)
+    e1, Phi, J, w_d = wheel_speed_command(s, sr, Z, lam, compensation, delta_hat, theta_hat,
+                                          sgn_width, Gamma1, J_bar,
+                                          (v2[0] - sr_dot[0], v2[1] - sr_dot[1]), layer_gain)
+    scale = command_scale(w_d, w_max)    # robust-eso's command limits (1 without them)
+    w_d = (w_d[0] * scale, w_d[1] * scale)
     e2 = (w[0] - w_d[0], w[1] - w_d[1])
     w_d_dot = (command_rate(w_d[0], w_mem[0], gain), command_rate(w_d[1], w_mem[1], gain))
     x1, x2, cov1 = observer_correction(x1, x2, e2, cov1, eso1, correction)
@@ -214,7 +238,7 @@ def law_terms(s, Z, w, tau, sd, delta_hat, theta_hat, x1, x2, z1, z2, cov1, cov2
         u = u_cmd
     known1, known2 = observer_known_terms(feedback2, feedback3, e3, B, u, u_cmd, K2, kappa)
     return (e1, Phi, J, w_d, w_d_dot, e2, x1, x2, cov1, tau_d, tau_d_dot, e3, z1, z2, cov2,
-            u_cmd, u, known1, known2)
+            u_cmd, u, known1, known2, v1, v2)
 
 
 # --------------------------------------------------------------------------- the step
@@ -272,12 +296,27 @@ def controller_step(xc, s, Z, w, tau, sd, image, elapsed, dt_next, keep, last, f
     kalman_obs = flags[F_KALMAN_OBSERVERS] == 1
     eso_linear = flags[F_ESO_LINEAR] == 1
     deriv_filter = flags[F_DERIV_FILTER] == 1
+    visual = flags[F_VISUAL] == 1
+    reference = flags[F_REFERENCE] == 1
     lam = cv[V_LAM]
     J_bar = _quad(cv, V_JBAR)
     zero2 = (0.0, 0.0)
     delta = zero2
     if bound:
         delta = _pair(xc, flags[AT_DELTA_HAT])
+    # ---- robust-eso: the reference s_r the law tracks, the visual observer's prior
+    sr = (sd[0], sd[1])
+    sr_dot = zero2
+    if reference:
+        sr = _pair(xc, flags[AT_S_REF])
+        sr_dot = reference_velocity(sr, sd, cv[V_REF_GAIN], cv[V_REF_SPEED])
+    v1 = v2 = zero2
+    vis_correction = CORRECTION_NONE
+    if visual:
+        v1 = _pair(xc, flags[AT_S_HAT])
+        v2 = _pair(xc, flags[AT_ETA_HAT])
+        if image and not eso_linear:
+            vis_correction = CORRECTION_ESO
     # ---- the Kalman VSE's correction: the law then uses ŝ, Z(ŷ) and θ̂
     n_v = flags[F_VSE_DIM]
     xv = vse_x
@@ -325,15 +364,21 @@ def controller_step(xc, s, Z, w, tau, sd, image, elapsed, dt_next, keep, last, f
         gains1 = (cv[V_DO1], 0.0)
         gains2 = (cv[V_DO2], 0.0)
     kappa = _pair(cv, V_KAPPA)
+    w_max = np.inf
+    if flags[F_CMD_LIMITS] == 1:
+        w_max = cv[V_W_MAX]
+    layer_gain = 0.0
+    if flags[F_SCALED_LAYER] == 1:
+        layer_gain = cv[V_LAYER_GAIN]
     B = _quad(cv, V_B)
     sigma = cv[V_SIGMA]
     (e1, Phi, J, w_d, w_d_dot, e2, x1, x2, cov1, tau_d, tau_d_dot, e3, z1, z2, cov2, u_cmd, u,
-     known1, known2) = law_terms(
-        s_law, Z_law, w, tau, sd, delta, theta_hat, x1, x2, z1, z2, cov1, cov2, w_mem,
-        tau_mem, gain, compensation, observers, correction, lam, cv[V_SGN_WIDTH],
-        _quad(cv, V_GAMMA1), _quad(cv, V_GAMMA2), _quad(cv, V_GAMMA3), J_bar, _quad(cv, V_M),
-        cv[V_C], B, _pair(cv, V_R), _pair(cv, V_K1), _pair(cv, V_K2), kappa, sigma,
-        gains1, gains2, cv[V_LIMIT], flags[F_LIMITED] == 1)
+     known1, known2, v1, v2) = law_terms(
+        s_law, Z_law, w, tau, sr, sr_dot, delta, theta_hat, v1, v2, x1, x2, z1, z2, cov1,
+        cov2, w_mem, tau_mem, gain, compensation, observers, correction, vis_correction, lam,
+        cv[V_SGN_WIDTH], layer_gain, _quad(cv, V_GAMMA1), _quad(cv, V_GAMMA2), _quad(cv, V_GAMMA3), J_bar,
+        _quad(cv, V_M), cv[V_C], B, _pair(cv, V_R), _pair(cv, V_K1), _pair(cv, V_K2), kappa,
+        sigma, _pair(cv, V_VIS), gains1, gains2, w_max, cv[V_LIMIT], flags[F_LIMITED] == 1)
     if J[0] * J[3] - J[1] * J[2] == 0.0:   # numpy's solve raises here
         return 6
     # ---- outputs, in the order of CONTROLLER_OUTPUTS (then VSE_OUTPUTS)
@@ -343,7 +388,9 @@ def controller_step(xc, s, Z, w, tau, sd, image, elapsed, dt_next, keep, last, f
         dtil = (cv[V_DELTA] - delta[0], cv[V_DELTA + 1] - delta[1])
     V = lyapunov_components(e1, e2, e3, dtil, _quad(cv, V_W), with_delta)
     pitch = cv[V_PITCH]
-    row = (u[0], u[1], e1[0] / pitch, e1[1] / pitch, e2[0], e2[1], e3[0], e3[1],
+    # the tracking error s - s_d (e1 of the law is s - s_r under a reference trajectory)
+    row = (u[0], u[1], (s_law[0] - sd[0]) / pitch, (s_law[1] - sd[1]) / pitch, e2[0], e2[1],
+           e3[0], e3[1],
            delta[0], delta[1], x2[0], x2[1], kappa[0] * z2[0], kappa[1] * z2[1], V,
            u_cmd[0], u_cmd[1])
     for i in range(N_LAW_OUTPUTS):
@@ -367,8 +414,35 @@ def controller_step(xc, s, Z, w, tau, sd, image, elapsed, dt_next, keep, last, f
     if bound:
         r1, r2 = bound_rate_components(Phi, e1, _quad(cv, V_W_INV))
         ad = flags[AT_DELTA_HAT]
-        xc[ad] = bound_estimate_step(delta[0], r1, dt_next)
-        xc[ad + 1] = bound_estimate_step(delta[1], r2, dt_next)
+        if flags[F_BOUNDED] == 1:
+            dmax = _pair(cv, V_DELTA_MAX)
+            r1, r2 = bounded_rate(delta, (r1, r2), e1, cv[V_DEAD_ZONE], cv[V_LEAKAGE], dmax)
+            xc[ad] = bounded_bound_step(delta[0], r1, dt_next, dmax[0])
+            xc[ad + 1] = bounded_bound_step(delta[1], r2, dt_next, dmax[1])
+        else:
+            xc[ad] = bound_estimate_step(delta[0], r1, dt_next)
+            xc[ad + 1] = bound_estimate_step(delta[1], r2, dt_next)
+    if reference:
+        a = flags[AT_S_REF]
+        r1, r2 = reference_step(sr, sr_dot, dt_next)
+        xc[a] = r1
+        xc[a + 1] = r2
+    if visual:
+        known_v = (J[0] * w[0] + J[1] * w[1], J[2] * w[0] + J[3] * w[1])     # Jϖ (eq. 7)
+        if eso_linear:
+            p1, q1 = eso_predict_linear(v1[0], v2[0], s_law[0], known_v[0],
+                                        _quad(cv, V_VIS_AD), _quad(cv, V_VIS_BD))
+            p2, q2 = eso_predict_linear(v1[1], v2[1], s_law[1], known_v[1],
+                                        _quad(cv, V_VIS_AD), _quad(cv, V_VIS_BD))
+        else:
+            p1, q1 = eso_predict_current(v1[0], v2[0], known_v[0], dt_next)
+            p2, q2 = eso_predict_current(v1[1], v2[1], known_v[1], dt_next)
+        a = flags[AT_S_HAT]
+        b = flags[AT_ETA_HAT]
+        xc[a] = p1
+        xc[a + 1] = p2
+        xc[b] = q1
+        xc[b + 1] = q2
     if vse:
         vse_predict_entries(xv, Pv, w[0], w[1], dt_next, cv[V_VSE_Q], lam, cv[V_H], J_bar)
         a = flags[AT_VSE_X]

@@ -63,14 +63,15 @@ def _distinct(keys):
     return len(first), index
 
 
-def _core_key(sc: Scenario):
-    """Runs with equal keys share one ControllerCore: the model and the true δ bound."""
+def _core_key(sc: Scenario, options: ControllerOptions):
+    """Runs with equal keys share one ControllerCore: the model, the options and the true
+    δ bound."""
     bound = delta_bound(sc)
-    return (sc.controller_params, None if bound is None
+    return (sc.controller_params, options, None if bound is None
             else tuple(np.asarray(bound, dtype=float)))
 
 
-def _simulate_chunk(runs, chunk, cores, backend, parallel, n_sub, substeps, max_substep,
+def _simulate_chunk(runs, chunk, run_cores, backend, parallel, n_sub, substeps, max_substep,
                     failures, metrics, traces, decimate, inputs_cache):
     """Run the scenarios ``runs[i]`` for ``i in chunk`` in one call of the batch loop;
     fill ``failures``, ``metrics`` and ``traces`` at their positions. Returns the wall and
@@ -82,7 +83,7 @@ def _simulate_chunk(runs, chunk, cores, backend, parallel, n_sub, substeps, max_
     prepared, started = [], np.ones(R, dtype=bool)
     for r, i in enumerate(chunk):
         sc = runs[i]
-        core = cores[_core_key(sc)]
+        core = run_cores[i]
         run = prepare_run(sc, core, n_sub, substeps, max_substep, init=False,
                           inputs_cache=inputs_cache)
         try:
@@ -264,7 +265,11 @@ def simulate_batch(scenarios: Sequence[Scenario] | Scenario, controller: str = "
         camera conditions with uniform frames (no jitter).
     controller : {"adaptive-eso", "backstepping", "kalman-vse"}
     options : ControllerOptions, optional
-        Common to every run; the period is ``dt`` (as in the ``"sampled"`` engine).
+        Common to every run when given; otherwise each run takes its scenario's
+        ``controller_options`` (:meth:`~ibvt_ctrl.scenario.Scenario.options_for_run`), so
+        a batch may carry per-run options, e.g. voltage limits, as long as they give the
+        controller one state layout. The period is ``dt`` (as in the ``"sampled"``
+        engine).
     keep : {"metrics", "traces"}
         ``"metrics"`` (default): per-run metrics and statuses only, memory O(N).
         ``"traces"``: also the states and controller outputs of every ``decimate``-th
@@ -314,16 +319,25 @@ def simulate_batch(scenarios: Sequence[Scenario] | Scenario, controller: str = "
             raise ValueError(f"threads = {threads!r} must be at most "
                              f"{numba.config.NUMBA_NUM_THREADS} (numba's threads on this "
                              f"machine, NUMBA_NUM_THREADS)")
-    options = options or ControllerOptions()
-    opts, n_sub = sampled_options(runs[0], options, substeps, max_substep)
+    run_opts = [sampled_options(sc, sc.options_for_run(options), substeps, max_substep)
+                for sc in runs]
+    opts, n_sub = run_opts[0]
     backend = resolve_backend(backend)
     cores = {}
-    for sc in runs:
-        key = _core_key(sc)
+    for i, sc in enumerate(runs):
+        key = _core_key(sc, run_opts[i][0])
         if key not in cores:
-            cores[key] = ControllerCore(controller, sc.controller_params, opts,
+            cores[key] = ControllerCore(controller, sc.controller_params, run_opts[i][0],
                                         delta_bound=delta_bound(sc))
     core0 = next(iter(cores.values()))
+    for key, core in cores.items():
+        if core.state_names != core0.state_names:
+            i = next(i for i, sc in enumerate(runs) if _core_key(sc, run_opts[i][0]) == key)
+            raise ValueError(f"scenarios[{i}].controller_options give the {controller} "
+                             f"controller the states {core.state_names}, scenarios[0]'s "
+                             f"{core0.state_names}; the runs of one batch share a state "
+                             f"layout (run the others in a batch of their own)")
+    run_cores = [cores[_core_key(sc, run_opts[i][0])] for i, sc in enumerate(runs)]
     N = len(runs)
     Ts = runs[0].dt
     n = int(round(runs[0].t_final / Ts))
@@ -356,7 +370,7 @@ def simulate_batch(scenarios: Sequence[Scenario] | Scenario, controller: str = "
             numba.set_num_threads(int(threads))
         for lo in range(0, N, per_chunk):
             chunk = list(range(lo, min(N, lo + per_chunk)))
-            w, j, lo_, rej = _simulate_chunk(runs, chunk, cores, backend, parallel, n_sub,
+            w, j, lo_, rej = _simulate_chunk(runs, chunk, run_cores, backend, parallel, n_sub,
                                              substeps, max_substep, failures, metrics, traces,
                                              decimate, inputs_cache)
             wall, jit = wall + w, jit + j

@@ -76,8 +76,10 @@ def simulate(scenario: Scenario, controller: str = "adaptive-eso", engine: str =
         See :data:`ENGINES`; ``"batch"`` (:mod:`.batch`) is the sampled loop as a batch
         of one, for many runs see :func:`~ibvt_ctrl.sim.batch.simulate_batch`.
     options : ControllerOptions, optional
-        Derivative estimate, ESO form, voltage limit. The sampled engines set the period
-        to ``scenario.dt``; the python-control engine uses a continuous controller.
+        Derivative estimate, ESO form, voltage limit, robust-eso's modifications; default
+        ``scenario.controller_options`` (:meth:`Scenario.options_for_run`). The sampled
+        engines set the period to ``scenario.dt``; the python-control engine uses a
+        continuous controller.
     **engine_kwargs
         Passed to the engine: ``method``, ``rtol``, ``atol``, ``input_step``,
         ``max_step`` (python-control); ``substeps``, ``max_substep`` and
@@ -98,7 +100,8 @@ def simulate(scenario: Scenario, controller: str = "adaptive-eso", engine: str =
         raise ValueError(f"engine = {engine!r} is not one of {sorted(ENGINES)}")
     if not isinstance(scenario, Scenario):
         raise ValueError(f"scenario = {scenario!r} must be a Scenario")
-    return ENGINES[engine](scenario, controller, options or ControllerOptions(), **engine_kwargs)
+    return ENGINES[engine](scenario, controller, scenario.options_for_run(options),
+                           **engine_kwargs)
 
 
 # --------------------------------------------------------------------------- python-control

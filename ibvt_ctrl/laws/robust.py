@@ -1,0 +1,177 @@
+"""The modifications of the ``"robust-eso"`` controller: tuning and kernels.
+
+The paper's law (eqs. 18–19, 39–41) is kept; ``docs/robust.md`` says why each
+modification is there, what it buys (measured) and what can be proved:
+
+visual observer (``ControllerOptions.visual_observer``)
+    An ESO on the image dynamics ``ṡ = Jϖ + η`` (eq. 7, η = Φθ the target-motion term,
+    ϖ measured) that estimates η as an extended state; the law cancels it,
+    ``ϖ_d = -J⁻¹(Γ1 e1 + η̂ - ṡ_r + Φ sgn(Φᵀe1) ⊙ δ̂)`` — the ADRC way. The sgn·δ̂ term
+    then handles only the residual η - η̂ (with the bounded adaptation its δ̂ grows only
+    outside the dead zone, so the two never compensate the same motion in full).
+bounded adaptation (``bounded_adaptation``)
+    eq. 19 with a dead zone on |e1| [px], leakage (σ-modification, rate ``leakage`` [1/s],
+    a name kept apart from the paper's σ) and projection onto ``[0, delta_max]``:
+    ``δ̂̇ = Proj(W⁻¹|Φᵀe1|·dz(e1) - k_ℓ δ̂)``.
+scaled boundary layer (``scaled_layer``)
+    Each channel's layer of the sgn·δ̂ term widened to ``max(ϵ, δ̂_i|Φ_i|²/g_max)``: the
+    term's gain on e1 stays below ``layer_gain`` (g_max [1/s]) whatever δ̂ and the depth.
+    The paper's fixed layer acts as a gain ``(λ/Z)²δ̂/ϵ`` that passes 1/Ts as δ̂ grows or
+    the target comes near (400 /s at Z = 2 m, δ̂ = 4 m/s): the sampled loop then chatters.
+command limits (``command_limits``)
+    Anti-windup under the voltage limit: ϖ_d scaled (both wheels by one factor, so the
+    image-plane direction of Jϖ_d is kept) to the wheel speed the limited voltage can hold,
+    ``speed_margin·K2 u_max/K1``; the motor ESO is told the applied voltage (as every
+    controller's is), so saturation is not read as a disturbance.
+reference trajectory (``reference_trajectory``)
+    The law tracks ``s_r`` from s(0) to s_d, ``ṡ_r = sat_v(-k_r(s_r - s_d))`` (a first
+    order approach whose image speed is capped at ``reference_speed_px`` [px/s]), with ṡ_r
+    fed forward: no kilovolt start.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..kernels import kernel
+
+__all__ = ["MODIFICATIONS", "ROBUST_DEFAULTS", "RobustTuning", "reference_velocity", "reference_step",
+           "bounded_rate", "bounded_bound_step", "command_scale"]
+
+#: The switchable modifications, as named ``ControllerOptions`` fields.
+MODIFICATIONS = ("visual_observer", "bounded_adaptation", "scaled_layer", "command_limits",
+                 "reference_trajectory")
+#: robust-eso's default for each modification (a field left at None). The reference
+#: trajectory is off: measured, it buys no lower peak voltage on the paper scenario (the
+#: kilovolts come from the target's image motion at 0.25 m, not from the initial error)
+#: and, holding e1 at zero at the start, it lets a target that starts 150 px off centre
+#: leave the image before the visual observer has caught its motion (robot scenario at
+#: 1 and 2 m); ``docs/robust.md``.
+ROBUST_DEFAULTS = {"visual_observer": True, "bounded_adaptation": True, "scaled_layer": True,
+                   "command_limits": True, "reference_trajectory": False}
+
+
+def _positive(owner, name, value):
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{owner}.{name} = {value!r} is not a real number") from None
+    if not (np.isfinite(v) and v > 0):
+        raise ValueError(f"{owner}.{name} = {value!r} must be finite and > 0")
+    return v
+
+
+@dataclass(frozen=True)
+class RobustTuning:
+    """Tuning of the robust-eso modifications (SI, pixels where named ``_px``).
+
+    Parameters
+    ----------
+    visual_bandwidth : float
+        Double pole of the visual observer's estimation error [rad/s]. Its estimate of η
+        lags a target motion of frequency ω by about 2ω/ρ (the error transfer
+        ``s(s + 2ρ)/(s + ρ)²``), so it must be fast: default 150 rad/s (ρTs = 1.5 at
+        10 ms; the current form is stable for any ρTs), about the bandwidth of the
+        Kalman VSE's default tuning. On the paper scenario at ±12 V the x error after
+        20 s is 8.9/3.4/2.1 px at 30/100/150 rad/s (``docs/robust.md``).
+    delta_max : float or (float, float)
+        Projection bound of δ̂ [m/s]: a stated bound on the target's speed relative to the
+        camera, per component of θ. Default 4 m/s (a running person; the paper's θ peaks
+        at 3.6 m/s).
+    leakage : float
+        Leakage rate k_ℓ of δ̂ [1/s] (σ-modification). Default 0.05 /s: δ̂ then settles
+        where adaptation outside the dead zone balances the leakage.
+    dead_zone_px : float
+        |e1| below which δ̂ does not adapt [px]. Default 1 px.
+    layer_gain : float
+        g_max of the scaled boundary layer [1/s]. Default 20 /s (ωTs = 0.2 at 10 ms).
+    reference_gain : float
+        k_r of the reference trajectory [1/s]. Default 2 /s.
+    reference_speed_px : float
+        Cap on the reference's image speed |ṡ_r| [px/s]. Default 150 px/s.
+    speed_margin : float
+        Fraction of the no-load wheel speed at the voltage limit that ϖ_d may ask
+        (command limits), in (0, 1]. Default 0.85.
+    """
+
+    visual_bandwidth: float = 150.0
+    delta_max: tuple = (4.0, 4.0)
+    leakage: float = 0.05
+    dead_zone_px: float = 1.0
+    layer_gain: float = 20.0
+    reference_gain: float = 2.0
+    reference_speed_px: float = 150.0
+    speed_margin: float = 0.85
+
+    def __post_init__(self):
+        o = "RobustTuning"
+        for name in ("visual_bandwidth", "leakage", "dead_zone_px", "layer_gain",
+                     "reference_gain", "reference_speed_px"):
+            object.__setattr__(self, name, _positive(o, name, getattr(self, name)))
+        dm = np.broadcast_to(np.asarray(self.delta_max, dtype=float), (2,)) \
+            if np.ndim(self.delta_max) <= 1 and np.size(self.delta_max) in (1, 2) else None
+        if dm is None:
+            raise ValueError(f"{o}.delta_max = {self.delta_max!r} must be a scalar or two "
+                             f"values [m/s]")
+        object.__setattr__(self, "delta_max",
+                           tuple(_positive(o, f"delta_max[{i}]", v) for i, v in enumerate(dm)))
+        m = float(self.speed_margin)
+        if not (np.isfinite(m) and 0.0 < m <= 1.0):
+            raise ValueError(f"{o}.speed_margin = {self.speed_margin!r} must be in (0, 1]")
+        object.__setattr__(self, "speed_margin", m)
+
+
+# --------------------------------------------------------------------------- kernels
+# Written with np.minimum/np.maximum rather than branches, so that each is one kernel for
+# numba's scalars and numpy's batch arrays alike.
+_TINY = 1e-300
+
+
+@kernel
+def reference_velocity(sr, sd, gain, speed):
+    """ṡ_r = sat_v(-k_r(s_r - s_d)) [m/s] (a kernel): the first-order approach to s_d
+    with its image speed capped at ``speed`` [m/s on the sensor]."""
+    v1 = -gain * (sr[0] - sd[0])
+    v2 = -gain * (sr[1] - sd[1])
+    scale = np.minimum(1.0, speed / np.maximum(np.sqrt(v1 * v1 + v2 * v2), _TINY))
+    return v1 * scale, v2 * scale
+
+
+@kernel
+def reference_step(sr, sr_dot, dt):
+    """s_r at the next frame, ``s_r + Δt·ṡ_r`` (a kernel; the law fed ṡ_r forward)."""
+    return sr[0] + dt * sr_dot[0], sr[1] + dt * sr_dot[1]
+
+
+@kernel
+def _projected(delta_hat, rate, delta_max):
+    """``rate`` with no growth at ``delta_max`` and no decrease at 0."""
+    return (np.maximum(rate, 0.0) * (delta_hat < delta_max)
+            + np.minimum(rate, 0.0) * (delta_hat > 0.0))
+
+
+@kernel
+def bounded_rate(delta_hat, rate, e1, dead_zone, leakage, delta_max):
+    """δ̂̇ of the bounded adaptation (a kernel, both components): eq. 19's ``rate`` scaled
+    by the dead-zone factor ``max(0, |e1| - e0)/|e1|`` (continuous in e1), minus the
+    leakage ``k_ℓ δ̂``, and projected: no growth at ``delta_max``, no decrease at 0."""
+    n = np.sqrt(e1[0] * e1[0] + e1[1] * e1[1])
+    f = np.maximum(n - dead_zone, 0.0) / np.maximum(n, _TINY)
+    return (_projected(delta_hat[0], f * rate[0] - leakage * delta_hat[0], delta_max[0]),
+            _projected(delta_hat[1], f * rate[1] - leakage * delta_hat[1], delta_max[1]))
+
+
+@kernel
+def bounded_bound_step(delta_hat, rate, dt, delta_max):
+    """δ̂ at the next frame with the projection: ``clip(δ̂ + Δt·δ̂̇, 0, delta_max)``
+    (a kernel, elementwise)."""
+    return np.minimum(np.maximum(delta_hat + dt * rate, 0.0), delta_max)
+
+
+@kernel
+def command_scale(w_d, w_max):
+    """The factor ``min(1, w_max / max|ϖ_d,i|)`` that brings both wheel-speed commands
+    within ``w_max`` [rad/s] together (a kernel, elementwise; 1 for ``w_max = inf``)."""
+    m = np.maximum(np.abs(w_d[0]), np.abs(w_d[1]))
+    return np.minimum(1.0, w_max / np.maximum(m, _TINY))
