@@ -420,7 +420,7 @@ def robot_scenario(distance: float = 2.0, x0_px: float = 0.0, **changes) -> Scen
     -------
     Scenario
         ``s_d = (0, 25)`` px: the target centred, about 2 m away (y = λh/Z, h = 0.1 m);
-        steady state from 20 s; robust-eso's defaults with the ±12 V limit.
+        steady state from 20 s (a quarter of a horizon up to 20 s); robust-eso's defaults with the ±12 V limit.
     """
     d = float(distance)
     if not (np.isfinite(d) and 0.3 <= d <= 6.0):
@@ -432,7 +432,8 @@ def robot_scenario(distance: float = 2.0, x0_px: float = 0.0, **changes) -> Scen
     base = dict(name="robot", params=params, t_final=600.0, dt=0.01, s0_px=None,
                 sd_px=(0.0, 25.0), theta=None, target=robot_target(),
                 pose0=(float(q0[0]) - X0, float(q0[1]) - d, 0.0), eps=paper_eps(),
-                d_bar=paper_d_bar(), d_reading="torque-rate", steady_state_from=20.0,
+                d_bar=paper_d_bar(), d_reading="torque-rate",
+                steady_state_from=20.0 if float(changes.get("t_final", 600.0)) > 20.0 else None,
                 fov_check=True,
                 controller_options=ControllerOptions(voltage_limit=ROBOT_VOLTAGE_LIMIT))
     base.update(changes)

@@ -59,9 +59,25 @@ def reference_next_state(core: ControllerCore, state, meas, terms: LawTerms,
     keep = core.memory_keep(dt)
     new = dict(w_mem=next_command_memory(t.w_d, blocks["w_mem"], keep, filtered),
                tau_mem=next_command_memory(t.tau_d, blocks["tau_mem"], keep, filtered))
+    rob = core.options.robust
     if core.has_bound_estimator:
-        new["delta_hat"] = bound_estimate_step(blocks["delta_hat"],
-                                               bound_rate(t.Phi, t.e1, core.W_inv), dt)
+        rate = bound_rate(t.Phi, t.e1, core.W_inv)
+        if core.modifications["bounded_adaptation"]:
+            # eq. 19 with the dead zone, the leakage and the projection, restated in numpy
+            d, dmax = blocks["delta_hat"], np.asarray(rob.delta_max)
+            n = float(np.linalg.norm(t.e1))
+            e0 = core.params.camera.from_px(rob.dead_zone_px)
+            rate = (max(n - e0, 0.0) / n if n > 0 else 0.0) * rate - rob.leakage * d
+            rate = np.where(((d >= dmax) & (rate > 0)) | ((d <= 0) & (rate < 0)), 0.0, rate)
+            new["delta_hat"] = np.clip(d + dt * rate, 0.0, dmax)
+        else:
+            new["delta_hat"] = bound_estimate_step(blocks["delta_hat"], rate, dt)
+    if core.has_reference:
+        new["s_ref"] = blocks["s_ref"] + dt * t.s_ref_dot
+    if core.has_visual_observer:
+        s = np.asarray(meas, dtype=float)
+        new["s_hat"], new["eta_hat"] = core.visual_eso.predict(t.s_hat, t.eta_hat, s[0:2],
+                                                               t.J @ s[3:5], dt=dt)
     if core.has_visual_kalman:
         w = np.asarray(meas, dtype=float)[3:5]
         new["vse_x"], new["vse_P"] = vse_predict(t.vse_x, t.vse_P, w, dt, core.params.camera,
