@@ -5,6 +5,7 @@ Studies report in import order.
 from . import (
     eso_kalman,  # noqa: F401,I001  (registers "eso-vs-kalman")
     eso_poles,  # noqa: F401  (registers "eso-poles")
+    long_run,  # noqa: F401  (registers "long-run", "robust-eso")
     margins,  # noqa: F401  (registers "margins")
     paper,  # noqa: F401  (registers "paper")
     robustness,  # noqa: F401  (registers "mismatch", "actuator-limits", "lyapunov")

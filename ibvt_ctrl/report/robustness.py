@@ -109,13 +109,15 @@ error is set by the uncompensated target motion). {ff_line}
                        metrics=metrics, figures=figures, headline=headline)
 
 
-@register_study("actuator-limits", "Motor voltage limits ±12, ±24, ±48 V")
+@register_study("actuator-limits", "Motor voltage limits ±6, ±12, ±24, ±48 V")
 def run_actuator_limits_study(quick: bool = False) -> StudyOutput:
     t_final = 3.0 if quick else 20.0
     base = paper_scenario(t_final=t_final)
     band = 20.0
-    runs = rb.actuator_limit_runs((None, 48.0, 24.0, 12.0), base=base, engine=ENGINE,
-                                  engine_kwargs=dict(substeps=SUBSTEPS), band_px=band)
+    runs = rb.actuator_limit_runs((None, 48.0, 24.0, 12.0, 6.0),
+                                  ("backstepping", "adaptive-eso", "robust-eso"), base=base,
+                                  engine=ENGINE, engine_kwargs=dict(substeps=SUBSTEPS),
+                                  band_px=band)
     lines = ["| controller | limit | outcome | peak ‖e1‖ [px] | x overshoot [px] | settles in "
              f"{band:g} px at [s] | steady max \\|e_x\\| / \\|e_y\\| [px] | max \\|u\\| [V] | time saturated | δ̂ at end [m/s] | steady max ‖d̂‖ [N·m/s] |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
@@ -130,7 +132,7 @@ def run_actuator_limits_study(quick: bool = False) -> StudyOutput:
                      f"{s.max_error_px[0]:.2f} / {s.max_error_px[1]:.3f} | {tr['max_abs_voltage_V']:.0f} | "
                      f"{100 * tr['saturated_fraction']:.0f} % | "
                      + (f"{tr['delta_hat_final'][0]:.2f}, {tr['delta_hat_final'][1]:.2f} | {tr['d_hat_max_ss']:.3g} |"
-                        if r["controller"] == "adaptive-eso" else "— | — |"))
+                        if r["controller"] in ("adaptive-eso", "robust-eso") else "— | — |"))
     free = {r["controller"]: r for r in runs if r["limit_V"] is None}
     umax = {c: (r["transient"]["max_abs_voltage_V"] if r["transient"] else None) for c, r in free.items()}
     uss = {c: (r["transient"]["steady_max_abs_voltage_V"] if r["transient"] else None) for c, r in free.items()}
@@ -156,8 +158,10 @@ def run_actuator_limits_study(quick: bool = False) -> StudyOutput:
                   + f" (true bound [0.5, 3.6] m/s, true ‖d‖ ≤ {d_true:.2f} N·m/s). The bound estimate of "
                   "eq. 19 only grows, so the large errors of a saturated transient wind it up; the numbers are "
                   "consistent with the larger δ̂ keeping the command saturated, and the torque-rate estimate "
-                  "d̂ runs away although the ESO is told the applied voltage. " + bs_note + " Before meeting a real voltage limit the design would need "
-                  "anti-windup (leakage or projection on δ̂, a bounded disturbance estimate); not tried here.")
+                  "d̂ runs away although the ESO is told the applied voltage. " + bs_note + " robust-eso "
+                  "(`docs/robust.md`: visual ESO, bounded adaptation, scaled layer, command limits) is the "
+                  "controller built for a real supply: its rows above, and ten minutes of it in the "
+                  "`long-run` study.")
     # Rounding sensitivity: the same limited adaptive-eso runs on the other backend, which
     # differs from the default (compiled) one in the last bit of tanh (docs/performance.md).
     limited = tuple(r["limit_V"] for r in limited_adaptive)
@@ -206,11 +210,15 @@ Settling: the first time after which ‖e1‖ stays within {band:g} px. Numbers 
                "runs": [{"controller": r["controller"], "limit_V": r["limit_V"],
                          **r["summary"].as_dict(), "transient": r["transient"]} for r in runs],
                "backend_sensitivity": spread}
-    lim = [r for r in runs if r["controller"] == "adaptive-eso" and r["limit_V"] is not None]
-    headline = "adaptive-eso steady max |e_x| with limits: " + ", ".join(
-        f"±{r['limit_V']:g} V " + (f"{r['summary'].max_error_px[0]:.0f} px" if r["summary"].completed
-                                  else r["summary"].error_type) for r in lim)
-    return StudyOutput(title="Motor voltage limits ±12, ±24, ±48 V", markdown=md,
+    def _limited(c):
+        return ", ".join(f"±{r['limit_V']:g} V " + (f"{r['summary'].max_error_px[0]:.1f} px"
+                                                    if r["summary"].completed
+                                                    else r["summary"].error_type)
+                         for r in runs if r["controller"] == c and r["limit_V"] is not None)
+
+    headline = (f"steady max |e_x| with limits: adaptive-eso {_limited('adaptive-eso')}; "
+                f"robust-eso {_limited('robust-eso')}")
+    return StudyOutput(title="Motor voltage limits ±6, ±12, ±24, ±48 V", markdown=md,
                        metrics=metrics, figures=figures, headline=headline)
 
 

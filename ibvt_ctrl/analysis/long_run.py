@@ -1,0 +1,204 @@
+"""Beyond the paper's 20 s window: long runs, real voltage limits, the robust-eso ablation,
+start grids and the mismatch Monte Carlo (``docs/robust.md``).
+
+Every function runs the sampled engine (compiled by default) and returns plain numbers
+(JSON-friendly dicts) with, where asked, the :class:`~ibvt_ctrl.sim.result.SimulationResult`.
+A run that diverges or loses the target is recorded with when and why, not raised.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import IbvtError
+from ..laws.options import ControllerOptions
+from ..laws.robust import MODIFICATIONS, ROBUST_DEFAULTS
+from ..scenario import Scenario, paper_scenario, robot_scenario
+from ..sim.batch import simulate_batch
+from ..sim.engines import simulate
+from .robustness import monte_carlo, monte_carlo_summary
+
+__all__ = ["TARGET_X_PX", "TARGET_Y_PX", "window_table", "growth_check", "saturated_fraction",
+           "long_run_record", "long_run_runs", "ablation_variants", "ablation_runs",
+           "robot_grid", "initial_point_grid", "mismatch_check"]
+
+#: The accuracy robust-eso is asked for after 20 s (the robust-eso issue's targets) [px].
+TARGET_X_PX, TARGET_Y_PX = 2.5, 0.3
+
+
+def window_table(res, window_s: float) -> list:
+    """Per window of ``window_s`` [s]: worst |e_x|, |e_y| [px], peak |u| [V], largest δ̂
+    [m/s] and ‖d̂‖ [N·m/s] (where the controller has them)."""
+    t = res.t
+    e = np.abs(res.e1_px)
+    u = np.abs(res.stack(("u1", "u2")))
+    has_delta = "delta_hat1" in res.signals
+    has_d = "d_hat1" in res.signals
+    rows = []
+    for t0 in np.arange(0.0, res.scenario.t_final - 1e-9, window_s):
+        sel = (t >= t0 - 1e-12) & (t < t0 + window_s - 1e-12)
+        if not sel.any():
+            continue
+        row = {"t0_s": float(t0), "max_abs_error_px_x": float(e[sel, 0].max()),
+               "max_abs_error_px_y": float(e[sel, 1].max()),
+               "max_abs_voltage_V": float(u[sel].max())}
+        if has_delta:
+            row["delta_hat_max"] = [float(res["delta_hat1"][sel].max()),
+                                    float(res["delta_hat2"][sel].max())]
+        if has_d:
+            row["d_hat_norm_max"] = float(np.hypot(res["d_hat1"][sel], res["d_hat2"][sel]).max())
+        rows.append(row)
+    return rows
+
+
+def growth_check(res, t_from: float = 20.0, early_s: float = 100.0, late_s: float = 100.0,
+                 factor: float = 1.2, slack_px: float = 0.1) -> dict:
+    """No growth: worst |e_x| over the last ``late_s`` [s] against ``factor`` × the worst
+    over ``[t_from, t_from + early_s]`` plus ``slack_px`` (the robust-eso targets: 1.2 and
+    0.1 px over 20–120 s and the last 100 s)."""
+    t, ex = res.t, np.abs(res.e1_px[:, 0])
+    early = ex[(t >= t_from - 1e-12) & (t <= t_from + early_s + 1e-12)]
+    late = ex[t >= t[-1] - late_s - 1e-12]
+    e_max, l_max = float(early.max()), float(late.max())
+    return {"early_px": e_max, "late_px": l_max, "limit_px": factor * e_max + slack_px,
+            "no_growth": bool(l_max <= factor * e_max + slack_px)}
+
+
+def saturated_fraction(res, limit: float | None, t_from: float = 0.0) -> float:
+    """Fraction of samples from ``t_from`` [s] with either voltage at the limit."""
+    if limit is None:
+        return 0.0
+    sel = res.t >= t_from - 1e-12
+    u = np.abs(res.stack(("u1", "u2"))[sel])
+    return float(np.mean(np.any(u >= limit * (1.0 - 1e-9), axis=1)))
+
+
+def _failure(exc: IbvtError) -> dict:
+    return {"completed": False, "error_type": type(exc).__name__,
+            "error_time_s": getattr(exc, "t", None), "error": str(exc).split(";")[0]}
+
+
+def long_run_record(scenario: Scenario, controller: str, options: ControllerOptions | None,
+                    *, t_from: float = 20.0, window_s: float = 10.0, keep: bool = False,
+                    **engine_kwargs) -> dict:
+    """One long run summarised: steady worst errors from ``t_from``, the growth check, the
+    saturated fraction, peak voltages, δ̂ at the end and per-window worst values."""
+    opts = scenario.options_for_run(options)
+    try:
+        res = simulate(scenario, controller, options=opts, **engine_kwargs)
+    except IbvtError as exc:
+        return {"controller": controller, **_failure(exc), "result": None}
+    ss = res.t >= t_from - 1e-12
+    e = np.abs(res.e1_px[ss])
+    u = np.abs(res.stack(("u1", "u2")))
+    rec = {"controller": controller, "completed": True,
+           "max_abs_error_px": [float(e[:, 0].max()), float(e[:, 1].max())],
+           "max_abs_voltage_V": float(u.max()),
+           "max_abs_voltage_ss_V": float(u[ss].max()),
+           "saturated_fraction_ss": saturated_fraction(res, opts.voltage_limit, t_from),
+           "windows": window_table(res, window_s)}
+    if res.t[-1] - t_from > 200.0:
+        rec["growth"] = growth_check(res, t_from)
+    if "delta_hat1" in res.signals:
+        rec["delta_hat_final"] = [float(res["delta_hat1"][-1]), float(res["delta_hat2"][-1])]
+        rec["delta_hat_max"] = [float(res["delta_hat1"].max()), float(res["delta_hat2"].max())]
+    rec["meets_targets"] = bool(rec["max_abs_error_px"][0] <= TARGET_X_PX
+                                and rec["max_abs_error_px"][1] <= TARGET_Y_PX)
+    rec["result"] = res if keep else None
+    return rec
+
+
+def long_run_runs(t_final: float = 600.0, limits=(None, 12.0),
+                  controllers=("backstepping", "adaptive-eso", "robust-eso"),
+                  base: Scenario | None = None, window_s: float = 10.0) -> list:
+    """The paper scenario (its own, no field-of-view limit) for ``t_final`` [s] with each
+    voltage limit [V] (None: the paper's ideal source) and controller; results kept."""
+    base = (base or paper_scenario()).replace(t_final=t_final)
+    out = []
+    for lim in limits:
+        for c in controllers:
+            rec = long_run_record(base, c, ControllerOptions(voltage_limit=lim),
+                                  t_from=min(20.0, 0.25 * t_final), window_s=window_s,
+                                  keep=True)
+            rec["limit_V"] = lim
+            out.append(rec)
+    return out
+
+
+def ablation_variants() -> list:
+    """``(label, controller, ControllerOptions changes)``: robust-eso, each modification
+    switched from its default in turn, and the paper's adaptive-eso (all off)."""
+    rows = [("robust-eso (all defaults)", "robust-eso", {})]
+    for name in MODIFICATIONS:
+        on = ROBUST_DEFAULTS[name]
+        rows.append((f"{name} {'off' if on else 'on'}", "robust-eso", {name: not on}))
+    rows.append(("adaptive-eso (the paper's design)", "adaptive-eso", {}))
+    return rows
+
+
+def ablation_runs(scenario: Scenario, limit: float | None = 12.0, t_from: float = 20.0) -> list:
+    """Each :func:`ablation_variants` row on ``scenario`` with the voltage ``limit`` [V]."""
+    out = []
+    for label, ctrl, changes in ablation_variants():
+        rec = long_run_record(scenario, ctrl, ControllerOptions(voltage_limit=limit, **changes),
+                              t_from=t_from)
+        rec.update(label=label, changes=changes)
+        out.append(rec)
+    return out
+
+
+def _batch_records(scenarios, controller, options=None) -> list:
+    res = simulate_batch(scenarios, controller, options=options)
+    out = []
+    for i in range(len(scenarios)):
+        f = res.failures[i]
+        if f is not None:
+            out.append({"completed": False, "error_type": f.error_type,
+                        "error_time_s": f.t, "error": f.condition})
+            continue
+        ex, ey = (float(res.metrics[k][i]) for k in ("max_abs_error_px_x",
+                                                      "max_abs_error_px_y"))
+        out.append({"completed": True, "max_abs_error_px": [ex, ey],
+                    "max_abs_voltage_V": float(res.metrics["max_abs_voltage_V"][i]),
+                    "meets_targets": bool(ex <= TARGET_X_PX and ey <= TARGET_Y_PX)})
+    return out
+
+
+def robot_grid(t_final: float = 600.0, distances=(1.0, 2.0, 3.0), x0s=(-150.0, 0.0, 150.0),
+               controllers=("backstepping", "adaptive-eso", "robust-eso")) -> list:
+    """The ``robot`` scenario from each start (target ``distance`` [m] away at image column
+    ``x0`` [px]), each controller with the scenario's ±12 V options; errors from 20 s."""
+    starts = [(d, x) for d in distances for x in x0s]
+    scs = [robot_scenario(d, x, t_final=t_final) for d, x in starts]
+    out = []
+    for c in controllers:
+        for (d, x), rec in zip(starts, _batch_records(scs, c)):
+            out.append({"controller": c, "distance_m": d, "x0_px": x, **rec})
+    return out
+
+
+def initial_point_grid(t_final: float = 600.0, limit: float = 12.0,
+                       xs=(-200.0, -100.0, 0.0, 100.0, 200.0), ys=(30.0, 100.0, 200.0),
+                       controller: str = "robust-eso") -> list:
+    """The paper scenario from initial image points across the image below the horizon
+    (|x| ≤ 200 px, y > 0) with the voltage ``limit`` [V]; errors from the quarter of the
+    horizon or 20 s, whichever is earlier."""
+    pts = [(x, y) for y in ys for x in xs]
+    base = paper_scenario(t_final=t_final, steady_state_from=min(20.0, 0.25 * t_final))
+    scs = [base.replace(s0_px=p) for p in pts]
+    recs = _batch_records(scs, controller, ControllerOptions(voltage_limit=limit))
+    return [{"s0_px": list(p), **r} for p, r in zip(pts, recs)]
+
+
+def mismatch_check(level: float = 0.3, n: int = 20, seed: int = 3, t_final: float = 600.0,
+                   limit: float = 12.0, threshold_px: float = 5.0,
+                   controllers=("robust-eso",)) -> dict:
+    """Plant/model mismatch Monte Carlo (:func:`~ibvt_ctrl.analysis.robustness.monte_carlo`,
+    seeded) on the paper scenario with the voltage ``limit``: the share of samples within
+    ``threshold_px`` from 20 s."""
+    base = paper_scenario(t_final=t_final, steady_state_from=min(20.0, 0.25 * t_final))
+    recs = monte_carlo(level, n, seed=seed, controllers=controllers, base=base,
+                       options=ControllerOptions(voltage_limit=limit))
+    return {"level": level, "n": n, "seed": seed, "threshold_px": threshold_px,
+            "summary": monte_carlo_summary(recs, threshold_px),
+            "runs": [{"sample": r["sample"], "factors": r["factors"],
+                      **r["summary"].as_dict()} for r in recs]}
