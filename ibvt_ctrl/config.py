@@ -72,27 +72,14 @@ def scenario_from_mapping(data: dict, source: str = "scenario file"):
     for section, cls in _PARAMETER_SECTIONS.items():
         if section not in data:
             continue
-        table = data[section]
-        if not isinstance(table, dict):
-            raise ValueError(f"{source}: [{section}] must be a table, got {table!r}")
-        names = {f.name for f in fields(cls)}
-        for key in table:
-            if key not in names:
-                raise ValueError(f"{source}: unknown key {section}.{key}; allowed: {sorted(names)}")
+        table = _checked_table(data[section], cls, section, source)
         try:
             params = params.replace(**{section: replace(getattr(params, section), **table)})
         except ValueError as exc:
             raise ValueError(f"{source}: {exc}") from None
     if "camera_conditions" in data:
-        table = data["camera_conditions"]
-        if not isinstance(table, dict):
-            raise ValueError(f"{source}: [camera_conditions] must be a table, got {table!r}")
-        names = {f.name for f in fields(CameraConditions)}
-        for key in table:
-            if key not in names:
-                raise ValueError(f"{source}: unknown key camera_conditions.{key}; allowed: "
-                                 f"{sorted(names)}")
-        table = dict(table)
+        table = dict(_checked_table(data["camera_conditions"], CameraConditions,
+                                    "camera_conditions", source))
         if "occlusions" in table:
             occ = table["occlusions"]
             if not isinstance(occ, list):
@@ -107,6 +94,17 @@ def scenario_from_mapping(data: dict, source: str = "scenario file"):
         changes["controller_options"] = _controller_options(
             data["controller"], sc.controller_options or ControllerOptions(), source)
     return sc.replace(params=params, **changes)
+
+
+def _checked_table(table, cls, label: str, source: str) -> dict:
+    """``table``, checked to be a table whose keys are fields of ``cls``."""
+    if not isinstance(table, dict):
+        raise ValueError(f"{source}: [{label}] must be a table, got {table!r}")
+    names = {f.name for f in fields(cls)}
+    for key in table:
+        if key not in names:
+            raise ValueError(f"{source}: unknown key {label}.{key}; allowed: {sorted(names)}")
+    return table
 
 
 #: Sub-tables of ``[controller]`` and the dataclass each one sets.
@@ -126,14 +124,7 @@ def _controller_options(table, base: ControllerOptions, source: str) -> Controll
         if key not in names:
             raise ValueError(f"{source}: unknown key controller.{key}; allowed: {sorted(names)}")
         if key in _CONTROLLER_TABLES:
-            cls = _CONTROLLER_TABLES[key]
-            if not isinstance(value, dict):
-                raise ValueError(f"{source}: [controller.{key}] must be a table, got {value!r}")
-            sub = {f.name for f in fields(cls)}
-            for k in value:
-                if k not in sub:
-                    raise ValueError(f"{source}: unknown key controller.{key}.{k}; allowed: "
-                                     f"{sorted(sub)}")
+            _checked_table(value, _CONTROLLER_TABLES[key], f"controller.{key}", source)
             try:
                 value = replace(getattr(base, key), **{k: tuple(v) if isinstance(v, list)
                                                        else v for k, v in value.items()})

@@ -132,7 +132,7 @@ class ControllerCore:
 
     Parameters
     ----------
-    name : {"adaptive-eso", "backstepping", "kalman-vse"}
+    name : {"adaptive-eso", "robust-eso", "backstepping", "kalman-vse"}
     params : Parameters
         The controller's model of the plant and its gains.
     options : ControllerOptions

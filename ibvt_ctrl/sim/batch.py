@@ -263,7 +263,7 @@ def simulate_batch(scenarios: Sequence[Scenario] | Scenario, controller: str = "
         One per run. They may differ in anything but ``t_final`` and ``dt`` (which set
         the common time grid and controller period) and in being world-frame or not;
         camera conditions with uniform frames (no jitter).
-    controller : {"adaptive-eso", "backstepping", "kalman-vse"}
+    controller : {"adaptive-eso", "robust-eso", "backstepping", "kalman-vse"}
     options : ControllerOptions, optional
         Common to every run when given; otherwise each run takes its scenario's
         ``controller_options`` (:meth:`~ibvt_ctrl.scenario.Scenario.options_for_run`), so

@@ -71,7 +71,7 @@ def simulate(scenario: Scenario, controller: str = "adaptive-eso", engine: str =
     scenario : Scenario
         Plant parameters (``scenario.params``), the controller's model
         (``scenario.controller_params``), initial state, reference and exogenous signals.
-    controller : {"adaptive-eso", "backstepping", "kalman-vse"}
+    controller : {"adaptive-eso", "robust-eso", "backstepping", "kalman-vse"}
     engine : {"python-control", "sampled", "batch", ...}
         See :data:`ENGINES`; ``"batch"`` (:mod:`.batch`) is the sampled loop as a batch
         of one, for many runs see :func:`~ibvt_ctrl.sim.batch.simulate_batch`.
