@@ -107,6 +107,43 @@ def _checked_table(table, cls, label: str, source: str) -> dict:
     return table
 
 
+def _check_like(value, like, label: str, source: str) -> None:
+    """``value`` has the kind of ``like`` (a default value or a type): a bool for a bool,
+    a string for a string, a number (not a bool) for a number, a list of numbers for a
+    tuple; None passes where ``like`` allows None."""
+    if isinstance(like, type):
+        kinds = (like,)
+    elif isinstance(like, tuple) and all(isinstance(t, type) for t in like):
+        kinds = like
+    else:
+        kinds = (type(like),)
+    if value is None and type(None) in kinds:
+        return
+    if bool in kinds:
+        ok = isinstance(value, bool)
+    elif str in kinds:
+        ok = isinstance(value, str)
+    elif tuple in kinds:
+        ok = (isinstance(value, list) and all(isinstance(v, (int, float))
+                                              and not isinstance(v, bool) for v in value))
+    else:
+        ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+        kinds = (float,)
+    if not ok:
+        names = " or ".join("a list of numbers" if t is tuple else
+                            "a number" if t in (int, float) else t.__name__ for t in kinds
+                            if t is not type(None))
+        raise ValueError(f"{source}: {label} = {value!r} has type {type(value).__name__}; "
+                         f"expected {names}")
+
+
+#: The kind of value each scalar key of ``[controller]`` takes.
+_CONTROLLER_KEY_TYPES = {"derivative": (str, type(None)), "eso_form": str,
+                         "voltage_limit": (float, type(None)), "motor_zoh_compensation": bool,
+                         "visual_observer": bool, "bounded_adaptation": bool,
+                         "scaled_layer": bool, "command_limits": bool,
+                         "reference_trajectory": bool}
+
 #: Sub-tables of ``[controller]`` and the dataclass each one sets.
 _CONTROLLER_TABLES = {"kalman": KalmanVSEParams, "robust": RobustTuning}
 
@@ -125,6 +162,8 @@ def _controller_options(table, base: ControllerOptions, source: str) -> Controll
             raise ValueError(f"{source}: unknown key controller.{key}; allowed: {sorted(names)}")
         if key in _CONTROLLER_TABLES:
             _checked_table(value, _CONTROLLER_TABLES[key], f"controller.{key}", source)
+            for k, v in value.items():
+                _check_like(v, getattr(getattr(base, key), k), f"controller.{key}.{k}", source)
             try:
                 value = replace(getattr(base, key), **{k: tuple(v) if isinstance(v, list)
                                                        else v for k, v in value.items()})
@@ -133,6 +172,8 @@ def _controller_options(table, base: ControllerOptions, source: str) -> Controll
         elif isinstance(value, dict):
             raise ValueError(f"{source}: controller.{key} = {value!r} must be a value, not a "
                              f"table")
+        else:
+            _check_like(value, _CONTROLLER_KEY_TYPES[key], f"controller.{key}", source)
         changes[key] = value
     try:
         return replace(base, **changes)

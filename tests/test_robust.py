@@ -339,7 +339,18 @@ def test_controller_table_sets_the_scenarios_options():
     ({"robust": {"bogus": 1}}, r"unknown key controller\.robust\.bogus"),
     ({"kalman": {"bogus": 1}}, r"unknown key controller\.kalman\.bogus"),
     ({"voltage_limit": -1.0}, r"ControllerOptions\.voltage_limit = -1\.0 must be"),
-    ({"scaled_layer": "yes"}, r"ControllerOptions\.scaled_layer = 'yes' must be None, True"),
+    ({"scaled_layer": "yes"}, r"controller\.scaled_layer = 'yes' has type str; expected bool"),
+    # Types are checked as in the rest of a scenario file (a bool is not a number, a string
+    # not a bool): the dataclasses' float() would take True as 1 V and "no" as true.
+    ({"motor_zoh_compensation": "no"},
+     r"controller\.motor_zoh_compensation = 'no' has type str; expected bool"),
+    ({"voltage_limit": True}, r"controller\.voltage_limit = True has type bool; expected a number"),
+    ({"voltage_limit": "12"}, r"controller\.voltage_limit = '12' has type str; expected a number"),
+    ({"robust": {"leakage": True}},
+     r"controller\.robust\.leakage = True has type bool; expected a number"),
+    ({"robust": {"delta_max": "x"}},
+     r"controller\.robust\.delta_max = 'x' has type str; expected a list of numbers"),
+    ({"kalman": {"model": 3}}, r"controller\.kalman\.model = 3 has type int; expected str"),
     ({"robust": {"leakage": -1}}, r"controller\.robust: RobustTuning\.leakage = -1 must be"),
     ({"robust": {"speed_margin": 1.5}}, r"RobustTuning\.speed_margin = 1\.5 must be in"),
     ({"robust": 3}, r"\[controller\.robust\] must be a table"),
@@ -560,3 +571,17 @@ def test_batch_mixing_state_layouts_raises():
     b = simulate_batch([base, other], "robust-eso",
                        options=ControllerOptions(voltage_limit=LIMIT, reference_trajectory=True))
     assert b.status.tolist() == ["ok", "ok"]
+
+
+def test_options_refuse_values_float_would_take():
+    """The dataclasses themselves refuse a bool or a string where a number is meant, and a
+    non-bool for a switch (``float(True)`` is 1.0, ``bool("no")`` is True)."""
+    with pytest.raises(ValueError, match=r"ControllerOptions\.voltage_limit = True must be None or a number"):
+        ControllerOptions(voltage_limit=True)
+    with pytest.raises(ValueError, match=r"ControllerOptions\.motor_zoh_compensation = 'no' must be True or False"):
+        ControllerOptions(motor_zoh_compensation="no")
+    with pytest.raises(ValueError, match=r"RobustTuning\.leakage = True is not a real number"):
+        RobustTuning(leakage=True)
+    with pytest.raises(ValueError, match=r"RobustTuning\.visual_bandwidth = '150' is not a real number"):
+        RobustTuning(visual_bandwidth="150")
+    assert RobustTuning(leakage=0, dead_zone_px=0).leakage == 0.0     # 0 is allowed for these

@@ -42,6 +42,7 @@ from ..scenario import Scenario, still_scenario
 __all__ = [
     "LINEARIZATION_EPS",
     "frozen_delta_controller",
+    "controller_equilibrium",
     "LoopOperatingPoint",
     "operating_point",
     "linearize_closed_loop",
@@ -64,10 +65,11 @@ def frozen_delta_controller(name: str, p: Parameters, delta_hat=(0.0, 0.0),
 
     Parameters
     ----------
-    name : {"adaptive-eso", "backstepping"}
+    name : {"adaptive-eso", "robust-eso", "backstepping"}
     p : Parameters
         The controller's model and gains. ``p.gains.sgn_boundary_layer`` must be > 0 for
-        the adaptive controller (the exact sgn of eq. 18 has no linearization).
+        the controllers with a bound estimator (the exact sgn of eq. 18 has no
+        linearization).
     delta_hat : array_like (2,)
         Frozen bound estimate δ̂ [m/s] (eq. 19 switched off). Ignored by "backstepping".
     options : ControllerOptions, optional
@@ -83,10 +85,10 @@ def frozen_delta_controller(name: str, p: Parameters, delta_hat=(0.0, 0.0),
     if options.period is not None:
         raise ValueError(f"options.period = {options.period!r}: the linearization uses the "
                          f"continuous controller (period=None)")
-    if name == "adaptive-eso" and p.gains.sgn_boundary_layer <= 0.0:
+    core = ControllerCore(name, p, options)
+    if core.has_bound_estimator and p.gains.sgn_boundary_layer <= 0.0:
         raise ValueError(f"sgn_boundary_layer = {p.gains.sgn_boundary_layer!r} m: the exact "
                          f"sgn of eq. 18 is not differentiable; use a boundary layer > 0")
-    core = ControllerCore(name, p, options)
     frozen = np.asarray(delta_hat, dtype=float)     # the frozen δ̂
     if frozen.shape != (2,) or not np.all(np.isfinite(frozen)) or np.any(frozen < 0):
         raise ValueError(f"delta_hat = {delta_hat!r} must be two finite numbers >= 0 [m/s]")
@@ -137,6 +139,15 @@ class LoopOperatingPoint:
     controller: str
 
 
+def controller_equilibrium(core: ControllerCore, sd) -> np.ndarray:
+    """The controller state at the tracking equilibrium s = s_d, ϖ = τ = 0, without the
+    frozen δ̂: ESO states and memories zero, robust-eso's ŝ and s_r at s_d, η̂ = 0."""
+    sd = np.asarray(sd, dtype=float)
+    x = core.layout.join({"s_hat": sd if core.has_visual_observer else None,
+                          "s_ref": sd if core.has_reference else None}, ())
+    return x[2:] if core.has_bound_estimator else x
+
+
 def _default_delta(scenario: Scenario) -> np.ndarray:
     if scenario.theta is None:
         raise ValueError("a world-frame scenario has no θ bound; pass delta_hat")
@@ -174,8 +185,8 @@ def operating_point(scenario: Scenario | None = None, controller: str = "adaptiv
     loop = make_closed_loop(plant, ctrl)
     xp0 = np.concatenate([scenario.sd, np.zeros(4)])
     # Controller memories at ϖ_d = τ_d = 0 and ESO states at e2 = e3 = 0 with zero
-    # disturbance estimates: all zeros at s = s_d.
-    x0 = np.concatenate([xp0, np.zeros(ctrl.nstates)])
+    # disturbance estimates (robust-eso: ŝ = s_r = s_d).
+    x0 = np.concatenate([xp0, controller_equilibrium(ctrl.core, scenario.sd)])
     u0 = np.zeros(loop.ninputs)
     u0[loop.input_labels.index("x_d")] = scenario.sd[0]
     u0[loop.input_labels.index("y_d")] = scenario.sd[1]
@@ -280,7 +291,7 @@ def linear_blocks(scenario: Scenario | None = None, controller: str = "adaptive-
                             np.zeros(4), sd])
     points = {"camera": (cam, sd, np.zeros(4)), "robot": (rob, np.zeros(2), np.zeros(4)),
               "motor": (mot, np.zeros(2), np.zeros(6)),
-              "controller": (ctrl, np.zeros(ctrl.nstates), meas0)}
+              "controller": (ctrl, controller_equilibrium(ctrl.core, sd), meas0)}
     out = {}
     res = 0.0
     for key, (sys, x0, u0) in points.items():

@@ -11,15 +11,17 @@ import numpy as np
 
 from ..errors import IbvtError
 from ..laws.options import ControllerOptions
-from ..laws.robust import MODIFICATIONS, ROBUST_DEFAULTS
+from ..laws.robust import MODIFICATIONS, ROBUST_DEFAULTS, RobustTuning
 from ..scenario import Scenario, paper_scenario, robot_scenario
 from ..sim.batch import simulate_batch
 from ..sim.engines import simulate
-from .robustness import monte_carlo, monte_carlo_summary
+from .robustness import perturb_parameters
 
 __all__ = ["TARGET_X_PX", "TARGET_Y_PX", "window_table", "growth_check", "saturated_fraction",
            "long_run_record", "long_run_runs", "ablation_variants", "ablation_runs",
-           "robot_grid", "initial_point_grid", "mismatch_check"]
+           "robot_grid", "initial_point_grid", "mismatch_samples", "motor_gain_factor",
+           "mismatch_check", "delta_max_sweep", "operating_point_margins",
+           "visual_observer_lag"]
 
 #: The accuracy robust-eso is asked for after 20 s (the robust-eso issue's targets) [px].
 TARGET_X_PX, TARGET_Y_PX = 2.5, 0.3
@@ -189,16 +191,115 @@ def initial_point_grid(t_final: float = 600.0, limit: float = 12.0,
     return [{"s0_px": list(p), **r} for p, r in zip(pts, recs)]
 
 
-def mismatch_check(level: float = 0.3, n: int = 20, seed: int = 3, t_final: float = 600.0,
-                   limit: float = 12.0, threshold_px: float = 5.0,
-                   controllers=("robust-eso",)) -> dict:
-    """Plant/model mismatch Monte Carlo (:func:`~ibvt_ctrl.analysis.robustness.monte_carlo`,
-    seeded) on the paper scenario with the voltage ``limit``: the share of samples within
-    ``threshold_px`` from 20 s."""
-    base = paper_scenario(t_final=t_final, steady_state_from=min(20.0, 0.25 * t_final))
-    recs = monte_carlo(level, n, seed=seed, controllers=controllers, base=base,
-                       options=ControllerOptions(voltage_limit=limit))
-    return {"level": level, "n": n, "seed": seed, "threshold_px": threshold_px,
-            "summary": monte_carlo_summary(recs, threshold_px),
-            "runs": [{"sample": r["sample"], "factors": r["factors"],
-                      **r["summary"].as_dict()} for r in recs]}
+def mismatch_samples(level: float = 0.3, seeds=((20240606, 12), (3, 20), (11, 20)),
+                     base: Scenario | None = None) -> list:
+    """Plants perturbed at ±``level`` (:func:`~ibvt_ctrl.analysis.robustness.perturb_parameters`)
+    for each ``(seed, n)``, as ``(scenario, factors)`` with the nominal model
+    (``model_params``). The default seeds: the ``mismatch`` study's ±30 % samples (seed
+    20240606, 12 samples) and 40 others."""
+    base = base or paper_scenario()
+    out = []
+    for seed, n in seeds:
+        rng = np.random.default_rng(seed)
+        for i in range(int(n)):
+            true_p, factors = perturb_parameters(base.params, rng, level)
+            out.append((base.replace(params=true_p, model_params=base.controller_params,
+                                     name=f"{base.name}-mc{seed}-{i}"), factors))
+    return out
+
+
+def motor_gain_factor(params, model, omega: float) -> float:
+    """The largest factor, over the two motors, by which the true motor's voltage-to-torque
+    gain ``K2/(jω + R)`` at ``omega`` [rad/s] exceeds the model's: the number to set
+    against the loop's gain margin at the voltages."""
+    K2, R = np.asarray(params.motor.K2), np.asarray(params.motor.R)
+    K2m, Rm = np.asarray(model.motor.K2), np.asarray(model.motor.R)
+    return float(np.max((K2 / K2m) * np.abs(1j * omega + Rm) / np.abs(1j * omega + R)))
+
+
+def mismatch_check(level: float = 0.3, seeds=((20240606, 12), (3, 20), (11, 20)),
+                   t_final: float = 600.0, limit: float = 12.0, threshold_px: float = 5.0,
+                   controllers=("backstepping", "adaptive-eso", "robust-eso"),
+                   baseline_t_final: float = 200.0, omega: float = 25.0) -> dict:
+    """Plant/model mismatch Monte Carlo on the paper scenario (:func:`mismatch_samples`),
+    every controller with the voltage ``limit`` [V] and with the ideal supply: per
+    controller and supply the share of samples within ``threshold_px`` from 20 s, the
+    failures, median and worst errors; per sample its factors, its
+    :func:`motor_gain_factor` at ``omega`` and the errors. robust-eso runs ``t_final``
+    [s], the others ``min(t_final, baseline_t_final)`` (their result is plain well before:
+    they diverge or stay far above the threshold)."""
+    samples = mismatch_samples(level, seeds, paper_scenario())
+    summary, per_run = {}, {}
+    for c in controllers:
+        T = t_final if c == "robust-eso" else min(t_final, baseline_t_final)
+        scs = [sc.replace(t_final=T, steady_state_from=min(20.0, 0.25 * T))
+               for sc, _ in samples]
+        for lim in (limit, None):
+            recs = _batch_records(scs, c, ControllerOptions(voltage_limit=lim))
+            key = f"{c}, " + ("ideal supply" if lim is None else f"±{lim:g} V")
+            done = [r for r in recs if r["completed"]]
+            errs = [max(r["max_abs_error_px"]) for r in done]
+            summary[key] = {
+                "controller": c, "limit_V": lim, "runs": len(recs), "t_final_s": T,
+                "within_rate": sum(e <= threshold_px for e in errs) / len(recs),
+                "failed": len(recs) - len(done),
+                "median_error_px": float(np.median(errs)) if errs else None,
+                "worst_error_px": float(np.max(errs)) if errs else None}
+            per_run[key] = recs
+    rows = []
+    for i, (sc, factors) in enumerate(samples):
+        rows.append({"sample": sc.name, "factors": factors,
+                     "motor_gain_factor": motor_gain_factor(sc.params, sc.controller_params,
+                                                            omega),
+                     **{k: v[i] for k, v in per_run.items()}})
+    return {"level": level, "seeds": [list(s) for s in seeds], "n": len(samples),
+            "threshold_px": threshold_px, "limit_V": limit, "omega": omega,
+            "summary": summary, "runs": rows}
+
+
+def delta_max_sweep(scenario: Scenario, values=(1.0, 2.0, 4.0, 8.0), limit: float = 12.0,
+                    t_from: float = 20.0) -> list:
+    """robust-eso on ``scenario`` with each projection bound δ_max [m/s] (both
+    components): how the result depends on it."""
+    out = []
+    for v in values:
+        o = ControllerOptions(voltage_limit=limit, robust=RobustTuning(delta_max=(v, v)))
+        rec = long_run_record(scenario, "robust-eso", o, t_from=t_from)
+        rec["delta_max"] = float(v)
+        out.append(rec)
+    return out
+
+
+def operating_point_margins(controller: str, delta_hat=None, scenario: Scenario | None = None,
+                            omega=None) -> dict:
+    """The continuous closed loop linearized at s = s_d with δ̂ frozen at ``delta_hat``
+    [m/s] (:mod:`~ibvt_ctrl.analysis.linear`): slowest and fastest poles, stability,
+    loop-at-a-time gain and phase margins at the voltages, the MIMO disk margin, the
+    equal-delay margin at the voltages and the camera-latency margin [ms]."""
+    from . import linear as lin
+    from . import margins as mg
+
+    omega = np.logspace(-2, 4, 1500) if omega is None else np.asarray(omega, dtype=float)
+    op = lin.operating_point(scenario, controller, delta_hat=delta_hat)
+    poles = lin.closed_loop_poles(op)
+    blocks = lin.linear_blocks(scenario, controller, delta_hat=delta_hat)
+    voltages = ("u1", "u2")
+    lat = mg.loop_at_a_time(blocks, voltages, omega=omega)
+    Lu = mg.loop_frequency_response(blocks, voltages, omega=omega)
+    slow = lin.slowest_pole(poles)
+    fast = poles[np.argmin(poles.real)]
+    return {"controller": controller, "delta_hat": [float(v) for v in op.delta_hat],
+            "n_states": int(poles.size), "stable": bool(np.all(poles.real < 0)),
+            "slowest_pole": [float(slow.real), float(slow.imag)],
+            "fastest_pole": [float(fast.real), float(fast.imag)],
+            "loop_at_a_time": {k: v.as_dict() for k, v in lat.items()},
+            "disk_voltages": mg.disk_margin(Lu, omega),
+            "mimo_delay_ms": mg.mimo_delay_margin(blocks, voltages),
+            "camera_latency_ms": mg.camera_latency_margin(blocks)}
+
+
+def visual_observer_lag(rho: float, omega: float) -> float:
+    """|η̃/η| of the visual ESO at a target-motion frequency ``omega`` [rad/s]: the error
+    transfer ``s(s + 2ρ)/(s + ρ)²`` of the extended state (about 2ω/ρ for ω ≪ ρ)."""
+    s = 1j * float(omega)
+    return float(abs(s * (s + 2.0 * rho) / (s + rho) ** 2))

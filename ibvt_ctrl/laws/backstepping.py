@@ -83,9 +83,11 @@ def wheel_speed_command(s, sd, Z, lam, compensation, delta_hat, theta_hat, width
     and an image-velocity feed-forward f [m/s] (robust-eso's ``η̂ - ṡ_r``,
     :mod:`.robust`; zero in the paper's law). ``sd`` is the point e1 is taken from.
     ``layer_gain`` > 0 (robust-eso's scaled boundary layer) widens channel i's layer to
-    ``max(width, δ̂_i|Φ_i|²/layer_gain)`` (Φ_i the i-th column of Φ), so that the sgn·δ̂
-    term's gain on e1 never passes ``layer_gain`` [1/s] whatever δ̂ and the depth; 0
-    keeps the fixed width (the paper's layer).
+    ``max(width, δ̂_i|Φ_i|²/layer_gain)`` (Φ_i the i-th column of Φ), so that each
+    channel's part of the sgn·δ̂ term has a gain on e1 of at most ``layer_gain`` [1/s]
+    whatever δ̂ and the depth (the two together at most twice that, where x ≠ 0 makes
+    the columns of Φ not orthogonal; at x = 0 at most ``layer_gain``); 0 keeps the fixed
+    width (the paper's layer).
 
     Returns
     -------

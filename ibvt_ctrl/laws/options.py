@@ -117,6 +117,9 @@ class ControllerOptions:
         if self.eso_form not in ESO_FORMS:
             raise ValueError(f"{o}.eso_form = {self.eso_form!r} must be one of {ESO_FORMS}")
         if self.voltage_limit is not None:
+            if isinstance(self.voltage_limit, (bool, np.bool_, str)):
+                raise ValueError(f"{o}.voltage_limit = {self.voltage_limit!r} must be None or a "
+                                 f"number [V]")
             v = float(self.voltage_limit)
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f"{o}.voltage_limit = {self.voltage_limit!r} must be None or "
@@ -126,6 +129,10 @@ class ControllerOptions:
             raise ValueError(f"{o}.kalman = {self.kalman!r} must be a KalmanVSEParams")
         if not isinstance(self.robust, RobustTuning):
             raise ValueError(f"{o}.robust = {self.robust!r} must be a RobustTuning")
+        if not isinstance(self.motor_zoh_compensation, (bool, np.bool_)):
+            raise ValueError(f"{o}.motor_zoh_compensation = {self.motor_zoh_compensation!r} "
+                             f"must be True or False")
+        object.__setattr__(self, "motor_zoh_compensation", bool(self.motor_zoh_compensation))
         for name in MODIFICATIONS:
             v = getattr(self, name)
             if v is not None and not isinstance(v, (bool, np.bool_)):

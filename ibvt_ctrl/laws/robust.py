@@ -14,8 +14,9 @@ bounded adaptation (``bounded_adaptation``)
     a name kept apart from the paper's σ) and projection onto ``[0, delta_max]``:
     ``δ̂̇ = Proj(W⁻¹|Φᵀe1|·dz(e1) - k_ℓ δ̂)``.
 scaled boundary layer (``scaled_layer``)
-    Each channel's layer of the sgn·δ̂ term widened to ``max(ϵ, δ̂_i|Φ_i|²/g_max)``: the
-    term's gain on e1 stays below ``layer_gain`` (g_max [1/s]) whatever δ̂ and the depth.
+    Each channel's layer of the sgn·δ̂ term widened to ``max(ϵ, δ̂_i|Φ_i|²/g_max)``: each
+    channel's gain on e1 stays below ``layer_gain`` (g_max [1/s]) whatever δ̂ and the
+    depth (the two channels together below 2 g_max; below g_max at x = 0).
     The paper's fixed layer acts as a gain ``(λ/Z)²δ̂/ϵ`` that passes 1/Ts as δ̂ grows or
     the target comes near (400 /s at Z = 2 m, δ̂ = 4 m/s): the sampled loop then chatters.
 command limits (``command_limits``)
@@ -52,12 +53,21 @@ ROBUST_DEFAULTS = {"visual_observer": True, "bounded_adaptation": True, "scaled_
                    "command_limits": True, "reference_trajectory": False}
 
 
-def _positive(owner, name, value):
+def _finite(owner, name, value):
+    if isinstance(value, (bool, np.bool_, str)):
+        raise ValueError(f"{owner}.{name} = {value!r} is not a real number")
     try:
         v = float(value)
     except (TypeError, ValueError):
         raise ValueError(f"{owner}.{name} = {value!r} is not a real number") from None
-    if not (np.isfinite(v) and v > 0):
+    if not np.isfinite(v):
+        raise ValueError(f"{owner}.{name} = {value!r} must be finite")
+    return v
+
+
+def _positive(owner, name, value):
+    v = _finite(owner, name, value)
+    if not v > 0:
         raise ValueError(f"{owner}.{name} = {value!r} must be finite and > 0")
     return v
 
@@ -80,10 +90,14 @@ class RobustTuning:
         camera, per component of θ. Default 4 m/s (a running person; the paper's θ peaks
         at 3.6 m/s).
     leakage : float
-        Leakage rate k_ℓ of δ̂ [1/s] (σ-modification). Default 0.05 /s: δ̂ then settles
-        where adaptation outside the dead zone balances the leakage.
+        Leakage rate k_ℓ of δ̂ [1/s] (σ-modification), >= 0. Default 0.02 /s: δ̂ settles
+        inside [0, δ_max] where the adaptation balances the leakage (0: δ̂ ends on the
+        projection bound, which then acts as a fixed gain).
     dead_zone_px : float
-        |e1| below which δ̂ does not adapt [px]. Default 1 px.
+        |e1| below which δ̂ does not adapt [px], >= 0. Default 0 (none): with the scaled
+        layer a larger δ̂ costs nothing in chatter, and a dead zone of 1 px (tried) leaves
+        the error hovering above it (2.09 px against 1.10 px on the paper scenario at
+        ±12 V over 600 s, ``docs/robust.md``).
     layer_gain : float
         g_max of the scaled boundary layer [1/s]. Default 20 /s (ωTs = 0.2 at 10 ms).
     reference_gain : float
@@ -97,8 +111,8 @@ class RobustTuning:
 
     visual_bandwidth: float = 150.0
     delta_max: tuple = (4.0, 4.0)
-    leakage: float = 0.05
-    dead_zone_px: float = 1.0
+    leakage: float = 0.02
+    dead_zone_px: float = 0.0
     layer_gain: float = 20.0
     reference_gain: float = 2.0
     reference_speed_px: float = 150.0
@@ -106,9 +120,13 @@ class RobustTuning:
 
     def __post_init__(self):
         o = "RobustTuning"
-        for name in ("visual_bandwidth", "leakage", "dead_zone_px", "layer_gain",
-                     "reference_gain", "reference_speed_px"):
+        for name in ("visual_bandwidth", "layer_gain", "reference_gain", "reference_speed_px"):
             object.__setattr__(self, name, _positive(o, name, getattr(self, name)))
+        for name in ("leakage", "dead_zone_px"):       # 0: no leakage, no dead zone
+            v = _finite(o, name, getattr(self, name))
+            if v < 0.0:
+                raise ValueError(f"{o}.{name} = {getattr(self, name)!r} must be >= 0")
+            object.__setattr__(self, name, v)
         dm = np.broadcast_to(np.asarray(self.delta_max, dtype=float), (2,)) \
             if np.ndim(self.delta_max) <= 1 and np.size(self.delta_max) in (1, 2) else None
         if dm is None:
