@@ -117,3 +117,24 @@ def test_step_signal_and_errors():
         Harmonic(1.0, math.nan)
     with pytest.raises(ValueError, match=r"WorldTarget\.position = .* must be a VectorSignal with 2 channels"):
         ib.WorldTarget(VectorSignal.zeros(3))
+
+
+def test_every_file_in_analysis_parses():
+    """The scenario and study files shipped in analysis/ load (a study file has [study])."""
+    import pathlib
+    import tomllib
+
+    from ibvt_ctrl.config import scenario_from_mapping, study_from_mapping
+
+    files = sorted((pathlib.Path(__file__).parent.parent / "analysis").glob("*.toml"))
+    assert len(files) >= 3
+    for f in files:
+        data = tomllib.loads(f.read_text())
+        if "study" in data:
+            assert study_from_mapping(data, source=str(f)).values
+        else:
+            sc = scenario_from_mapping(data, source=str(f))
+            assert sc.t_final > 0
+    robot = scenario_from_mapping(tomllib.loads((files[0].parent / "robot_24v.toml").read_text()))
+    assert robot.controller_options.voltage_limit == 24.0
+    assert robot.controller_options.robust.visual_bandwidth == 100.0
