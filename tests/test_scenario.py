@@ -122,6 +122,7 @@ def test_step_signal_and_errors():
 def test_every_file_in_analysis_parses():
     """The scenario and study files shipped in analysis/ load (a study file has [study])."""
     import pathlib
+
     import tomllib
 
     from ibvt_ctrl.config import scenario_from_mapping, study_from_mapping

@@ -7,12 +7,12 @@ visual observer (``ControllerOptions.visual_observer``)
     An ESO on the image dynamics ``ṡ = Jϖ + η`` (eq. 7, η = Φθ the target-motion term,
     ϖ measured) that estimates η as an extended state; the law cancels it,
     ``ϖ_d = -J⁻¹(Γ1 e1 + η̂ - ṡ_r + Φ sgn(Φᵀe1) ⊙ δ̂)`` — the ADRC way. The sgn·δ̂ term
-    then handles only the residual η - η̂ (with the bounded adaptation its δ̂ grows only
-    outside the dead zone, so the two never compensate the same motion in full).
+    then handles only the residual η - η̂: δ̂ adapts on what the ESO leaves and the
+    leakage pulls it back, so the two never compensate the same motion in full.
 bounded adaptation (``bounded_adaptation``)
-    eq. 19 with a dead zone on |e1| [px], leakage (σ-modification, rate ``leakage`` [1/s],
-    a name kept apart from the paper's σ) and projection onto ``[0, delta_max]``:
-    ``δ̂̇ = Proj(W⁻¹|Φᵀe1|·dz(e1) - k_ℓ δ̂)``.
+    eq. 19 with leakage (σ-modification, rate ``leakage`` [1/s], a name kept apart from
+    the paper's σ), projection onto ``[0, delta_max]`` and an optional dead zone on |e1|
+    [px] (off by default): ``δ̂̇ = Proj(W⁻¹|Φᵀe1|·dz(e1) - k_ℓ δ̂)``.
 scaled boundary layer (``scaled_layer``)
     Each channel's layer of the sgn·δ̂ term widened to ``max(ϵ, δ̂_i|Φ_i|²/g_max)``: each
     channel's gain on e1 stays below ``layer_gain`` (g_max [1/s]) whatever δ̂ and the
@@ -27,7 +27,8 @@ command limits (``command_limits``)
 reference trajectory (``reference_trajectory``)
     The law tracks ``s_r`` from s(0) to s_d, ``ṡ_r = sat_v(-k_r(s_r - s_d))`` (a first
     order approach whose image speed is capped at ``reference_speed_px`` [px/s]), with ṡ_r
-    fed forward: no kilovolt start.
+    fed forward. Off by default (:data:`ROBUST_DEFAULTS`): measured, it does not lower
+    the start's peak voltage and it can lose a target that starts off centre.
 """
 from __future__ import annotations
 
@@ -83,8 +84,9 @@ class RobustTuning:
         lags a target motion of frequency ω by about 2ω/ρ (the error transfer
         ``s(s + 2ρ)/(s + ρ)²``), so it must be fast: default 150 rad/s (ρTs = 1.5 at
         10 ms; the current form is stable for any ρTs), about the bandwidth of the
-        Kalman VSE's default tuning. On the paper scenario at ±12 V the x error after
-        20 s is 8.9/3.4/2.1 px at 30/100/150 rad/s (``docs/robust.md``).
+        Kalman VSE's default tuning. On the paper scenario at ±12 V (with a 1 px dead
+        zone) the x error after 20 s is 8.9/3.4/2.1 px at 30/100/150 rad/s
+        (``docs/robust.md``).
     delta_max : float or (float, float)
         Projection bound of δ̂ [m/s]: a stated bound on the target's speed relative to the
         camera, per component of θ. Default 4 m/s (a running person; the paper's θ peaks
