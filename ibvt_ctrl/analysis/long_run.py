@@ -88,7 +88,16 @@ def long_run_record(scenario: Scenario, controller: str, options: ControllerOpti
     try:
         res = simulate(scenario, controller, options=opts, **engine_kwargs)
     except IbvtError as exc:
-        return {"controller": controller, **_failure(exc), "result": None}
+        rec = {"controller": controller, **_failure(exc), "result": None}
+        t_fail = rec["error_time_s"]
+        upto = None if t_fail is None else window_s * np.floor(t_fail / window_s)
+        if upto is not None and upto >= window_s:
+            # the same run up to the last whole window before the failure, for its windows
+            part = simulate(scenario.replace(t_final=float(upto), steady_state_from=None),
+                            controller, options=opts, **engine_kwargs)
+            rec["windows"] = window_table(part, window_s)
+            rec["windows_until_s"] = float(upto)
+        return rec
     ss = res.t >= t_from - 1e-12
     e = np.abs(res.e1_px[ss])
     u = np.abs(res.stack(("u1", "u2")))

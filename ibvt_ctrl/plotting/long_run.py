@@ -9,11 +9,12 @@ __all__ = ["long_run_figure", "robot_run_figure"]
 
 
 def long_run_figure(records, title: str) -> Figure:
-    """Per window: worst |e_x| (log), largest δ̂2, peak |u| (log), for each record of
+    """Per window: worst |e_x| (log), largest δ̂2, largest ‖d̂‖ (log), peak |u| (log), for
+    each record of
     :func:`~ibvt_ctrl.analysis.long_run.long_run_runs`, one line per controller and limit
     (a failed run stops where it failed)."""
-    fig = Figure(figsize=(9, 8), layout="constrained")
-    ax_e, ax_d, ax_u = fig.subplots(3, 1, sharex=True)
+    fig = Figure(figsize=(9, 10), layout="constrained")
+    ax_e, ax_d, ax_z, ax_u = fig.subplots(4, 1, sharex=True)
     styles = {None: "-", 12.0: "--"}
     for k, rec in enumerate(records):
         lab = f"{rec['controller']}, " + ("ideal supply" if rec["limit_V"] is None
@@ -23,9 +24,8 @@ def long_run_figure(records, title: str) -> Figure:
         ls = styles.get(rec["limit_V"], ":")
         if not rec["completed"]:
             lab += f" ({rec['error_type']} at {rec['error_time_s']:.1f} s)"
-        res = rec.get("result")
         wins = rec.get("windows")
-        if wins is None and res is None:
+        if not wins:
             ax_e.plot([], [], ls, color=color, label=lab)
             continue
         t0 = np.array([w["t0_s"] for w in wins])
@@ -36,16 +36,24 @@ def long_run_figure(records, title: str) -> Figure:
         if "delta_hat_max" in wins[0]:
             ax_d.plot(t0, [w["delta_hat_max"][1] for w in wins], ls, color=color,
                       drawstyle="steps-post")
+        if "d_hat_norm_max" in wins[0]:
+            ax_z.plot(t0, [w["d_hat_norm_max"] for w in wins], ls, color=color,
+                      drawstyle="steps-post")
     ax_d.axhline(3.6, color="k", lw=0.8, ls=":", label="true bound of θ2 (3.6 m/s)")
     ax_e.set_yscale("log")
     ax_u.set_yscale("log")
+    ax_z.set_yscale("log")
+    ax_d.set_yscale("symlog", linthresh=0.1)
     ax_e.set_ylabel("worst |e_x| per window [px]")
     ax_d.set_ylabel("largest δ̂2 per window [m/s]")
+    ax_z.set_ylabel("largest ‖d̂‖ per window [N·m/s]")
     ax_u.set_ylabel("peak |u| per window [V]")
     ax_u.set_xlabel("window start t [s]")
-    for ax in (ax_e, ax_d, ax_u):
+    for ax in (ax_e, ax_d, ax_z, ax_u):
         ax.grid(True, which="both", alpha=0.3)
-    ax_e.legend(fontsize=7, ncol=2)
+    ax_d.set_ylim(bottom=0.0)
+    handles, labels = ax_e.get_legend_handles_labels()
+    ax_u.legend(handles, labels, fontsize=7, ncol=2, loc="upper right")
     ax_d.legend(fontsize=7)
     ax_e.set_title(title)
     return fig

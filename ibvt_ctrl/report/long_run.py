@@ -27,6 +27,14 @@ def _outcome(rec):
     return f"{rec['max_abs_error_px'][0]:.2f} / {rec['max_abs_error_px'][1]:.3f}"
 
 
+def _dhat(rec):
+    w = rec.get("windows") or []
+    if not w or "d_hat_norm_max" not in w[0]:
+        return "—"
+    late = [x["d_hat_norm_max"] for x in w if x["t0_s"] >= 20.0 - 1e-9]
+    return f"{w[0]['d_hat_norm_max']:.3g} / {max(late):.3g}" if late else "—"
+
+
 def _strip(rec):
     return {k: v for k, v in rec.items() if k != "result"}
 
@@ -36,12 +44,12 @@ def run_long_run_study(quick: bool = False) -> StudyOutput:
     t_final = 60.0 if quick else 600.0
     window = 6.0 if quick else 10.0
     recs = lr.long_run_runs(t_final, window_s=window)
-    lines = ["| controller | supply | max \\|e_x\\| / \\|e_y\\| from 20 s [px] | no growth (last 100 s vs 20–120 s) | peak \\|u\\| [V] | steady peak \\|u\\| [V] | saturated after 20 s | δ̂ at end [m/s] | max δ̂ [m/s] |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| controller | supply | max \\|e_x\\| / \\|e_y\\| from 20 s [px] | no growth (last 100 s vs 20–120 s) | peak \\|u\\| [V] | steady peak \\|u\\| [V] | saturated after 20 s | δ̂ at end [m/s] | max δ̂ [m/s] | max ‖d̂‖, first window / after 20 s [N·m/s] |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for r in recs:
         sup = "ideal" if r["limit_V"] is None else f"±{r['limit_V']:g} V"
         if not r["completed"]:
-            lines.append(f"| {r['controller']} | {sup} | {_outcome(r)} | | | | | | |")
+            lines.append(f"| {r['controller']} | {sup} | {_outcome(r)} | | | | | | | |")
             continue
         g = r.get("growth")
         gtxt = "—" if g is None else (f"{'yes' if g['no_growth'] else '**no**'} "
@@ -52,7 +60,7 @@ def run_long_run_study(quick: bool = False) -> StudyOutput:
                      f"{r['max_abs_voltage_V']:.4g} | {r['max_abs_voltage_ss_V']:.3g} | "
                      f"{100 * r['saturated_fraction_ss']:.1f} % | "
                      f"{'—' if dh is None else f'{dh[0]:.3f}, {dh[1]:.3f}'} | "
-                     f"{'—' if dm is None else f'{dm[0]:.2f}, {dm[1]:.2f}'} |")
+                     f"{'—' if dm is None else f'{dm[0]:.2f}, {dm[1]:.2f}'} | {_dhat(r)} |")
     rob = next(r for r in recs if r["controller"] == "robust-eso" and r["limit_V"] == 12.0)
     verdict = ""
     if rob["completed"]:
@@ -80,7 +88,10 @@ The paper's adaptive-eso integrates |Φᵀe1| for ever (eq. 19): with the bounda
 reaches zero, so δ̂ grows without bound, the layer's effective gain passes 1/Ts and the loop
 degrades and, with the ideal supply, diverges; under the ±12 V limit the same growth winds the
 bound estimate up at once. robust-eso estimates the target motion with the visual ESO instead
-and keeps δ̂ for the residual, bounded by the dead zone, the leakage and the projection.
+and keeps δ̂ for the residual, bounded by the leakage and the projection. The motor ESO's d̂
+(last column) lumps, with d, the error of the backward-difference τ̇_d: in the violent start it
+reaches thousands of N·m/s for every controller with ESOs, then stays at the scale of the true d
+(‖d‖ ≤ 3.4 N·m/s) plus that error. A bound on d̂ was not tried.
 
 ![long run](long_run.png)
 """
