@@ -15,13 +15,16 @@ from .errors import (
                      TargetLostError,
 )
 from .laws.controller import CONTROLLERS, ControllerOptions
+from .laws.robust import RobustTuning
 from .params import CameraParams, GainParams, MotorParams, Parameters, RobotParams, paper_parameters
 from .scenario import (
                      SCENARIOS,
                      Scenario,
                      WorldTarget,
                      get_scenario,
+                     maneuver_scenario,
                      paper_scenario,
+                     robot_scenario,
                      still_scenario,
                      world_line_scenario,
 )
@@ -46,7 +49,8 @@ __all__ = [
     "CameraParams", "GainParams", "MotorParams", "Parameters", "RobotParams",
     "paper_parameters",
     "SCENARIOS", "Scenario", "WorldTarget", "get_scenario", "paper_scenario",
-    "still_scenario", "world_line_scenario",
+    "still_scenario", "world_line_scenario", "maneuver_scenario", "robot_scenario",
+    "RobustTuning",
     "SimulationResult", "simulate_open_loop", "ENGINES", "simulate",
     "BatchResult", "RunFailure", "simulate_batch", "run_sweep",
     "steady_state_metrics", "make_closed_loop", "make_controller", "CONTROLLERS",

@@ -123,14 +123,14 @@ def _check_like(value, like, label: str, source: str) -> None:
         ok = isinstance(value, bool)
     elif str in kinds:
         ok = isinstance(value, str)
-    elif tuple in kinds:
-        ok = (isinstance(value, list) and all(isinstance(v, (int, float))
-                                              and not isinstance(v, bool) for v in value))
+    elif tuple in kinds:      # a list of numbers, or one number for both entries
+        number = lambda v: isinstance(v, (int, float)) and not isinstance(v, bool)  # noqa: E731
+        ok = (isinstance(value, list) and all(number(v) for v in value)) or number(value)
     else:
         ok = isinstance(value, (int, float)) and not isinstance(value, bool)
         kinds = (float,)
     if not ok:
-        names = " or ".join("a list of numbers" if t is tuple else
+        names = " or ".join("a number or a list of numbers" if t is tuple else
                             "a number" if t in (int, float) else t.__name__ for t in kinds
                             if t is not type(None))
         raise ValueError(f"{source}: {label} = {value!r} has type {type(value).__name__}; "
@@ -141,7 +141,7 @@ def _check_like(value, like, label: str, source: str) -> None:
 _CONTROLLER_KEY_TYPES = {"derivative": (str, type(None)), "eso_form": str,
                          "voltage_limit": (float, type(None)), "motor_zoh_compensation": bool,
                          "visual_observer": bool, "bounded_adaptation": bool,
-                         "scaled_layer": bool, "command_limits": bool,
+                         "scaled_layer": bool, "stiff_torque_loop": bool, "command_limits": bool,
                          "reference_trajectory": bool}
 
 #: Sub-tables of ``[controller]`` and the dataclass each one sets.

@@ -390,8 +390,8 @@ ROBOT_VOLTAGE_LIMIT = 12.0
 
 def robot_target() -> WorldTarget:
     """A target that walks like a person [m]: ``q_x = 4.3 sin(0.18t) + 0.6 sin(0.55t)``,
-    ``q_z = 2.5 sin(0.11t) + 0.4 cos(0.45t)``; speed 0.01–1.19 m/s (mean 0.57), with
-    slow-downs and turns, over a 9 m × 6 m area (it never leaves it, so a ten-minute run
+    ``q_z = 2.5 sin(0.11t) + 0.4 cos(0.45t)``; speed 0.01–1.17 m/s (mean 0.58), with
+    slow-downs and turns, over a 9.8 m × 5.8 m area (it never leaves it, so a ten-minute run
     stays near the origin)."""
     return WorldTarget(VectorSignal((
         Signal((Harmonic(4.3, 0.18), Harmonic(0.6, 0.55))),

@@ -29,8 +29,10 @@ from ibvt_ctrl.laws.robust import (
     reference_velocity,
 )
 from ibvt_ctrl.laws.step import CONTROLLER_FLAGS, VECTOR_OFFSETS
-from ibvt_ctrl.scenario import ROBOT_VOLTAGE_LIMIT, robot_scenario
+from ibvt_ctrl.params import paper_parameters
+from ibvt_ctrl.scenario import ROBOT_VOLTAGE_LIMIT, paper_scenario, robot_scenario
 from ibvt_ctrl.sim.batch import simulate_batch
+from ibvt_ctrl.sim.sampling import measurement
 
 P = ib.paper_parameters()
 LIMIT = 12.0                       # [V], the robot scenario's supply (ROBOT_VOLTAGE_LIMIT)
@@ -287,9 +289,12 @@ def test_adaptive_eso_is_still_the_paper_design():
     # bit for bit there: max |e1| over t >= 5 s = (5.065756529932437, 0.2516118412609174) px,
     # δ̂2(20 s) = 4.126036880314182 m/s. (1e-9 relative: room for another numba/libm.)
     core = ControllerCore("adaptive-eso", P, ControllerOptions(period=0.01))
-    flags, _ = core.kernel_vectors()
-    assert [int(flags[CONTROLLER_FLAGS.index(n)]) for n in MODIFICATIONS] == [0] * 5
+    flags, cv = core.kernel_vectors()
+    flagged = [n for n in MODIFICATIONS if n in CONTROLLER_FLAGS]   # the stiff torque loop is Γ3
+    assert [int(flags[CONTROLLER_FLAGS.index(n)]) for n in flagged] == [0] * len(flagged)
     assert core.wheel_speed_limit == np.inf
+    g3 = VECTOR_OFFSETS["Gamma3"]
+    np.testing.assert_array_equal(cv[g3:g3 + 4], np.ravel(P.gains.matrix("Gamma3")))
     sc = ib.paper_scenario()
     res = ib.simulate(sc, "adaptive-eso", "sampled")
     off = ib.simulate(sc, "adaptive-eso", "sampled",
@@ -302,16 +307,18 @@ def test_adaptive_eso_is_still_the_paper_design():
     assert res["delta_hat2"][-1] == pytest.approx(4.126036880314182, rel=1e-9)
 
 
-def test_reference_trajectory_loses_a_target_that_starts_off_centre():
-    # Why the reference is off by default: holding e1 at zero at the start, it lets a
-    # target 150 px off centre at 1 m leave the image (measured at t = 0.19 s) before the
-    # visual observer has caught its motion; without it the run keeps the target.
+def test_reference_trajectory_with_the_paper_torque_loop_loses_an_off_centre_target():
+    # Holding e1 at zero at the start, the reference lets a target 150 px off centre at 1 m
+    # leave the image (measured at t = 0.19 s) when the torque loop is the paper's (Γ3 =
+    # 4 /s); with the stiff torque loop, or without the reference, the target is kept.
     sc = robot_scenario(1.0, 150.0, t_final=2.0)
     with pytest.raises(ib.TargetLostError, match=r"target left the 512×512 image .* at t = 0\.1"):
         ib.simulate(sc, "robust-eso", "sampled",
-                    options=ControllerOptions(voltage_limit=LIMIT, reference_trajectory=True))
-    res = ib.simulate(sc, "robust-eso", "sampled")
-    assert res.t[-1] == pytest.approx(2.0)
+                    options=ControllerOptions(voltage_limit=LIMIT, reference_trajectory=True,
+                                              stiff_torque_loop=False))
+    for opts in (ControllerOptions(voltage_limit=LIMIT, reference_trajectory=True), None):
+        res = ib.simulate(sc, "robust-eso", "sampled", options=opts)
+        assert res.t[-1] == pytest.approx(2.0)
 
 
 # =========================================================================== 3. scenario / config
@@ -349,7 +356,7 @@ def test_controller_table_sets_the_scenarios_options():
     ({"robust": {"leakage": True}},
      r"controller\.robust\.leakage = True has type bool; expected a number"),
     ({"robust": {"delta_max": "x"}},
-     r"controller\.robust\.delta_max = 'x' has type str; expected a list of numbers"),
+     r"controller\.robust\.delta_max = 'x' has type str; expected a number or a list of numbers"),
     ({"kalman": {"model": 3}}, r"controller\.kalman\.model = 3 has type int; expected str"),
     ({"robust": {"leakage": -1}}, r"controller\.robust: RobustTuning\.leakage = -1 must be"),
     ({"robust": {"speed_margin": 1.5}}, r"RobustTuning\.speed_margin = 1\.5 must be in"),
@@ -444,9 +451,10 @@ def test_the_paper_design_drifts_and_the_checks_see_it():
 # =========================================================================== 5. each modification
 @pytest.fixture(scope="module")
 def robot_runs():
-    """The robot scenario (2 m, centred, 60 s, ±12 V) with robust-eso's defaults and with
-    one modification switched off."""
-    sc = robot_scenario(2.0, 0.0, t_final=60.0)
+    """The robot scenario (1 m, centred, 60 s, ±12 V) with robust-eso's defaults and with
+    one modification switched off. (At 2 m the stiff torque loop alone keeps the fixed
+    layer from limit-cycling; at 1 m, (λ/Z)² four times larger, it does not.)"""
+    sc = robot_scenario(1.0, 0.0, t_final=60.0)
     runs = {"default": ib.simulate(sc, "robust-eso", "sampled")}
     for name in ("scaled_layer", "visual_observer"):
         runs[name] = ib.simulate(sc, "robust-eso", "sampled",
@@ -455,7 +463,7 @@ def robot_runs():
 
 
 def test_robot_scenario_tracks_with_the_defaults(robot_runs):
-    # Measured: 0.063 px, 0.016 px after 20 s; |u| never saturated after 20 s.
+    # Measured: 0.069 px, 0.016 px after 20 s; |u| never saturated after 20 s.
     res = robot_runs["default"]
     ex, ey = worst_error(res)
     assert ex < 0.5 and ey < 0.1
@@ -464,8 +472,8 @@ def test_robot_scenario_tracks_with_the_defaults(robot_runs):
 
 
 def test_without_the_scaled_layer_the_robot_limit_cycles(robot_runs):
-    # Fixed layer at 2 m: a gain of ~400 /s on e1 against a 100 Hz loop; measured 71.5 px
-    # (vs 0.063) with the voltage saturated 89 % of the time after 20 s.
+    # Fixed layer at 1 m: a gain of ~1600 /s on e1 against a 100 Hz loop; measured 21.2 px
+    # (vs 0.069) with the voltage saturated 93 % of the time after 20 s (2026-12-16).
     ex_off = worst_error(robot_runs["scaled_layer"])[0]
     assert ex_off > 10 * worst_error(robot_runs["default"])[0] and ex_off > 10.0
     u = np.abs(u_of(robot_runs["scaled_layer"]))
@@ -473,7 +481,7 @@ def test_without_the_scaled_layer_the_robot_limit_cycles(robot_runs):
 
 
 def test_without_the_visual_observer_the_robot_x_error_grows(robot_runs):
-    # Measured: 8.85 px (vs 0.063): the sgn·δ̂ term alone does not cancel the walk.
+    # Measured: 8.55 px (vs 0.069): the sgn·δ̂ term alone does not cancel the walk.
     assert worst_error(robot_runs["visual_observer"])[0] > \
         5 * worst_error(robot_runs["default"])[0]
 
@@ -585,3 +593,47 @@ def test_options_refuse_values_float_would_take():
     with pytest.raises(ValueError, match=r"RobustTuning\.visual_bandwidth = '150' is not a real number"):
         RobustTuning(visual_bandwidth="150")
     assert RobustTuning(leakage=0, dead_zone_px=0).leakage == 0.0     # 0 is allowed for these
+
+
+def test_review_fixes_strict_values_and_batch_info():
+    """Values a float() or np.asarray would take are refused where a number is meant; a
+    scalar δ_max is allowed in a file as in RobustTuning; a batch with per-run ESO forms
+    reports each run's form (not run 0's)."""
+    with pytest.raises(ValueError, match=r"RobustTuning\.speed_margin = True is not a real number"):
+        RobustTuning(speed_margin=True)
+    with pytest.raises(ValueError, match=r"RobustTuning\.delta_max\[0\] = '4' is not a real number"):
+        RobustTuning(delta_max="4")
+    with pytest.raises(ValueError, match=r"RobustTuning\.delta_max\[0\] = True is not a real number"):
+        RobustTuning(delta_max=[True, 2.0])
+    with pytest.raises(ValueError, match=r"ControllerOptions\.period = True must be None or a number"):
+        ControllerOptions(period=True)
+    sc = scenario_from_mapping({"controller": {"robust": {"delta_max": 3.0}}})
+    assert sc.controller_options.robust.delta_max == (3.0, 3.0)
+    runs = [paper_scenario(t_final=0.1, controller_options=ControllerOptions(eso_form=f))
+            for f in ("current", "zoh")]
+    res = simulate_batch(runs, "robust-eso")
+    assert res.info["eso_form"] == ["current", "zoh"]
+    assert simulate_batch(runs[:1], "robust-eso").info["eso_form"] == "current"
+
+
+def test_visual_observer_predicts_open_loop_without_an_image():
+    """A frame without a usable image feeds no measurement into the visual ESO, in every
+    discrete form: the state at the next frame is ŝ + Δt(Jϖ + η̂), η̂ held (for the zoh and
+    euler forms this used to read the held image as a fresh one)."""
+    p = paper_parameters()
+    sc = paper_scenario()
+    meas = measurement(sc.initial_plant_state(), sc)
+    for form in ("current", "zoh", "euler"):
+        core = ControllerCore("robust-eso", p, ControllerOptions(period=0.01, eso_form=form))
+        x = core.initial_state(meas)
+        i, j = core.state_names.index("s_hat1"), core.state_names.index("eta_hat1")
+        x[i] += 1e-4                     # an innovation of 1.4 px, so a correction would show
+        x[j] = 0.05
+        terms = core.evaluate(x, meas, image=False)
+        _, nxt = core.step(x, meas, image=False)
+        known = terms.J @ meas[3:5]
+        np.testing.assert_allclose(nxt[i:i + 2], x[i:i + 2] + 0.01 * (known + x[j:j + 2]),
+                                   rtol=1e-12)
+        np.testing.assert_array_equal(nxt[j:j + 2], x[j:j + 2])
+        _, with_image = core.step(x, meas, image=True)
+        assert not np.allclose(with_image[i:i + 2], nxt[i:i + 2])   # an image does correct

@@ -93,6 +93,9 @@ def frozen_delta_controller(name: str, p: Parameters, delta_hat=(0.0, 0.0),
     if frozen.shape != (2,) or not np.all(np.isfinite(frozen)) or np.any(frozen < 0):
         raise ValueError(f"delta_hat = {delta_hat!r} must be two finite numbers >= 0 [m/s]")
     n_delta = 2 if core.has_bound_estimator else 0     # the δ̂ states, first in core.state_names
+    if n_delta and core.layout.offset("delta_hat") != 0:
+        raise ValueError("the frozen-δ̂ controller needs δ̂ first in the state layout "
+                         "(laws/layout.STATE_BLOCKS)")
     n_out = len(CONTROLLER_OUTPUTS)
 
     def full(xr):
@@ -145,7 +148,10 @@ def controller_equilibrium(core: ControllerCore, sd) -> np.ndarray:
     sd = np.asarray(sd, dtype=float)
     x = core.layout.join({"s_hat": sd if core.has_visual_observer else None,
                           "s_ref": sd if core.has_reference else None}, ())
-    return x[2:] if core.has_bound_estimator else x
+    if not core.has_bound_estimator:
+        return x
+    a = core.layout.offset("delta_hat")         # the frozen δ̂ is not a state here
+    return np.delete(x, [a, a + 1])
 
 
 def _default_delta(scenario: Scenario) -> np.ndarray:

@@ -12,15 +12,16 @@ import numpy as np
 from ..errors import IbvtError
 from ..laws.options import ControllerOptions
 from ..laws.robust import MODIFICATIONS, ROBUST_DEFAULTS, RobustTuning
+from ..model.robot import coriolis_torque
 from ..scenario import Scenario, paper_scenario, robot_scenario
 from ..sim.batch import simulate_batch
 from ..sim.engines import simulate
 from .robustness import perturb_parameters
 
 __all__ = ["TARGET_X_PX", "TARGET_Y_PX", "window_table", "growth_check", "saturated_fraction",
-           "long_run_record", "long_run_runs", "ablation_variants", "ablation_runs",
+           "long_run_record", "long_run_runs", "ablation_variants", "ablation_runs", "ablation_grid",
            "robot_grid", "initial_point_grid", "mismatch_samples", "motor_gain_factor",
-           "mismatch_check", "delta_max_sweep", "operating_point_margins",
+           "MISMATCH_SEEDS", "voltage_needed", "mismatch_check", "delta_max_sweep", "operating_point_margins",
            "visual_observer_lag"]
 
 #: The accuracy robust-eso is asked for after 20 s (the robust-eso issue's targets) [px].
@@ -101,7 +102,7 @@ def long_run_record(scenario: Scenario, controller: str, options: ControllerOpti
     ss = res.t >= t_from - 1e-12
     e = np.abs(res.e1_px[ss])
     u = np.abs(res.stack(("u1", "u2")))
-    rec = {"controller": controller, "completed": True,
+    rec = {"controller": controller, "completed": True, "t_from_s": float(t_from),
            "max_abs_error_px": [float(e[:, 0].max()), float(e[:, 1].max())],
            "max_abs_voltage_V": float(u.max()),
            "max_abs_voltage_ss_V": float(u[ss].max()),
@@ -157,6 +158,37 @@ def ablation_runs(scenario: Scenario, limit: float | None = 12.0, t_from: float 
     return out
 
 
+def ablation_grid(t_final: float = 600.0, limit: float = 12.0,
+                  mismatch_seeds=((20240606, 12), (3, 20)), mismatch_t_final: float = 200.0,
+                  threshold_px: float = 5.0) -> list:
+    """Each :func:`ablation_variants` row on the robot scenario's nine starts
+    (:func:`robot_grid`'s) and on mismatched plants (:func:`mismatch_samples`, ``mismatch_t_final``
+    [s]), with the voltage ``limit`` [V]: the worst robot errors and how many starts meet
+    the targets; the share of plants within ``threshold_px``."""
+    starts = [(d, x) for d in (1.0, 2.0, 3.0) for x in (-150.0, 0.0, 150.0)]
+    robots = [robot_scenario(d, x, t_final=t_final) for d, x in starts]
+    plants = [sc.replace(t_final=mismatch_t_final,
+                         steady_state_from=min(20.0, 0.25 * mismatch_t_final))
+              for sc, _ in mismatch_samples(0.3, mismatch_seeds, paper_scenario())]
+    out = []
+    for label, ctrl, changes in ablation_variants():
+        opts = ControllerOptions(voltage_limit=limit, **changes)
+        rob = _batch_records(robots, ctrl, opts)
+        done = [r for r in rob if r["completed"]]
+        mc = _batch_records(plants, ctrl, opts)
+        out.append({"label": label, "changes": changes,
+                    "robot_starts_meeting_targets": sum(bool(r.get("meets_targets"))
+                                                        for r in rob),
+                    "robot_starts": len(rob), "robot_failed": len(rob) - len(done),
+                    "robot_worst_px": ([max(r["max_abs_error_px"][0] for r in done),
+                                        max(r["max_abs_error_px"][1] for r in done)]
+                                       if done else None),
+                    "mismatch_plants": len(mc), "mismatch_t_final_s": mismatch_t_final,
+                    "mismatch_within_rate": sum(r["completed"] and max(r["max_abs_error_px"])
+                                                <= threshold_px for r in mc) / len(mc)})
+    return out
+
+
 def _batch_records(scenarios, controller, options=None) -> list:
     res = simulate_batch(scenarios, controller, options=options)
     out = []
@@ -177,7 +209,8 @@ def _batch_records(scenarios, controller, options=None) -> list:
 def robot_grid(t_final: float = 600.0, distances=(1.0, 2.0, 3.0), x0s=(-150.0, 0.0, 150.0),
                controllers=("backstepping", "adaptive-eso", "robust-eso")) -> list:
     """The ``robot`` scenario from each start (target ``distance`` [m] away at image column
-    ``x0`` [px]), each controller with the scenario's ±12 V options; errors from 20 s."""
+    ``x0`` [px]), each controller with the scenario's ±12 V options; errors from the
+    scenario's steady-state start (20 s for horizons over 20 s)."""
     starts = [(d, x) for d in distances for x in x0s]
     scs = [robot_scenario(d, x, t_final=t_final) for d, x in starts]
     out = []
@@ -226,18 +259,46 @@ def motor_gain_factor(params, model, omega: float) -> float:
     return float(np.max((K2 / K2m) * np.abs(1j * omega + Rm) / np.abs(1j * omega + R)))
 
 
-def mismatch_check(level: float = 0.3, seeds=((20240606, 12), (3, 20), (11, 20)),
-                   t_final: float = 600.0, limit: float = 12.0, threshold_px: float = 5.0,
+#: Seeds and sizes of the mismatch check: the ``mismatch`` study's ±30 % samples (seed
+#: 20240606, 12 plants) and 90 others; the first 52 were the design set of robust-eso's
+#: tuning, the last 50 (seeds 101, 202) were held out (``docs/robust.md``).
+MISMATCH_SEEDS = ((20240606, 12), (3, 20), (11, 20), (101, 25), (202, 25))
+
+
+def voltage_needed(reference, params, t_from: float = 20.0) -> float:
+    """The largest motor voltage [V] a plant with ``params`` needs from ``t_from`` [s] to
+    move the camera as it moves in ``reference`` (a run on the nominal plant), inverting
+    eqs. 5, 13 and 14 along it: the robot's (ν, ω) of the reference run, ϖ = J̄⁻¹(ν, ω) with
+    this plant's wheels, τ = M̄(ϖ̇ - ε) + C̄ϖ, u = K2⁻¹(τ̇ + Rτ + K1ϖ - d). Above the
+    supply's limit, no controller tracks that plant as the reference run does."""
+    sc, t = reference.scenario, reference.t
+    vel = reference.stack(("w1", "w2")) @ sc.controller_params.robot.J_bar_matrix.T
+    w = vel @ np.linalg.inv(params.robot.J_bar_matrix).T
+    cw = np.stack(coriolis_torque(w[:, 0], w[:, 1], params.robot.coriolis_coeff), axis=-1)
+    tau = (np.gradient(w, t, axis=0) - sc.eps(t)) @ params.robot.M_matrix.T + cw
+    R, K1, K2 = params.motor.diagonals
+    u = (np.gradient(tau, t, axis=0) + R * tau + K1 * w - sc.d(t)) / K2
+    return float(np.max(np.abs(u[t >= t_from - 1e-12])))
+
+
+def mismatch_check(level: float = 0.3, seeds=MISMATCH_SEEDS, t_final: float = 600.0,
+                   limit: float = 12.0, threshold_px: float = 5.0,
                    controllers=("backstepping", "adaptive-eso", "robust-eso"),
-                   baseline_t_final: float = 200.0, omega: float = 25.0) -> dict:
+                   baseline_t_final: float = 60.0, omega: float = 25.0) -> dict:
     """Plant/model mismatch Monte Carlo on the paper scenario (:func:`mismatch_samples`),
     every controller with the voltage ``limit`` [V] and with the ideal supply: per
-    controller and supply the share of samples within ``threshold_px`` from 20 s, the
+    controller and supply the share of samples within ``threshold_px`` from
+    ``min(20 s, a quarter of the horizon)``, the
     failures, median and worst errors; per sample its factors, its
-    :func:`motor_gain_factor` at ``omega`` and the errors. robust-eso runs ``t_final``
-    [s], the others ``min(t_final, baseline_t_final)`` (their result is plain well before:
-    they diverge or stay far above the threshold)."""
+    :func:`motor_gain_factor` at ``omega``, the :func:`voltage_needed` to track it as
+    robust-eso tracks the nominal plant, and the errors; the share within the threshold
+    among the plants that need no more than ``limit``. robust-eso runs ``t_final`` [s],
+    the others ``min(t_final, baseline_t_final)`` (their result is plain well before: they
+    diverge or stay far above the threshold)."""
     samples = mismatch_samples(level, seeds, paper_scenario())
+    nominal = paper_scenario(t_final=t_final, steady_state_from=min(20.0, 0.25 * t_final))
+    reference = simulate(nominal, "robust-eso", options=ControllerOptions(voltage_limit=limit))
+    need = [voltage_needed(reference, sc.params, min(20.0, 0.25 * t_final)) for sc, _ in samples]
     summary, per_run = {}, {}
     for c in controllers:
         T = t_final if c == "robust-eso" else min(t_final, baseline_t_final)
@@ -260,8 +321,17 @@ def mismatch_check(level: float = 0.3, seeds=((20240606, 12), (3, 20), (11, 20))
         rows.append({"sample": sc.name, "factors": factors,
                      "motor_gain_factor": motor_gain_factor(sc.params, sc.controller_params,
                                                             omega),
+                     "voltage_needed_V": need[i],
                      **{k: v[i] for k, v in per_run.items()}})
+    for key, v in summary.items():
+        feasible = [r[key] for r in rows if r["voltage_needed_V"] <= limit]
+        v["feasible_plants"] = len(feasible)
+        v["within_rate_feasible"] = (sum(r["completed"] and max(r["max_abs_error_px"])
+                                         <= threshold_px for r in feasible) / len(feasible)
+                                     if feasible else None)
     return {"level": level, "seeds": [list(s) for s in seeds], "n": len(samples),
+            "nominal_voltage_needed_V": voltage_needed(reference, nominal.params,
+                                                       min(20.0, 0.25 * t_final)),
             "threshold_px": threshold_px, "limit_V": limit, "omega": omega,
             "summary": summary, "runs": rows}
 

@@ -227,7 +227,7 @@ def transient_metrics(res, band_px: float = 20.0) -> dict:
 def actuator_limit_runs(limits=(None, 48.0, 24.0, 12.0), controllers=("backstepping", "adaptive-eso"),
                         *, base: Scenario | None = None, engine: str = "sampled",
                         engine_kwargs=None, band_px: float = 20.0) -> list:
-    """Both controllers on ``base`` (default the paper scenario) with each symmetric
+    """Each of ``controllers`` on ``base`` (default the paper scenario) with each symmetric
     voltage limit [V] (``ControllerOptions(voltage_limit=...)``; None = unlimited).
 
     Returns

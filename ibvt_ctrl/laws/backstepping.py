@@ -116,8 +116,12 @@ def wheel_speed_command(s, sd, Z, lam, compensation, delta_hat, theta_hat, width
             w1 = np.maximum(max(width, 1e-15), delta_hat[0] * (p11 * p11 + p21 * p21)
                             / layer_gain)
             w2 = np.maximum(max(width, 1e-15), delta_hat[1] * (p12 * p12) / layer_gain)
-        c1 = sign_function(p11 * e1x + p21 * e1y, w1) * delta_hat[0]
-        c2 = sign_function(p12 * e1x, w2) * delta_hat[1]
+        if layer_gain > 0.0:       # (the scaled widths are > 0: a tanh, array-safe)
+            c1 = np.tanh((p11 * e1x + p21 * e1y) / w1) * delta_hat[0]
+            c2 = np.tanh((p12 * e1x) / w2) * delta_hat[1]
+        else:
+            c1 = sign_function(p11 * e1x + p21 * e1y, w1) * delta_hat[0]
+            c2 = sign_function(p12 * e1x, w2) * delta_hat[1]
         dem1 = dem1 + (p11 * c1 + p12 * c2)
         dem2 = dem2 + p21 * c1
     det = j11 * j22 - j12 * j21

@@ -190,6 +190,9 @@ class ControllerCore:
                                                                          dtype=float)
         g = params.gains
         self.W = g.matrix("W")
+        #: Γ3 of eq. 41: the paper's, or robust-eso's stiff torque loop (torque_gain·I).
+        self.Gamma3 = (self.options.robust.torque_gain * np.eye(2)
+                       if self.modifications["stiff_torque_loop"] else g.matrix("Gamma3"))
         self.W_inv = np.linalg.inv(self.W)
         self.filter_tc = g.derivative_filter_tc
         #: κ of the motor-ZOH compensation (1 in continuous time or without it).
@@ -344,7 +347,7 @@ class ControllerCore:
                 correction, vis_correction, cam.focal_length, g.sgn_boundary_layer,
                 self.options.robust.layer_gain if self.modifications["scaled_layer"] else 0.0,
                 matrix_components(g.matrix("Gamma1")), matrix_components(g.matrix("Gamma2")),
-                matrix_components(g.matrix("Gamma3")), matrix_components(p.robot.J_bar_matrix),
+                matrix_components(self.Gamma3), matrix_components(p.robot.J_bar_matrix),
                 matrix_components(p.robot.M_matrix), p.robot.coriolis_coeff,
                 matrix_components(p.robot.B_matrix), _channels(R), _channels(K1),
                 _channels(K2), _channels(self.rate_gain), g.sigma, gains_v, gains1, gains2,
@@ -490,8 +493,9 @@ class ControllerCore:
         put("R", R)
         put("K1", K1)
         put("K2", K2)
-        for name in ("Gamma1", "Gamma2", "Gamma3", "W"):
+        for name in ("Gamma1", "Gamma2", "W"):
             put(name, g.matrix(name))
+        put("Gamma3", self.Gamma3)
         put("W_inv", self.W_inv)
         put("sigma", g.sigma)
         put("sgn_width", g.sgn_boundary_layer)

@@ -80,7 +80,7 @@ class ControllerOptions:
         Default on; no effect in continuous time.
     kalman : KalmanVSEParams
         Tuning of the ``"kalman-vse"`` controller's filters (ignored by the others).
-    visual_observer, bounded_adaptation, scaled_layer, command_limits, reference_trajectory : bool or None
+    visual_observer, bounded_adaptation, scaled_layer, stiff_torque_loop, command_limits, reference_trajectory : bool or None
         The modifications of :mod:`~ibvt_ctrl.laws.robust` (``docs/robust.md``). None: the
         controller's own default, for ``"robust-eso"`` its
         :data:`~ibvt_ctrl.laws.robust.ROBUST_DEFAULTS` (all on but the reference
@@ -101,6 +101,7 @@ class ControllerOptions:
     visual_observer: bool | None = None
     bounded_adaptation: bool | None = None
     scaled_layer: bool | None = None
+    stiff_torque_loop: bool | None = None
     command_limits: bool | None = None
     reference_trajectory: bool | None = None
     robust: RobustTuning = field(default_factory=RobustTuning)
@@ -108,6 +109,8 @@ class ControllerOptions:
     def __post_init__(self):
         o = "ControllerOptions"
         if self.period is not None:
+            if isinstance(self.period, (bool, np.bool_, str)):
+                raise ValueError(f"{o}.period = {self.period!r} must be None or a number [s]")
             v = float(self.period)
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f"{o}.period = {self.period!r} must be None or finite and > 0 [s]")

@@ -19,6 +19,10 @@ scaled boundary layer (``scaled_layer``)
     depth (the two channels together below 2 g_max; below g_max at x = 0).
     The paper's fixed layer acts as a gain ``(λ/Z)²δ̂/ϵ`` that passes 1/Ts as δ̂ grows or
     the target comes near (400 /s at Z = 2 m, δ̂ = 4 m/s): the sampled loop then chatters.
+stiff torque loop (``stiff_torque_loop``)
+    The torque-error gain Γ3 of eq. 41 raised from the paper's 4 /s to ``torque_gain``
+    (24 /s): under motor mismatch the voltage law's cancellation of Rτ + K1ϖ leaves an
+    unstable torque pole at 10 ms, which the paper's Γ3 does not dominate.
 command limits (``command_limits``)
     Anti-windup under the voltage limit: ϖ_d scaled (both wheels by one factor, so the
     image-plane direction of Jϖ_d is kept) to the wheel speed the limited voltage can hold,
@@ -42,8 +46,8 @@ __all__ = ["MODIFICATIONS", "ROBUST_DEFAULTS", "RobustTuning", "reference_veloci
            "bounded_rate", "bounded_bound_step", "command_scale"]
 
 #: The switchable modifications, as named ``ControllerOptions`` fields.
-MODIFICATIONS = ("visual_observer", "bounded_adaptation", "scaled_layer", "command_limits",
-                 "reference_trajectory")
+MODIFICATIONS = ("visual_observer", "bounded_adaptation", "scaled_layer", "stiff_torque_loop",
+                 "command_limits", "reference_trajectory")
 #: robust-eso's default for each modification (a field left at None). The reference
 #: trajectory is off: measured, it buys no lower peak voltage on the paper scenario (the
 #: kilovolts come from the target's image motion at 0.25 m, not from the initial error)
@@ -51,7 +55,8 @@ MODIFICATIONS = ("visual_observer", "bounded_adaptation", "scaled_layer", "comma
 #: leave the image before the visual observer has caught its motion (robot scenario at
 #: 1 and 2 m); ``docs/robust.md``.
 ROBUST_DEFAULTS = {"visual_observer": True, "bounded_adaptation": True, "scaled_layer": True,
-                   "command_limits": True, "reference_trajectory": False}
+                   "stiff_torque_loop": True, "command_limits": True,
+                   "reference_trajectory": False}
 
 
 def _finite(owner, name, value):
@@ -109,6 +114,11 @@ class RobustTuning:
     speed_margin : float
         Fraction of the no-load wheel speed at the voltage limit that ϖ_d may ask
         (command limits), in (0, 1]. Default 0.85.
+    torque_gain : float
+        Γ3 = torque_gain·I of the stiff torque loop [1/s]. Default 24 /s: over ±30 %
+        mismatched plants the share within 5 px rises from 85 % (Γ3 = 4) through 88 %
+        (8) to a plateau of 92–94 % for 16–48 /s, with the nominal runs unchanged; 24 is in
+        the middle of the plateau (``docs/robust.md``).
     """
 
     visual_bandwidth: float = 150.0
@@ -119,24 +129,26 @@ class RobustTuning:
     reference_gain: float = 2.0
     reference_speed_px: float = 150.0
     speed_margin: float = 0.85
+    torque_gain: float = 24.0
 
     def __post_init__(self):
         o = "RobustTuning"
-        for name in ("visual_bandwidth", "layer_gain", "reference_gain", "reference_speed_px"):
+        for name in ("visual_bandwidth", "layer_gain", "reference_gain", "reference_speed_px",
+                     "torque_gain"):
             object.__setattr__(self, name, _positive(o, name, getattr(self, name)))
         for name in ("leakage", "dead_zone_px"):       # 0: no leakage, no dead zone
             v = _finite(o, name, getattr(self, name))
             if v < 0.0:
                 raise ValueError(f"{o}.{name} = {getattr(self, name)!r} must be >= 0")
             object.__setattr__(self, name, v)
-        dm = np.broadcast_to(np.asarray(self.delta_max, dtype=float), (2,)) \
-            if np.ndim(self.delta_max) <= 1 and np.size(self.delta_max) in (1, 2) else None
-        if dm is None:
+        dm = self.delta_max
+        dm = list(dm) if isinstance(dm, (list, tuple, np.ndarray)) else [dm]
+        if len(dm) not in (1, 2):
             raise ValueError(f"{o}.delta_max = {self.delta_max!r} must be a scalar or two "
                              f"values [m/s]")
-        object.__setattr__(self, "delta_max",
-                           tuple(_positive(o, f"delta_max[{i}]", v) for i, v in enumerate(dm)))
-        m = float(self.speed_margin)
+        dm = [_positive(o, f"delta_max[{i}]", v) for i, v in enumerate(dm)]
+        object.__setattr__(self, "delta_max", (dm[0], dm[-1]))
+        m = _finite(o, "speed_margin", self.speed_margin)
         if not (np.isfinite(m) and 0.0 < m <= 1.0):
             raise ValueError(f"{o}.speed_margin = {self.speed_margin!r} must be in (0, 1]")
         object.__setattr__(self, "speed_margin", m)

@@ -429,12 +429,13 @@ def controller_step(xc, s, Z, w, tau, sd, image, elapsed, dt_next, keep, last, f
         xc[a + 1] = r2
     if visual:
         known_v = (J[0] * w[0] + J[1] * w[1], J[2] * w[0] + J[3] * w[1])     # Jϖ (eq. 7)
-        if eso_linear:
+        if eso_linear and image:
             p1, q1 = eso_predict_linear(v1[0], v2[0], s_law[0], known_v[0],
                                         _quad(cv, V_VIS_AD), _quad(cv, V_VIS_BD))
             p2, q2 = eso_predict_linear(v1[1], v2[1], s_law[1], known_v[1],
                                         _quad(cv, V_VIS_AD), _quad(cv, V_VIS_BD))
-        else:
+        else:       # the current form, or a frame without an image: no measurement
+            # enters, the ESO predicts open loop (ŝ += Δt(Jϖ + η̂), η̂ held)
             p1, q1 = eso_predict_current(v1[0], v2[0], known_v[0], dt_next)
             p2, q2 = eso_predict_current(v1[1], v2[1], known_v[1], dt_next)
         a = flags[AT_S_HAT]

@@ -61,7 +61,7 @@ def long_run_figure(records, title: str) -> Figure:
 
 def robot_run_figure(res, title: str) -> Figure:
     """One run of the ``robot`` scenario: the image error, the voltages against the limit,
-    and δ̂ and η̂ (robust-eso's estimates) over time."""
+    and δ̂ over time."""
     fig = Figure(figsize=(9, 7), layout="constrained")
     ax_e, ax_u, ax_x = fig.subplots(3, 1, sharex=True)
     e = res.e1_px

@@ -27,11 +27,18 @@ def _outcome(rec):
     return f"{rec['max_abs_error_px'][0]:.2f} / {rec['max_abs_error_px'][1]:.3f}"
 
 
-def _dhat(rec):
+def _dhat_late(recs, controller, t_from):
+    vals = [max(x["d_hat_norm_max"] for x in r["windows"] if x["t0_s"] >= t_from - 1e-9)
+            for r in recs if r["controller"] == controller and r.get("windows")
+            and "d_hat_norm_max" in r["windows"][0]]
+    return f"{max(vals):.3g}" if vals else "—"
+
+
+def _dhat(rec, t_from):
     w = rec.get("windows") or []
     if not w or "d_hat_norm_max" not in w[0]:
         return "—"
-    late = [x["d_hat_norm_max"] for x in w if x["t0_s"] >= 20.0 - 1e-9]
+    late = [x["d_hat_norm_max"] for x in w if x["t0_s"] >= t_from - 1e-9]
     return f"{w[0]['d_hat_norm_max']:.3g} / {max(late):.3g}" if late else "—"
 
 
@@ -44,7 +51,8 @@ def run_long_run_study(quick: bool = False) -> StudyOutput:
     t_final = 60.0 if quick else 600.0
     window = 6.0 if quick else 10.0
     recs = lr.long_run_runs(t_final, window_s=window)
-    lines = ["| controller | supply | max \\|e_x\\| / \\|e_y\\| from 20 s [px] | no growth (last 100 s vs 20–120 s) | peak \\|u\\| [V] | steady peak \\|u\\| [V] | saturated after 20 s | δ̂ at end [m/s] | max δ̂ [m/s] | max ‖d̂‖, first window / after 20 s [N·m/s] |",
+    ss = min(20.0, 0.25 * t_final)       # the steady-state start of long_run_runs
+    lines = [f"| controller | supply | max \\|e_x\\| / \\|e_y\\| from {ss:g} s [px] | no growth (last 100 s vs 20–120 s) | peak \\|u\\| [V] | steady peak \\|u\\| [V] | saturated after {ss:g} s | δ̂ at end [m/s] | max δ̂ [m/s] | max ‖d̂‖, first window / after {ss:g} s [N·m/s] |",
              "|---|---|---|---|---|---|---|---|---|---|"]
     for r in recs:
         sup = "ideal" if r["limit_V"] is None else f"±{r['limit_V']:g} V"
@@ -60,16 +68,16 @@ def run_long_run_study(quick: bool = False) -> StudyOutput:
                      f"{r['max_abs_voltage_V']:.4g} | {r['max_abs_voltage_ss_V']:.3g} | "
                      f"{100 * r['saturated_fraction_ss']:.1f} % | "
                      f"{'—' if dh is None else f'{dh[0]:.3f}, {dh[1]:.3f}'} | "
-                     f"{'—' if dm is None else f'{dm[0]:.2f}, {dm[1]:.2f}'} | {_dhat(r)} |")
+                     f"{'—' if dm is None else f'{dm[0]:.2f}, {dm[1]:.2f}'} | {_dhat(r, ss)} |")
     rob = next(r for r in recs if r["controller"] == "robust-eso" and r["limit_V"] == 12.0)
     verdict = ""
     if rob["completed"]:
         g = rob.get("growth") or {}
         verdict = (f"robust-eso at ±12 V: max |e_x| = {rob['max_abs_error_px'][0]:.2f} px and "
-                   f"|e_y| = {rob['max_abs_error_px'][1]:.3f} px from 20 s (targets ≤ "
+                   f"|e_y| = {rob['max_abs_error_px'][1]:.3f} px from {ss:g} s (targets ≤ "
                    f"{lr.TARGET_X_PX:g} and ≤ {lr.TARGET_Y_PX:g} px: "
                    f"{'met' if rob['meets_targets'] else '**missed**'}); saturated "
-                   f"{100 * rob['saturated_fraction_ss']:.1f} % of the time after 20 s (target "
+                   f"{100 * rob['saturated_fraction_ss']:.1f} % of the time after {ss:g} s (target "
                    f"< 5 %); growth check {'passed' if g.get('no_growth') else 'not run or failed'}.")
     figures = {"long_run": long_run_figure(
         recs, f"Paper scenario for {t_final:g} s (sampled 10 ms), worst values per {window:g} s")}
@@ -90,8 +98,9 @@ degrades and, with the ideal supply, diverges; under the ±12 V limit the same g
 bound estimate up at once. robust-eso estimates the target motion with the visual ESO instead
 and keeps δ̂ for the residual, bounded by the leakage and the projection. The motor ESO's d̂
 (last column) lumps, with d, the error of the backward-difference τ̇_d: in the violent start it
-reaches thousands of N·m/s for every controller with ESOs, then stays at the scale of the true d
-(‖d‖ ≤ 3.4 N·m/s) plus that error. A bound on d̂ was not tried.
+reaches thousands of N·m/s for both controllers with ESOs; after the start robust-eso's stays
+within {_dhat_late(recs, 'robust-eso', ss)} N·m/s (true ‖d‖ ≤ 3.4 N·m/s plus that error), while the
+paper's keeps winding up under the limit. A bound on d̂ was not tried.
 
 ![long run](long_run.png)
 """
@@ -107,21 +116,53 @@ reaches thousands of N·m/s for every controller with ESOs, then stays at the sc
                        markdown=md, metrics=metrics, figures=figures, headline=headline)
 
 
-def _ablation_table(abl) -> list:
+def _ablation_table(paper_rows, grid_rows) -> list:
+    n_mc = grid_rows[0]["mismatch_plants"]
+    t_mc = grid_rows[0]["mismatch_t_final_s"]
     lines = ["| variant | paper, ±12 V: max \\|e_x\\| / \\|e_y\\| [px] | saturated | δ̂ at end [m/s] | "
-             "robot 2 m: max \\|e_x\\| / \\|e_y\\| [px] | saturated | δ̂ at end [m/s] |",
+             "robot, 9 starts: meeting the targets | robot: worst \\|e_x\\| / \\|e_y\\| [px] | "
+             f"±30 % mismatch, {n_mc} plants, {t_mc:g} s: within 5 px |",
              "|---|---|---|---|---|---|---|"]
-
-    def cells(r):
-        if not r["completed"]:
-            return f"{_outcome(r)} | | "
-        dh = r.get("delta_hat_final")
-        return (f"{_outcome(r)} | {100 * r['saturated_fraction_ss']:.1f} % | "
-                + ("—" if dh is None else f"{dh[0]:.3g}, {dh[1]:.3g}"))
-
-    for a, b in zip(abl["paper"], abl["robot"]):
-        lines.append(f"| {a['label']} | {cells(a)} | {cells(b)} |")
+    for a, g in zip(paper_rows, grid_rows):
+        if a["completed"]:
+            dh = a.get("delta_hat_final")
+            left = (f"{_outcome(a)} | {100 * a['saturated_fraction_ss']:.1f} % | "
+                    + ("—" if dh is None else f"{dh[0]:.3g}, {dh[1]:.3g}"))
+        else:
+            left = f"{_outcome(a)} | | "
+        worst = g["robot_worst_px"]
+        rw = "—" if worst is None else f"{worst[0]:.2f} / {worst[1]:.3f}"
+        if g["robot_failed"]:
+            rw += f" ({g['robot_failed']} lost or diverged)"
+        lines.append(f"| {a['label']} | {left} | {g['robot_starts_meeting_targets']} of "
+                     f"{g['robot_starts']} | {rw} | {100 * g['mismatch_within_rate']:.0f} % |")
     return lines
+
+
+def _ablation_reading(paper_rows, grid_rows) -> str:
+    """One sentence per modification: what switching it from its default changed."""
+    base_p, base_g = paper_rows[0], grid_rows[0]
+    out = []
+    for a, g in zip(paper_rows[1:-1], grid_rows[1:-1]):
+        diffs = []
+        if a["completed"] and base_p["completed"]:
+            x0, x1 = base_p["max_abs_error_px"][0], a["max_abs_error_px"][0]
+            if abs(x1 - x0) > max(0.1 * x0, 0.05):
+                diffs.append(f"paper {x0:.2f} → {x1:.2f} px")
+        elif not a["completed"]:
+            diffs.append(f"paper run {_outcome(a)}")
+        if g["robot_starts_meeting_targets"] != base_g["robot_starts_meeting_targets"]:
+            diffs.append(f"robot starts meeting the targets {base_g['robot_starts_meeting_targets']}"
+                         f" → {g['robot_starts_meeting_targets']} of {g['robot_starts']}")
+        m0, m1 = base_g["mismatch_within_rate"], g["mismatch_within_rate"]
+        if abs(m1 - m0) >= 0.02:
+            diffs.append(f"mismatch within 5 px {100 * m0:.0f} → {100 * m1:.0f} %")
+        dh = a.get("delta_hat_final")
+        if dh is not None and max(dh) > 10.0:
+            diffs.append(f"δ̂ ends at {max(dh):.3g} m/s and is still growing")
+        out.append(f"- **{a['label']}**: " + ("; ".join(diffs) if diffs
+                                              else "no measurable change on these runs") + ".")
+    return "\n".join(out)
 
 
 def _margins_table(rows) -> list:
@@ -147,10 +188,10 @@ def run_robust_study(quick: bool = False) -> StudyOutput:
     t_final = 40.0 if quick else 600.0
     paper = paper_scenario(t_final=t_final, steady_state_from=min(20.0, t_final / 4))
     robot = robot_scenario(2.0, 0.0, t_final=t_final)
-    abl = {"paper": lr.ablation_runs(paper, 12.0), "robot": lr.ablation_runs(robot, 12.0)}
-    unbounded = next(r for r in abl["paper"] if r["changes"] == {"bounded_adaptation": False})
-    unbounded_dh = ("—" if unbounded.get("delta_hat_final") is None else
-                    ", ".join(f"{v:.3g}" for v in unbounded["delta_hat_final"]) + " m/s")
+    abl = lr.ablation_runs(paper, 12.0)
+    abl_grid = lr.ablation_grid(t_final, mismatch_seeds=((20240606, 4),) if quick else
+                                ((20240606, 12), (3, 20)),
+                                mismatch_t_final=20.0 if quick else 200.0)
     sweep = lr.delta_max_sweep(paper, (1.0, 2.0, 4.0, 8.0))
     wlines = ["| δ_max [m/s] | " + " | ".join(f"{r['delta_max']:g}" for r in sweep) + " |",
               "|---|" + "---|" * len(sweep),
@@ -171,29 +212,68 @@ def run_robust_study(quick: bool = False) -> StudyOutput:
     slines = ["| s(0) [px] | max \\|e_x\\| / \\|e_y\\| [px] |", "|---|---|"]
     slines += [f"| ({p['s0_px'][0]:g}, {p['s0_px'][1]:g}) | {_outcome(p)} |" for p in starts]
     starts_ok = all(p.get("meets_targets") for p in starts)
-    seeds = ((20240606, 4),) if quick else ((20240606, 12), (3, 20), (11, 20))
+    seeds = ((20240606, 4),) if quick else lr.MISMATCH_SEEDS
     mc = lr.mismatch_check(seeds=seeds, t_final=t_final,
                            baseline_t_final=20.0 if quick else 200.0)
-    mlines = ["| controller, supply | horizon [s] | within 5 px | failed | median / worst max error [px] |",
-              "|---|---|---|---|---|"]
+    mlines = ["| controller, supply | horizon [s] | within 5 px | within 5 px, plants that need ≤ 12 V | failed | median / worst max error [px] |",
+              "|---|---|---|---|---|---|"]
     for key, v in mc["summary"].items():
         mlines.append(f"| {key} | {v['t_final_s']:g} | {100 * v['within_rate']:.0f} % | "
+                      f"{100 * v['within_rate_feasible']:.0f} % of {v['feasible_plants']} | "
                       f"{v['failed']} | {_f(v['median_error_px'])} / {_f(v['worst_error_px'])} |")
     rob12 = mc["summary"]["robust-eso, ±12 V"]
-    end = next(r for r in abl["paper"] if r["label"].startswith("robust-eso"))
+    end = abl[0]
     dh_end = end.get("delta_hat_final") or [0.0, 0.0]
     lin_rows = [lr.operating_point_margins("adaptive-eso"),
                 lr.operating_point_margins("robust-eso", dh_end),
                 lr.operating_point_margins("robust-eso", (4.0, 4.0))]
-    # the linearized loop's gain margin at u1 at robust-eso's end point (table below)
-    gm_db = lin_rows[1]["loop_at_a_time"]["u1"]["gain_margin_db"]
-    gm = 10 ** (gm_db / 20)
-    misses = [r for r in mc["runs"] if not (r["robust-eso, ±12 V"]["completed"]
-                                            and max(r["robust-eso, ±12 V"]["max_abs_error_px"])
-                                            <= mc["threshold_px"])]
-    above = [r for r in mc["runs"] if r["motor_gain_factor"] > gm]
-    misses_above = [r for r in misses if r["motor_gain_factor"] > gm]
-    misses_diverge_ideal = [r for r in misses if not r["robust-eso, ideal supply"]["completed"]]
+    key12, key0 = "robust-eso, ±12 V", "robust-eso, ideal supply"
+
+    def within(r):
+        return r[key12]["completed"] and max(r[key12]["max_abs_error_px"]) <= mc["threshold_px"]
+
+    n_design = sum(n for _, n in seeds[:3])
+    design, held = mc["runs"][:n_design], mc["runs"][n_design:]
+    rate = lambda rs: sum(within(r) for r in rs) / len(rs) if rs else float("nan")  # noqa: E731
+    misses = [r for r in mc["runs"] if not within(r)]
+    infeasible = [r for r in mc["runs"] if r["voltage_needed_V"] > mc["limit_V"]]
+    miss_feasible = [r for r in misses if r["voltage_needed_V"] <= mc["limit_V"]]
+    near = [r for r in miss_feasible if r["voltage_needed_V"] > 0.75 * mc["limit_V"]]
+    diverge0 = [r for r in miss_feasible if not r[key0]["completed"]]
+    diverge_bs = [r for r in miss_feasible if not r["backstepping, ideal supply"]["completed"]]
+    diverge_ae = [r for r in miss_feasible if not r["adaptive-eso, ideal supply"]["completed"]]
+    need_max = max(r["voltage_needed_V"] for r in mc["runs"])
+    why = f"""robust-eso at ±12 V keeps **{100 * rob12['within_rate']:.0f} %** of the {mc['n']} plants within
+{mc['threshold_px']:g} px (target ≥ 90 %: {'met' if rob12['within_rate'] >= 0.9 else '**missed**'})"""
+    if held:
+        why += (f": {100 * rate(design):.0f} % of the {len(design)} plants its tuning was chosen on,"
+                f" {100 * rate(held):.0f} % of the {len(held)} held out")
+    why += (". No run diverged." if rob12["failed"] == 0 else
+            f"; {rob12['failed']} runs diverged or lost the target.")
+    if misses:
+        why += f"""
+
+**Why the others are missed.** {len(infeasible)} plants cannot be tracked with ±{mc['limit_V']:g} V at
+all: to move the camera as robust-eso moves it on the nominal plant they need up to {need_max:.1f} V
+(`analysis.long_run.voltage_needed` inverts the robot and motor models along the nominal run; the
+nominal plant needs {mc['nominal_voltage_needed_V']:.1f} V). Among the {rob12['feasible_plants']} that can,
+**{100 * rob12['within_rate_feasible']:.0f} %** are within {mc['threshold_px']:g} px. Of the
+{len(miss_feasible)} feasible misses, {len(near)} need more than 75 % of the supply (little is left
+for the transients) and {len(diverge0)} make robust-eso diverge with the ideal supply
+({len(diverge_bs)} make the backstepping and {len(diverge_ae)} the paper's adaptive-eso diverge within
+their {mc['summary']['backstepping, ideal supply']['t_final_s']:g} s)."""
+    else:
+        why += " Every plant is within the threshold."
+    gm_paper = lin_rows[0]["loop_at_a_time"]["u1"]["gain_margin_db"]
+    gm_rob = lin_rows[1]["loop_at_a_time"]["u1"]["gain_margin_db"]
+    gm_30 = 20.0 * np.log10(1.3)
+    why += f"""
+
+The nominal continuous loop's gain margin at each motor voltage (loop at a time, table below) is
+{gm_paper:.2f} dB for the paper's design and {gm_rob:.2f} dB for robust-eso at its end point; a motor
+30 % stronger than the model is +{gm_30:.2f} dB, {'inside' if gm_rob > gm_30 else 'outside'} robust-eso's
+margin and {'inside' if gm_paper > gm_30 else 'outside'} the paper's. The stiff torque loop is what raised it
+(Γ3 = {ControllerOptions().robust.torque_gain:g} /s for the paper's 4 /s; its row in the ablation)."""
     lyap = ly.check_lyapunov_bound(simulate(paper.replace(t_final=min(t_final, 60.0)),
                                             "robust-eso",
                                             options=ControllerOptions(voltage_limit=12.0)),
@@ -210,20 +290,16 @@ def run_robust_study(quick: bool = False) -> StudyOutput:
         run, f"robust-eso on the robot scenario (target 2 m ahead, ±12 V), {t_final:g} s")}
     md = f"""
 What each modification of robust-eso buys (`docs/robust.md`), measured at 10 ms with a ±12 V
-supply for {t_final:g} s, errors from 20 s. Each row switches one `ControllerOptions` field from
+supply for {t_final:g} s, errors from {paper.steady_state_start:g} s. Each row switches one `ControllerOptions` field from
 robust-eso's default (all on but the reference trajectory); the last row is the paper's
 adaptive-eso. Numbers produced by `ibvt-ctrl report robust-eso{' --quick' if quick else ''}`.
 
-{chr(10).join(_ablation_table(abl))}
+{chr(10).join(_ablation_table(abl, abl_grid))}
 
-Reading the table: the visual observer is what brings the error from tens of pixels to about one;
-the scaled layer is what keeps the sgn·δ̂ term from chattering when the target is near (robot,
-2 m). With them, the unbounded eq. 19 (bounded adaptation off) is more accurate over
-{t_final:g} s ({_outcome(unbounded)} px on the paper scenario): its δ̂ keeps growing (it ends at
-{unbounded_dh}), and the scaled layer turns the growing term into a fixed gain on e1. That is
-harmless on this run and unbounded in principle; the projection and the leakage keep δ̂ bounded
-(`docs/robust.md`) at that cost in accuracy. The command limits and the reference trajectory change
-nothing measurable here.
+What switching each modification from its default changed (thresholds: 10 % or 0.05 px on the
+paper run, 2 points of the mismatch share):
+
+{_ablation_reading(abl, abl_grid)}
 
 **How the result depends on the projection bound δ_max** (paper scenario, ±12 V): δ̂ reaches
 δ_max only in the saturated start and ends inside it, so δ_max does not act as a fixed gain in
@@ -233,7 +309,7 @@ steady state.
 
 **The `robot` scenario from every start of the grid** (target 1, 2, 3 m away × image column −150,
 0, 150 px; ±12 V, field of view on, a target walking at up to 1.2 m/s): max |e_x| / |e_y| from
-20 s [px]. robust-eso {'meets' if grid_ok else '**misses**'} the targets (≤ {lr.TARGET_X_PX:g} px, ≤
+{robot.steady_state_start:g} s [px]. robust-eso {'meets' if grid_ok else '**misses**'} the targets (≤ {lr.TARGET_X_PX:g} px, ≤
 {lr.TARGET_Y_PX:g} px) from every start.
 
 {chr(10).join(glines)}
@@ -246,21 +322,12 @@ robust-eso {'meets' if starts_ok else '**misses**'} the targets from every start
 **Plant/model mismatch ±{100 * mc['level']:g} %**: {mc['n']} plants (the `mismatch` study's ±30 %
 samples, seed 20240606, and others; seeds {', '.join(str(s[0]) for s in mc['seeds'])}), the mismatch
 study's perturbation of M̄, R, K1, K2, r, b, h, controllers on the nominal model, paper scenario.
+The horizon of the paper's controllers is shorter: their result is plain well before (they diverge
+or stay far above 5 px), and "failed" counts the divergences within it.
 
 {chr(10).join(mlines)}
 
-robust-eso at ±12 V keeps {100 * rob12['within_rate']:.0f} % of the plants within
-{mc['threshold_px']:g} px (target ≥ 90 %: {'met' if rob12['within_rate'] >= 0.9 else '**missed**'}, by
-{len(misses)} plants of {mc['n']}). Why: {len(misses_diverge_ideal)} of the {len(misses)} missed plants
-make robust-eso diverge with the ideal supply, as they make the paper's controllers diverge
-(rows above): the sampled voltage loop is not stable for these plants, and the ±12 V limit turns
-the divergence into a bounded limit cycle with the voltage at the limit. The linearized loop's gain
-margin at each motor voltage is {gm_db:.2f} dB (a factor {gm:.2f}; table below), and
-{len(misses_above)} of the {len(misses)} misses have a motor whose gain K2/(jω + R) at
-{mc['omega']:g} rad/s exceeds the model's by more than that; but so do {len(above) - len(misses_above)}
-plants that are tracked within {mc['threshold_px']:g} px, so the margin explains only part of it.
-Tried, and not adopted (`docs/robust.md`): a smaller dead zone and leakage, a faster visual ESO, a
-larger layer gain, leaving part of Rτ + K1ϖ to the motor ESO, a faster motor ESO.
+{why}
 
 **At robust-eso's real operating point.** The continuous closed loop linearized at s = s_d
 (`analysis.linear`), δ̂ frozen where the paper run ends ({dh_end[0]:.3g}, {dh_end[1]:.3g} m/s) and at
@@ -284,7 +351,7 @@ leaves it unbounded.
 ![robot run](robot_run.png)
 """
     metrics = {"t_final_s": t_final, "quick": quick,
-               "ablation": {k: [_strip(r) for r in v] for k, v in abl.items()},
+               "ablation": {"paper": [_strip(r) for r in abl], "grid": abl_grid},
                "delta_max_sweep": [_strip(r) for r in sweep],
                "robot_grid": grid, "paper_starts": starts, "mismatch": mc,
                "operating_point": lin_rows,
@@ -292,7 +359,8 @@ leaves it unbounded.
                             "beta_prior": beta_prior}}
     headline = (f"robot grid {'all within' if grid_ok else 'NOT all within'} "
                 f"{lr.TARGET_X_PX:g}/{lr.TARGET_Y_PX:g} px; mismatch ±30 % at ±12 V: "
-                f"{100 * rob12['within_rate']:.0f} % within {mc['threshold_px']:g} px")
+                f"{100 * rob12['within_rate']:.0f} % within {mc['threshold_px']:g} px "
+                f"({100 * rob12['within_rate_feasible']:.0f} % of the plants 12 V can drive)")
     return StudyOutput(title="robust-eso: ablation, robot start grid, starts across the image, "
                              "±30 % mismatch, operating point", markdown=md, metrics=metrics,
                        figures=figures, headline=headline)

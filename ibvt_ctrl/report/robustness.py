@@ -188,7 +188,7 @@ def run_actuator_limits_study(quick: bool = False) -> StudyOutput:
     figures = {"actuator_limits": actuator_limits_figure(
         runs, f"Paper scenario with motor voltage limits (sampled 10 ms, {t_final:g} s)")}
     md = f"""
-Paper scenario, {t_final:g} s (steady state from {base.steady_state_start:g} s), both controllers with
+Paper scenario, {t_final:g} s (steady state from {base.steady_state_start:g} s), each controller with
 `ControllerOptions(voltage_limit=V)` (symmetric clip of u; the torque ESO is told the applied
 voltage), engine `"{ENGINE}"` at 10 ms. Without a limit the proposed controller asks for up to
 **{_fmt(umax.get('adaptive-eso'), 0)} V** in the first samples and the baseline for

@@ -63,6 +63,11 @@ def _distinct(keys):
     return len(first), index
 
 
+def _one_or_all(values):
+    """A setting shared by every run, or the list of each run's (per-run options)."""
+    return values[0] if all(v == values[0] for v in values) else list(values)
+
+
 def _core_key(sc: Scenario, options: ControllerOptions):
     """Runs with equal keys share one ControllerCore: the model, the options and the true
     δ bound."""
@@ -393,7 +398,8 @@ def simulate_batch(scenarios: Sequence[Scenario] | Scenario, controller: str = "
         measured=None if traces is None else traces["measured"],
         wall_time_s=wall,
         info=dict(period=Ts, substeps=n_sub, decimate=decimate, keep=keep,
-                  eso_form=opts.eso_form, derivative=core0.derivative_estimate,
+                  eso_form=_one_or_all([o.eso_form for o, _ in run_opts]),
+                  derivative=_one_or_all([c.derivative_estimate for c in run_cores]),
                   backend=backend, jit_s=jit, frames_lost=lost, frames_rejected=rejected),
         output_names=core0.output_names)
 

@@ -49,10 +49,10 @@ __all__ = ["reference_next_state", "simulate_reference"]
 
 
 def reference_next_state(core: ControllerCore, state, meas, terms: LawTerms,
-                         dt: float) -> np.ndarray:
+                         dt: float, image: bool = True) -> np.ndarray:
     """The sampled controller's state ``dt`` [s] later, in numpy (what
     :func:`~ibvt_ctrl.laws.step.controller_step` does after the outputs); ``terms`` from
-    ``core.evaluate`` at this frame."""
+    ``core.evaluate`` at this frame, ``image`` whether the frame had a usable image."""
     t = terms
     blocks = core.layout.split(state)
     filtered = core.derivative_estimate == "filter"
@@ -76,8 +76,12 @@ def reference_next_state(core: ControllerCore, state, meas, terms: LawTerms,
         new["s_ref"] = blocks["s_ref"] + dt * t.s_ref_dot
     if core.has_visual_observer:
         s = np.asarray(meas, dtype=float)
-        new["s_hat"], new["eta_hat"] = core.visual_eso.predict(t.s_hat, t.eta_hat, s[0:2],
-                                                               t.J @ s[3:5], dt=dt)
+        known = t.J @ s[3:5]
+        if image or core.visual_eso.form == "current":
+            new["s_hat"], new["eta_hat"] = core.visual_eso.predict(t.s_hat, t.eta_hat, s[0:2],
+                                                                   known, dt=dt)
+        else:   # no image: the open-loop prediction, whatever the form
+            new["s_hat"], new["eta_hat"] = t.s_hat + dt * (known + t.eta_hat), t.eta_hat
     if core.has_visual_kalman:
         w = np.asarray(meas, dtype=float)[3:5]
         new["vse_x"], new["vse_P"] = vse_predict(t.vse_x, t.vse_P, w, dt, core.params.camera,
@@ -177,7 +181,7 @@ def simulate_reference(scenario: Scenario, controller: str, options: ControllerO
             break
         check_controller_state(tk, xc, core.state_names)
         dt_k = Ts if ideal else t_frames[k + 1] - tk   # uniform frames: exactly Ts
-        xc = reference_next_state(core, xc, meas, terms, dt_k)
+        xc = reference_next_state(core, xc, meas, terms, dt_k, fresh)
         u = terms.u
         m = int(n_sub[k])
         h = dt_k / m
