@@ -10,7 +10,6 @@ field, the value and the limit.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field, replace
 from functools import cached_property
 from typing import Sequence
@@ -18,6 +17,7 @@ from typing import Sequence
 import numpy as np
 
 from .kernels import kernel
+from .validation import nonnegative_number, positive_number
 
 __all__ = [
     "depth_of_row",
@@ -33,30 +33,6 @@ Matrix2 = tuple[tuple[float, float], tuple[float, float]]
 
 
 # --------------------------------------------------------------------------- validation
-def _finite(owner: str, name: str, value) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{owner}.{name} = {value!r} is not a real number") from None
-    if not math.isfinite(v):
-        raise ValueError(f"{owner}.{name} = {v!r} must be finite")
-    return v
-
-
-def _positive(owner: str, name: str, value) -> float:
-    v = _finite(owner, name, value)
-    if v <= 0.0:
-        raise ValueError(f"{owner}.{name} = {v!r} must be > 0")
-    return v
-
-
-def _nonnegative(owner: str, name: str, value) -> float:
-    v = _finite(owner, name, value)
-    if v < 0.0:
-        raise ValueError(f"{owner}.{name} = {v!r} must be >= 0")
-    return v
-
-
 def _diag2(owner: str, name: str, value) -> tuple[float, float]:
     """Two positive diagonal entries from a scalar or a length-2 sequence."""
     arr = np.asarray(value, dtype=float) if not isinstance(value, str) else None
@@ -64,7 +40,7 @@ def _diag2(owner: str, name: str, value) -> tuple[float, float]:
         raise ValueError(f"{owner}.{name} = {value!r} must be a scalar or a length-2 "
                          f"sequence (the diagonal of a 2×2 matrix)")
     arr = np.broadcast_to(arr, (2,))
-    return tuple(_positive(owner, f"{name}[{i}]", a) for i, a in enumerate(arr))
+    return tuple(positive_number(owner, f"{name}[{i}]", a) for i, a in enumerate(arr))
 
 
 def _spd2(owner: str, name: str, value) -> Matrix2:
@@ -147,9 +123,9 @@ class CameraParams:
 
     def __post_init__(self):
         o = "CameraParams"
-        object.__setattr__(self, "focal_length", _positive(o, "focal_length", self.focal_length))
-        object.__setattr__(self, "pixel_pitch", _positive(o, "pixel_pitch", self.pixel_pitch))
-        object.__setattr__(self, "height", _positive(o, "height", self.height))
+        object.__setattr__(self, "focal_length", positive_number(o, "focal_length", self.focal_length))
+        object.__setattr__(self, "pixel_pitch", positive_number(o, "pixel_pitch", self.pixel_pitch))
+        object.__setattr__(self, "height", positive_number(o, "height", self.height))
         res = self.resolution
         if (not isinstance(res, Sequence) or len(res) != 2
                 or any(isinstance(n, bool) or not float(n).is_integer() or n <= 0 for n in res)):
@@ -207,9 +183,9 @@ class RobotParams:
         o = "RobotParams"
         object.__setattr__(self, "M_bar", _spd2(o, "M_bar", self.M_bar))
         object.__setattr__(self, "coriolis_coeff",
-                           _nonnegative(o, "coriolis_coeff", self.coriolis_coeff))
-        object.__setattr__(self, "wheel_radius", _positive(o, "wheel_radius", self.wheel_radius))
-        object.__setattr__(self, "half_width", _positive(o, "half_width", self.half_width))
+                           nonnegative_number(o, "coriolis_coeff", self.coriolis_coeff))
+        object.__setattr__(self, "wheel_radius", positive_number(o, "wheel_radius", self.wheel_radius))
+        object.__setattr__(self, "half_width", positive_number(o, "half_width", self.half_width))
 
     @cached_property
     def M_matrix(self) -> np.ndarray:
@@ -348,9 +324,9 @@ class GainParams:
         for name in ("Gamma1", "Gamma2", "Gamma3", "W"):
             object.__setattr__(self, name, _spd2(o, name, getattr(self, name)))
         for name in ("rho1", "rho2", "sigma", "derivative_filter_tc"):
-            object.__setattr__(self, name, _positive(o, name, getattr(self, name)))
+            object.__setattr__(self, name, positive_number(o, name, getattr(self, name)))
         object.__setattr__(self, "sgn_boundary_layer",
-                           _nonnegative(o, "sgn_boundary_layer", self.sgn_boundary_layer))
+                           nonnegative_number(o, "sgn_boundary_layer", self.sgn_boundary_layer))
 
     @cached_property
     def _matrices(self) -> dict:

@@ -15,17 +15,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .validation import real_number
+
 __all__ = ["Constant", "Ramp", "Harmonic", "Exponential", "Step", "Signal", "VectorSignal"]
-
-
-def _real(owner: str, name: str, value) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{owner}.{name} = {value!r} is not a real number") from None
-    if not math.isfinite(v):
-        raise ValueError(f"{owner}.{name} = {v!r} must be finite")
-    return v
 
 
 @dataclass(frozen=True)
@@ -35,7 +27,7 @@ class Constant:
     value: float
 
     def __post_init__(self):
-        object.__setattr__(self, "value", _real("Constant", "value", self.value))
+        object.__setattr__(self, "value", real_number("Constant", "value", self.value))
 
     def __call__(self, t):
         return np.full(np.shape(t), self.value)
@@ -51,7 +43,7 @@ class Ramp:
     slope: float
 
     def __post_init__(self):
-        object.__setattr__(self, "slope", _real("Ramp", "slope", self.slope))
+        object.__setattr__(self, "slope", real_number("Ramp", "slope", self.slope))
 
     def __call__(self, t):
         return self.slope * np.asarray(t, dtype=float)
@@ -74,7 +66,7 @@ class Harmonic:
 
     def __post_init__(self):
         for name in ("amplitude", "frequency", "phase"):
-            object.__setattr__(self, name, _real("Harmonic", name, getattr(self, name)))
+            object.__setattr__(self, name, real_number("Harmonic", name, getattr(self, name)))
         object.__setattr__(self, "cosine", bool(self.cosine))
 
     def __call__(self, t):
@@ -97,7 +89,7 @@ class Exponential:
 
     def __post_init__(self):
         for name in ("amplitude", "rate"):
-            object.__setattr__(self, name, _real("Exponential", name, getattr(self, name)))
+            object.__setattr__(self, name, real_number("Exponential", name, getattr(self, name)))
 
     def __call__(self, t):
         return self.amplitude * np.exp(-self.rate * np.asarray(t, dtype=float))
@@ -115,7 +107,7 @@ class Step:
 
     def __post_init__(self):
         for name in ("amplitude", "time"):
-            object.__setattr__(self, name, _real("Step", name, getattr(self, name)))
+            object.__setattr__(self, name, real_number("Step", name, getattr(self, name)))
 
     def __call__(self, t):
         return np.where(np.asarray(t, dtype=float) >= self.time, self.amplitude, 0.0)

@@ -41,6 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..kernels import kernel
+from ..validation import positive_number, real_number
 
 __all__ = ["MODIFICATIONS", "ROBUST_DEFAULTS", "RobustTuning", "reference_velocity", "reference_step",
            "bounded_rate", "bounded_bound_step", "command_scale"]
@@ -57,25 +58,6 @@ MODIFICATIONS = ("visual_observer", "bounded_adaptation", "scaled_layer", "stiff
 ROBUST_DEFAULTS = {"visual_observer": True, "bounded_adaptation": True, "scaled_layer": True,
                    "stiff_torque_loop": True, "command_limits": True,
                    "reference_trajectory": False}
-
-
-def _finite(owner, name, value):
-    if isinstance(value, (bool, np.bool_, str)):
-        raise ValueError(f"{owner}.{name} = {value!r} is not a real number")
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{owner}.{name} = {value!r} is not a real number") from None
-    if not np.isfinite(v):
-        raise ValueError(f"{owner}.{name} = {value!r} must be finite")
-    return v
-
-
-def _positive(owner, name, value):
-    v = _finite(owner, name, value)
-    if not v > 0:
-        raise ValueError(f"{owner}.{name} = {value!r} must be finite and > 0")
-    return v
 
 
 @dataclass(frozen=True)
@@ -135,9 +117,9 @@ class RobustTuning:
         o = "RobustTuning"
         for name in ("visual_bandwidth", "layer_gain", "reference_gain", "reference_speed_px",
                      "torque_gain"):
-            object.__setattr__(self, name, _positive(o, name, getattr(self, name)))
+            object.__setattr__(self, name, positive_number(o, name, getattr(self, name)))
         for name in ("leakage", "dead_zone_px"):       # 0: no leakage, no dead zone
-            v = _finite(o, name, getattr(self, name))
+            v = real_number(o, name, getattr(self, name))
             if v < 0.0:
                 raise ValueError(f"{o}.{name} = {getattr(self, name)!r} must be >= 0")
             object.__setattr__(self, name, v)
@@ -146,9 +128,9 @@ class RobustTuning:
         if len(dm) not in (1, 2):
             raise ValueError(f"{o}.delta_max = {self.delta_max!r} must be a scalar or two "
                              f"values [m/s]")
-        dm = [_positive(o, f"delta_max[{i}]", v) for i, v in enumerate(dm)]
+        dm = [positive_number(o, f"delta_max[{i}]", v) for i, v in enumerate(dm)]
         object.__setattr__(self, "delta_max", (dm[0], dm[-1]))
-        m = _finite(o, "speed_margin", self.speed_margin)
+        m = real_number(o, "speed_margin", self.speed_margin)
         if not (np.isfinite(m) and 0.0 < m <= 1.0):
             raise ValueError(f"{o}.speed_margin = {self.speed_margin!r} must be in (0, 1]")
         object.__setattr__(self, "speed_margin", m)
