@@ -52,6 +52,12 @@ class CameraConditions:
         Intervals ``[t_start, t_end)`` [s] during which no image is delivered.
     seed : int
         Seed of this camera's random draws (frame schedule, noise, outliers).
+    onset_s : float
+        Time [s] from which the impairments apply (>= 0; default 0: from the start):
+        before it the camera delivers the exact point on time. Noise, outliers, latency,
+        jitter and dropped frames switch on at ``onset_s``; quantization and the occlusion
+        intervals (explicit times) are unaffected. Start-up and steady-state robustness
+        are then measured apart (the eso-vs-kalman study).
     """
 
     noise_px: float = 0.0
@@ -65,6 +71,7 @@ class CameraConditions:
     drop_prob: float = 0.0
     occlusions: tuple = ()
     seed: int = 0
+    onset_s: float = 0.0
 
     def __post_init__(self):
         o = "CameraConditions"
@@ -90,6 +97,7 @@ class CameraConditions:
         real("outlier_px", 0.0, math.inf, hi_open=True)
         real("jitter", 0.0, 0.45)
         real("drop_prob", 0.0, 1.0, hi_open=True)
+        real("onset_s", 0.0, math.inf, hi_open=True)
         if not isinstance(self.quantize, bool):
             raise ValueError(f"{o}.quantize = {self.quantize!r} must be True or False")
         if not isinstance(self.latency_frames, (int, np.integer)) or isinstance(
@@ -161,11 +169,13 @@ def frame_schedule(cond: CameraConditions, period: float, t_final: float,
     rng_drop = rng_jitter if rng_drop is None else rng_drop
     n = int(round(t_final / period))
     t = np.arange(n + 1) * period
+    on = t >= cond.onset_s - 1e-12 * period           # the impairments' frames (onset_s)
     jit = rng_jitter.uniform(-1.0, 1.0, n + 1)
-    drop = rng_drop.uniform(0.0, 1.0, n + 1) < cond.drop_prob
+    drop = (rng_drop.uniform(0.0, 1.0, n + 1) < cond.drop_prob) & on
     if cond.jitter > 0.0 and n > 1:
-        t[1:-1] += cond.jitter * period * jit[1:-1]
-    source = np.maximum(np.arange(n + 1) - cond.latency_frames, 0)
+        t[1:-1] += np.where(on[1:-1], cond.jitter * period * jit[1:-1], 0.0)
+    source = np.where(on, np.maximum(np.arange(n + 1) - cond.latency_frames, 0),
+                      np.arange(n + 1))
     t_capture = t[source]
     for a, b in cond.occlusions:
         drop |= (t_capture >= a) & (t_capture < b)

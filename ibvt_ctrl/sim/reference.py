@@ -158,6 +158,9 @@ def simulate_reference(scenario: Scenario, controller: str, options: ControllerO
             # Noise is drawn for every frame, lost or not: frame k's noise depends on the
             # seed and k only.
             s_px = measured_image_px(cam.to_px(states[source[k], 0:2]), cond, rng)
+            if tk < cond.onset_s - 1e-12 * Ts:      # before onset_s: the exact point
+                exact = cam.to_px(states[source[k], 0:2])
+                s_px = np.round(exact) if cond.quantize else exact
             if fresh:
                 s_m = cam.from_px(s_px)
                 if s_m[1] > 0.0 and np.all(np.isfinite(s_m)):

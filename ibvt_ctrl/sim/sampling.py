@@ -237,6 +237,9 @@ def prepare_run(scenario: Scenario, core: ControllerCore, n_sub: int, substeps,
         dt_next = np.concatenate([dts, [Ts]])
         keep = np.array([core.memory_keep(dt) for dt in dt_next])
         noise, outlier = camera_errors_px(cond, n + 1, rng)
+        before = t < cond.onset_s - 1e-12 * Ts            # exact points before onset_s
+        noise[before] = 0.0
+        outlier[before] = 0.0
         grid_key = ("frames", t.tobytes(), n_subs.tobytes())
     key = inputs_key(scenario, grid_key)
     cached = None if inputs_cache is None else inputs_cache.get(key)
