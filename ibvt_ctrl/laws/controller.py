@@ -173,8 +173,20 @@ class ControllerCore:
         self.has_visual_kalman = kind.visual_kalman
         #: robust-eso's modifications, each on or off (:data:`~.robust.MODIFICATIONS`).
         self.modifications = self.options.modifications(kind)
-        self.has_visual_observer = self.modifications["visual_observer"]
+        #: η̂ of the visual ESO fed to the law (robust-eso's visual observer).
+        self.has_visual_compensation = self.modifications["visual_observer"]
         self.has_reference = self.modifications["reference_trajectory"]
+        #: The measurement path (:mod:`.measurement`): gated, and the known latency N.
+        self.gated = self.options.measurement == "gated"
+        self.latency_frames = self.options.known_latency_frames
+        if (self.gated or self.latency_frames) and self.options.period is None:
+            raise ValueError(f"ControllerOptions(measurement={self.options.measurement!r}, "
+                             f"known_latency_frames={self.latency_frames}) is the sampled "
+                             f"controller's measurement path: give a period (engine "
+                             f"'sampled'); the continuous controller takes the raw point")
+        #: A visual ESO: robust-eso's, or the gated path's predictor (not fed to the law).
+        self.has_visual_observer = self.has_visual_compensation or (
+            self.gated and not kind.visual_kalman)
         Ts = self.options.period
         self.sampled = Ts is not None
         if self.has_visual_kalman and not self.sampled:
@@ -203,7 +215,9 @@ class ControllerCore:
         self.observer1 = self.observer2 = self.visual_eso = None
         rob = self.options.robust
         if self.sampled and self.has_visual_observer:
-            self.visual_eso = DiscreteESO(rob.visual_bandwidth, Ts, self.options.eso_form)
+            bw = (rob.visual_bandwidth if self.has_visual_compensation
+                  else self.options.gate.predictor_bandwidth)
+            self.visual_eso = DiscreteESO(bw, Ts, self.options.eso_form)
         lim = self.options.voltage_limit
         #: ϖ_d cap of the command limits [rad/s] (inf without them or without a limit).
         self.wheel_speed_limit = np.inf
@@ -222,10 +236,13 @@ class ControllerCore:
             ("bound_estimator", self.has_bound_estimator),
             ("reference_trajectory", self.has_reference),
             ("visual_observer", self.has_visual_observer),
+            ("measurement_gate", self.gated),
+            ("latency_compensation", self.latency_frames > 0),
             ("disturbance_observers", self.has_disturbance_observers),
             ("visual_kalman", self.has_visual_kalman),
             ("kalman_observers", self.has_kalman_observers)) if on}
-        self.layout = ControllerLayout(parts, vse_dim(self.options.kalman.model))
+        self.layout = ControllerLayout(parts, vse_dim(self.options.kalman.model),
+                                       self.latency_frames)
         self.state_names = self.layout.state_names
         self.output_names = CONTROLLER_OUTPUTS + (VSE_OUTPUTS if self.has_visual_kalman else ())
         self._cache_key = None
@@ -344,7 +361,8 @@ class ControllerCore:
                 components(delta), theta_hat, v1, v2, components(x1), components(x2),
                 components(z1), components(z2), cov1, cov2, components(blocks["w_mem"]),
                 components(blocks["tau_mem"]), self.derivative_gain(elapsed), mode, observers,
-                correction, vis_correction, cam.focal_length, g.sgn_boundary_layer,
+                correction, vis_correction, self.has_visual_compensation, False,
+                cam.focal_length, cam.height, g.sgn_boundary_layer,
                 self.options.robust.layer_gain if self.modifications["scaled_layer"] else 0.0,
                 matrix_components(g.matrix("Gamma1")), matrix_components(g.matrix("Gamma2")),
                 matrix_components(self.Gamma3), matrix_components(p.robot.J_bar_matrix),
@@ -468,6 +486,10 @@ class ControllerCore:
                     voltage_limited=o.voltage_limit is not None,
                     lyapunov_with_delta=self.has_bound_estimator and self.delta_bound is not None,
                     vse_dim=self.layout.vse_dim, **self.modifications)
+        flag.update(visual_observer=self.has_visual_observer,
+                    visual_compensation=self.has_visual_compensation, gated=self.gated,
+                    latency_frames=self.latency_frames,
+                    gate_max_rejects=o.gate.max_rejects)
         for b in self.layout.blocks:
             flag[f"at_{b.name}"] = b.offset
         for name in CONTROLLER_FLAGS:
@@ -527,6 +549,8 @@ class ControllerCore:
         put("ref_speed", p.camera.from_px(rob.reference_speed_px))
         put("w_max", self.wheel_speed_limit)
         put("layer_gain", rob.layer_gain)
+        put("gate", p.camera.from_px(o.gate.gate_px))
+        put("gate_chi2", o.gate.chi2)
         flags.setflags(write=False)
         v.setflags(write=False)
         self._vectors = (flags, v)

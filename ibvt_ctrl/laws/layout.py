@@ -20,15 +20,20 @@ __all__ = ["STATE_BLOCKS", "VSE_STATE_LABELS", "StateBlock", "ControllerLayout"]
 VSE_STATE_LABELS = ("x", "y", "theta1", "theta2", "theta_dot1", "theta_dot2")
 
 
-def _vse_x_names(n):
-    return tuple(f"vse_{a}" for a in VSE_STATE_LABELS[:n])
+def _vse_x_names(dims):
+    return tuple(f"vse_{a}" for a in VSE_STATE_LABELS[:dims["vse"]])
 
 
-def _vse_P_names(n):
+def _vse_P_names(dims):
+    n = dims["vse"]
     return tuple(f"vse_P{i}{j}" for i in range(n) for j in range(n))
 
 
-def _do_cov_names(n):
+def _w_hist_names(dims):
+    return tuple(f"{a}_lag{i + 1}" for i in range(dims["latency"]) for a in ("w1", "w2", "dt"))
+
+
+def _do_cov_names(dims):
     return tuple(f"{o}_{c}{k}" for o in ("eso1", "eso2") for c in ("p11", "p12", "p22")
                  for k in (1, 2))
 
@@ -39,7 +44,11 @@ def _do_cov_names(n):
 #: ``visual_observer`` (ŝ, η̂ of the visual ESO) of :mod:`.robust`,
 #: ``visual_kalman`` (the Kalman VSE),
 #: ``disturbance_observers`` (ESOs 25, 34 or Kalman observers), ``kalman_observers``
-#: (their covariances), ``None`` (every controller: the derivative-estimate memories).
+#: (their covariances), ``None`` (every controller: the derivative-estimate memories),
+#: ``measurement_gate`` (the rejections in a row of the gated measurement path) and
+#: ``latency_compensation`` (the wheel speeds and intervals of the last N frames) of
+#: :mod:`.measurement`. A block of sizes that depend on the options takes ``dims``:
+#: ``{"vse": n, "latency": N}``.
 STATE_BLOCKS = (
     ("delta_hat", "bound_estimator", ("delta_hat1", "delta_hat2")),
     ("s_ref", "reference_trajectory", ("s_ref1", "s_ref2")),
@@ -54,6 +63,8 @@ STATE_BLOCKS = (
     ("do_cov", "kalman_observers", _do_cov_names),
     ("w_mem", None, ("w_mem1", "w_mem2")),
     ("tau_mem", None, ("tau_mem1", "tau_mem2")),
+    ("gate_count", "measurement_gate", ("gate_rejects",)),
+    ("w_hist", "latency_compensation", _w_hist_names),
 )
 
 #: Block names in table order.
@@ -84,9 +95,12 @@ class ControllerLayout:
         ``"kalman_observers"``).
     vse_dim : int
         State dimension of the Kalman VSE (4 or 6; ignored without ``visual_kalman``).
+    latency_frames : int
+        Known camera latency N in frames (sizes ``w_hist``; ignored without
+        ``latency_compensation``).
     """
 
-    def __init__(self, parts, vse_dim: int = 4):
+    def __init__(self, parts, vse_dim: int = 4, latency_frames: int = 0):
         known = {needs for _, needs, _ in STATE_BLOCKS if needs is not None}
         unknown = set(parts) - known
         if unknown:
@@ -96,7 +110,8 @@ class ControllerLayout:
         for name, needs, names in STATE_BLOCKS:
             if needs is not None and needs not in parts:
                 continue
-            labels = tuple(names(vse_dim) if callable(names) else names)
+            labels = tuple(names({"vse": vse_dim, "latency": latency_frames})
+                           if callable(names) else names)
             blocks.append(StateBlock(name, offset, labels))
             offset += len(labels)
         self.blocks = tuple(blocks)

@@ -8,6 +8,7 @@ import numpy as np
 
 from .eso import ESO_FORMS
 from .kalman import KalmanVSEParams
+from .measurement import MEASUREMENTS, GateTuning
 from .robust import MODIFICATIONS, ROBUST_DEFAULTS, RobustTuning
 
 __all__ = ["CONTROLLERS", "CONTROLLER_INPUTS", "CONTROLLER_OUTPUTS", "VSE_OUTPUTS",
@@ -90,6 +91,15 @@ class ControllerOptions:
         error. ``command_limits`` acts only with a ``voltage_limit``.
     robust : RobustTuning
         Tuning of those modifications.
+    measurement : {"raw", "gated"}
+        The measurement path (:mod:`~ibvt_ctrl.laws.measurement`), the same for every
+        controller: the raw point (default, the paper's) or the point checked against a
+        motion-compensated prediction, with the depth from a filtered y. Sampled only.
+    known_latency_frames : int
+        The camera latency in frames the controller is told (default 0): it predicts the
+        delayed point forward over them. Sampled only.
+    gate : GateTuning
+        Tuning of the gated path.
     """
 
     period: float | None = None
@@ -105,6 +115,9 @@ class ControllerOptions:
     command_limits: bool | None = None
     reference_trajectory: bool | None = None
     robust: RobustTuning = field(default_factory=RobustTuning)
+    measurement: str = "raw"
+    known_latency_frames: int = 0
+    gate: GateTuning = field(default_factory=GateTuning)
 
     def __post_init__(self):
         o = "ControllerOptions"
@@ -132,6 +145,15 @@ class ControllerOptions:
             raise ValueError(f"{o}.kalman = {self.kalman!r} must be a KalmanVSEParams")
         if not isinstance(self.robust, RobustTuning):
             raise ValueError(f"{o}.robust = {self.robust!r} must be a RobustTuning")
+        if self.measurement not in MEASUREMENTS:
+            raise ValueError(f"{o}.measurement = {self.measurement!r} must be one of "
+                             f"{MEASUREMENTS}")
+        n = self.known_latency_frames
+        if isinstance(n, (bool, np.bool_)) or not isinstance(n, (int, np.integer)) or n < 0:
+            raise ValueError(f"{o}.known_latency_frames = {n!r} must be an integer >= 0")
+        object.__setattr__(self, "known_latency_frames", int(n))
+        if not isinstance(self.gate, GateTuning):
+            raise ValueError(f"{o}.gate = {self.gate!r} must be a GateTuning")
         if not isinstance(self.motor_zoh_compensation, (bool, np.bool_)):
             raise ValueError(f"{o}.motor_zoh_compensation = {self.motor_zoh_compensation!r} "
                              f"must be True or False")

@@ -25,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..kernels import kernel, layout_offsets
-from ..model.camera import depth_of_row
+from ..model.camera import depth_of_row, jacobian_entries
 from .backstepping import (
     COMPENSATION_NONE,
     COMPENSATION_SGN,
@@ -42,6 +42,7 @@ from .backstepping import (
 from .eso import eso_correct, eso_predict_current, eso_predict_linear
 from .kalman import do_correct, do_predict, vse_correct_entries, vse_predict_entries
 from .layout import STATE_BLOCK_NAMES
+from .measurement import gate_rejects, latency_compensated_point, vse_innovation_distance
 from .options import CONTROLLER_OUTPUTS
 from .robust import (
     bounded_bound_step,
@@ -64,14 +65,16 @@ __all__ = ["CONTROLLER_FLAGS", "CONTROLLER_VECTOR", "STEP_STATUS", "CORRECTION_N
 CONTROLLER_FLAGS = ("bound_estimator", "disturbance_observers", "visual_kalman",
                     "kalman_observers", "eso_linear", "derivative_filter", "voltage_limited",
                     "lyapunov_with_delta", "vse_dim", "visual_observer", "bounded_adaptation",
-                    "scaled_layer", "command_limits", "reference_trajectory") + tuple(
+                    "scaled_layer", "command_limits", "reference_trajectory",
+                    "visual_compensation", "gated", "latency_frames", "gate_max_rejects") + tuple(
                         f"at_{b}" for b in STATE_BLOCK_NAMES)
 (F_BOUND, F_OBSERVERS, F_VSE, F_KALMAN_OBSERVERS, F_ESO_LINEAR, F_DERIV_FILTER,
  F_LIMITED, F_WITH_DELTA, F_VSE_DIM, F_VISUAL, F_BOUNDED, F_SCALED_LAYER, F_CMD_LIMITS,
- F_REFERENCE,
+ F_REFERENCE, F_VIS_FF, F_GATED, F_LATENCY, F_MAX_REJECTS,
  AT_DELTA_HAT, AT_S_REF, AT_S_HAT, AT_ETA_HAT, AT_VSE_X, AT_VSE_P, AT_X1_HAT, AT_EPS_HAT,
- AT_Z1_HAT, AT_D_HAT, AT_DO_COV, AT_W_MEM, AT_TAU_MEM) = range(len(CONTROLLER_FLAGS))
-assert CONTROLLER_FLAGS[AT_TAU_MEM] == "at_tau_mem" and len(CONTROLLER_FLAGS) == 27
+ AT_Z1_HAT, AT_D_HAT, AT_DO_COV, AT_W_MEM, AT_TAU_MEM, AT_GATE_COUNT, AT_W_HIST) = range(
+    len(CONTROLLER_FLAGS))
+assert CONTROLLER_FLAGS[AT_W_HIST] == "at_w_hist" and len(CONTROLLER_FLAGS) == 33
 assert CONTROLLER_FLAGS[AT_S_HAT] == "at_s_hat" and CONTROLLER_FLAGS[F_REFERENCE] == (
     "reference_trajectory")
 
@@ -86,7 +89,7 @@ CONTROLLER_VECTOR = (
     ("do1", 3), ("do2", 3), ("vse_q", 1), ("vse_r", 1), ("filter_rate", 1),
     ("voltage_limit", 1), ("delta_bound", 2), ("vis_gains", 2), ("vis_Ad", 4),
     ("vis_Bd", 4), ("delta_max", 2), ("leakage", 1), ("dead_zone", 1), ("ref_gain", 1),
-    ("ref_speed", 1), ("w_max", 1), ("layer_gain", 1))
+    ("ref_speed", 1), ("w_max", 1), ("layer_gain", 1), ("gate", 1), ("gate_chi2", 1))
 
 
 VECTOR_OFFSETS, VECTOR_SIZE = layout_offsets(CONTROLLER_VECTOR)
@@ -94,7 +97,7 @@ VECTOR_OFFSETS, VECTOR_SIZE = layout_offsets(CONTROLLER_VECTOR)
  V_W, V_W_INV, V_SIGMA, V_SGN_WIDTH, V_KAPPA, V_ESO1, V_ESO2, V_ESO1_AD, V_ESO1_BD,
  V_ESO2_AD, V_ESO2_BD, V_DO1, V_DO2, V_VSE_Q, V_VSE_R, V_FILTER_RATE, V_LIMIT,
  V_DELTA, V_VIS, V_VIS_AD, V_VIS_BD, V_DELTA_MAX, V_LEAKAGE, V_DEAD_ZONE, V_REF_GAIN,
- V_REF_SPEED, V_W_MAX, V_LAYER_GAIN) = (VECTOR_OFFSETS[name] for name, _ in CONTROLLER_VECTOR)
+ V_REF_SPEED, V_W_MAX, V_LAYER_GAIN, V_GATE, V_GATE_CHI2) = (VECTOR_OFFSETS[name] for name, _ in CONTROLLER_VECTOR)
 
 #: Status codes of :func:`controller_step` (0: fine), numbered as the loop's statuses.
 STEP_STATUS = {4: "controller state not finite", 6: "J = T J̄ singular",
@@ -169,8 +172,9 @@ def observer_correction(x1, x2, y, cov, gains, correction):
 @kernel
 def law_terms(s, Z, w, tau, sr, sr_dot, delta_hat, theta_hat, v1, v2, x1, x2, z1, z2, cov1,
               cov2, w_mem, tau_mem, gain, compensation, observers, correction,
-              vis_correction, lam, sgn_width, layer_gain, Gamma1, Gamma2, Gamma3, J_bar, M, c,
-              B, R, K1, K2, kappa, sigma, vis, eso1, eso2, w_max, limit, limited):
+              vis_correction, vis_ff, depth_from_estimate, lam, h, sgn_width, layer_gain,
+              Gamma1, Gamma2, Gamma3, J_bar, M, c, B, R, K1, K2, kappa, sigma, vis, eso1, eso2,
+              w_max, limit, limited):
     """One evaluation of the law, in components (a kernel; arrays broadcast).
 
     Parameters
@@ -188,7 +192,11 @@ def law_terms(s, Z, w, tau, sr, sr_dot, delta_hat, theta_hat, v1, v2, x1, x2, z1
         δ̂ (eq. 18) and θ̂ (the VSE's feed-forward) [m/s]; ``compensation`` picks one.
     v1, v2 : 2 components
         The visual observer's ŝ [m] and η̂ [m/s] (priors in sampled time; zero without
-        it), corrected by ``vis_correction`` with gains ``vis``; η̂ is fed forward.
+        it), corrected by ``vis_correction`` with gains ``vis``; η̂ is fed forward with
+        ``vis_ff`` (robust-eso's visual observer; not the gated path's predictor alone).
+    depth_from_estimate : bool
+        Take Z = λh/ŷ from the visual observer's (corrected) ŷ instead of ``Z`` (the gated
+        measurement path).
     x1, x2, z1, z2 : 2 components
         Observer states (priors in sampled time; ignored without ``observers``).
     cov1, cov2 : 3 × 2 components
@@ -216,9 +224,13 @@ def law_terms(s, Z, w, tau, sr, sr_dot, delta_hat, theta_hat, v1, v2, x1, x2, z1
         ``s - sr``. J is not checked: a caller tests ``det J = 0``.
     """
     v1, v2, _ = observer_correction(v1, v2, s, ((0.0, 0.0),) * 3, vis, vis_correction)
+    if depth_from_estimate:
+        Z = depth_of_row(v1[1], lam, h)
+    ff = (-sr_dot[0], -sr_dot[1])
+    if vis_ff:
+        ff = (v2[0] - sr_dot[0], v2[1] - sr_dot[1])
     e1, Phi, J, w_d = wheel_speed_command(s, sr, Z, lam, compensation, delta_hat, theta_hat,
-                                          sgn_width, Gamma1, J_bar,
-                                          (v2[0] - sr_dot[0], v2[1] - sr_dot[1]), layer_gain)
+                                          sgn_width, Gamma1, J_bar, ff, layer_gain)
     scale = command_scale(w_d, w_max)    # robust-eso's command limits (1 without them)
     w_d = (w_d[0] * scale, w_d[1] * scale)
     e2 = (w[0] - w_d[0], w[1] - w_d[1])
@@ -311,29 +323,68 @@ def controller_step(xc, s, Z, w, tau, sd, image, elapsed, dt_next, keep, last, f
         sr = _pair(xc, flags[AT_S_REF])
         sr_dot = reference_velocity(sr, sd, cv[V_REF_GAIN], cv[V_REF_SPEED])
     v1 = v2 = zero2
-    vis_correction = CORRECTION_NONE
     if visual:
         v1 = _pair(xc, flags[AT_S_HAT])
         v2 = _pair(xc, flags[AT_ETA_HAT])
-        if image and not eso_linear:
-            vis_correction = CORRECTION_ESO
-    # ---- the Kalman VSE's correction: the law then uses ŝ, Z(ŷ) and θ̂
     n_v = flags[F_VSE_DIM]
     xv = vse_x
     Pv = vse_P
-    s_law = (s[0], s[1])
-    Z_law = Z
-    theta_hat = zero2
-    compensation = COMPENSATION_SGN if bound else COMPENSATION_NONE
-    if vse:
+    if vse:                              # the Kalman VSE's prior
         a = flags[AT_VSE_X]
         b = flags[AT_VSE_P]
         for i in range(n_v):
             xv[i] = xc[a + i]
             for j in range(n_v):
                 Pv[i, j] = xc[b + n_v * i + j]
+    # ---- the measurement path (laws/measurement.py): the known latency, then the gate
+    sm = (s[0], s[1])
+    Zm = Z
+    n_lat = flags[F_LATENCY]
+    if n_lat > 0 and image:
+        motion = zero2                   # the controller's own target-motion estimate
+        if visual:
+            motion = v2
+        elif vse:
+            pm = jacobian_entries(s[0], s[1], Z, lam, J_bar)
+            motion = (pm[0] * xv[2] + pm[1] * xv[3], pm[2] * xv[2])
+        aw = flags[AT_W_HIST]
+        sm = latency_compensated_point(sm, Z, lam, J_bar, xc[aw:aw + 3 * n_lat], n_lat,
+                                       motion)
+        if sm[1] > 0.0 and np.isfinite(sm[0]) and np.isfinite(sm[1]):
+            Zm = depth_of_row(sm[1], lam, cv[V_H])
+        else:                            # predicted past the horizon: no usable image
+            image = False
+            sm = (s[0], s[1])
+    gated = flags[F_GATED] == 1
+    count = 0.0
+    if gated:
+        count = xc[flags[AT_GATE_COUNT]]
         if image:
-            vse_correct_entries(xv, Pv, s[0], s[1], cv[V_VSE_R])
+            if vse:
+                reject = vse_innovation_distance(xv, Pv, sm[0], sm[1], cv[V_VSE_R]) > \
+                    cv[V_GATE_CHI2]
+            else:
+                reject = gate_rejects((sm[0] - v1[0], sm[1] - v1[1]), cv[V_GATE])
+            if reject and count < flags[F_MAX_REJECTS]:
+                image = False
+                count = count + 1.0
+            else:                        # accepted (after max_rejects: corrected as usual,
+                count = 0.0              # so that η̂ learns the motion it had missed)
+        if visual and not vse and not image:
+            sm = v1                      # the prediction, in place of a missing point
+    vis_correction = CORRECTION_NONE
+    if visual and image and not eso_linear:
+        vis_correction = CORRECTION_ESO
+    vis_ff = flags[F_VIS_FF] == 1
+    depth_from_estimate = gated and visual and not vse
+    # ---- the Kalman VSE's correction: the law then uses ŝ, Z(ŷ) and θ̂
+    s_law = sm
+    Z_law = Zm
+    theta_hat = zero2
+    compensation = COMPENSATION_SGN if bound else COMPENSATION_NONE
+    if vse:
+        if image:
+            vse_correct_entries(xv, Pv, sm[0], sm[1], cv[V_VSE_R])
         if not (np.isfinite(xv[0]) and np.isfinite(xv[1]) and xv[1] > 0.0):
             return 7
         s_law = (xv[0], xv[1])
@@ -375,8 +426,8 @@ def controller_step(xc, s, Z, w, tau, sd, image, elapsed, dt_next, keep, last, f
     (e1, Phi, J, w_d, w_d_dot, e2, x1, x2, cov1, tau_d, tau_d_dot, e3, z1, z2, cov2, u_cmd, u,
      known1, known2, v1, v2) = law_terms(
         s_law, Z_law, w, tau, sr, sr_dot, delta, theta_hat, v1, v2, x1, x2, z1, z2, cov1,
-        cov2, w_mem, tau_mem, gain, compensation, observers, correction, vis_correction, lam,
-        cv[V_SGN_WIDTH], layer_gain, _quad(cv, V_GAMMA1), _quad(cv, V_GAMMA2), _quad(cv, V_GAMMA3), J_bar,
+        cov2, w_mem, tau_mem, gain, compensation, observers, correction, vis_correction,
+        vis_ff, depth_from_estimate, lam, cv[V_H], cv[V_SGN_WIDTH], layer_gain, _quad(cv, V_GAMMA1), _quad(cv, V_GAMMA2), _quad(cv, V_GAMMA3), J_bar,
         _quad(cv, V_M), cv[V_C], B, _pair(cv, V_R), _pair(cv, V_K1), _pair(cv, V_K2), kappa,
         sigma, _pair(cv, V_VIS), gains1, gains2, w_max, cv[V_LIMIT], flags[F_LIMITED] == 1)
     if J[0] * J[3] - J[1] * J[2] == 0.0:   # numpy's solve raises here
@@ -411,6 +462,15 @@ def controller_step(xc, s, Z, w, tau, sd, image, elapsed, dt_next, keep, last, f
     for ch in range(2):
         xc[am + ch] = next_command_memory(w_d[ch], w_mem[ch], keep, deriv_filter)
         xc[at + ch] = next_command_memory(tau_d[ch], tau_mem[ch], keep, deriv_filter)
+    if gated:
+        xc[flags[AT_GATE_COUNT]] = count
+    if n_lat > 0:                        # the last N frames' wheel speeds, oldest first
+        aw = flags[AT_W_HIST]
+        for i in range(3 * (n_lat - 1)):
+            xc[aw + i] = xc[aw + i + 3]
+        xc[aw + 3 * (n_lat - 1)] = w[0]
+        xc[aw + 3 * (n_lat - 1) + 1] = w[1]
+        xc[aw + 3 * (n_lat - 1) + 2] = dt_next
     if bound:
         r1, r2 = bound_rate_components(Phi, e1, _quad(cv, V_W_INV))
         ad = flags[AT_DELTA_HAT]

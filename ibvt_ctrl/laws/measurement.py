@@ -1,0 +1,118 @@
+"""The controller's measurement path: what it makes of the image point the camera delivers.
+
+``ControllerOptions(measurement=...)`` picks it, the same for every controller, so that a
+comparison of estimators is not a comparison of measurement paths (``docs/estimators.md``):
+
+``"raw"`` (default, the paper's)
+    The delivered point as it is, the depth Z = λh/y from its raw y, the last image held
+    on a frame without one.
+``"gated"``
+    The point checked against a motion-compensated prediction, an innovation gate. The
+    ESO controllers (adaptive-eso, robust-eso, backstepping) predict it with a visual ESO
+    on ṡ = Jϖ + η (robust-eso's own; the others get one for the measurement alone, whose η̂
+    is not fed to their law): a point more than ``gate_px`` from the prediction on either
+    coordinate is rejected and the prediction used instead, as on a frame without an
+    image; the depth comes from the ESO's filtered ŷ. The Kalman VSE gates on its own
+    innovation: rejected when its squared Mahalanobis distance exceeds ``chi2`` (χ² with 2
+    degrees of freedom). After ``max_rejects`` rejections in a row the next point is taken
+    and the predictor re-acquires it (a gate must not lock the target out after a real
+    manoeuvre).
+
+``ControllerOptions(known_latency_frames=N)`` tells the controller that the camera's image
+is N frames old. Each controller predicts the delayed point forward over those frames with
+the wheel speeds it measured then (the robot's own motion, J ϖ) and its own estimate of the
+target's image motion: η̂ of the visual ESO, Φθ̂ of the Kalman VSE, none for the paper's
+adaptive-eso and the backstepping (:func:`latency_compensated_point`).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..kernels import kernel
+from ..model.camera import jacobian_entries
+from ..validation import positive_number
+
+__all__ = ["MEASUREMENTS", "GateTuning", "latency_compensated_point", "gate_rejects",
+           "vse_innovation_distance"]
+
+MEASUREMENTS = ("raw", "gated")
+
+
+@dataclass(frozen=True)
+class GateTuning:
+    """Tuning of the ``"gated"`` measurement path.
+
+    Parameters
+    ----------
+    gate_px : float
+        Innovation gate of the ESO controllers, per coordinate [px]. Default 8 px: four
+        times the largest Gaussian noise of the eso-vs-kalman study (2 px), well inside the
+        study's ±30 px outliers.
+    chi2 : float
+        Gate of the Kalman VSE on its squared Mahalanobis innovation distance [-]. Default
+        13.8, the 0.999 quantile of χ² with 2 degrees of freedom.
+    max_rejects : int
+        Rejections in a row after which the next point is accepted and the predictor
+        re-acquires it. Default 5 (50 ms at 100 Hz).
+    predictor_bandwidth : float
+        Double pole [rad/s] of the visual ESO that predicts the point for a controller
+        without one of its own (adaptive-eso, backstepping). Default 150 rad/s, robust-eso's.
+    """
+
+    gate_px: float = 8.0
+    chi2: float = 13.8
+    max_rejects: int = 5
+    predictor_bandwidth: float = 150.0
+
+    def __post_init__(self):
+        o = "GateTuning"
+        for name in ("gate_px", "chi2", "predictor_bandwidth"):
+            object.__setattr__(self, name, positive_number(o, name, getattr(self, name)))
+        m = self.max_rejects
+        if isinstance(m, bool) or not isinstance(m, (int, np.integer)) or m < 1:
+            raise ValueError(f"{o}.max_rejects = {m!r} must be an integer >= 1")
+        object.__setattr__(self, "max_rejects", int(m))
+
+
+# --------------------------------------------------------------------------- kernels
+@kernel
+def latency_compensated_point(s, Z, lam, J_bar, w_hist, n, motion):
+    """The delayed image point ``s`` [m] predicted forward over the ``n`` frames of
+    ``w_hist`` (rows ``(ϖ1, ϖ2, Δt)`` of the frames since it was captured, oldest first):
+    ``s + Σ Δt (J(s) ϖ + motion)``, J = T J̄ at the delayed point and depth ``Z``, and
+    ``motion`` the controller's estimate of the target's image velocity [m/s] (a kernel).
+    """
+    j = jacobian_entries(s[0], s[1], Z, lam, J_bar)
+    sx = s[0]
+    sy = s[1]
+    for i in range(n):
+        w1 = w_hist[3 * i]
+        w2 = w_hist[3 * i + 1]
+        dt = w_hist[3 * i + 2]
+        sx = sx + dt * (j[3] * w1 + j[4] * w2 + motion[0])
+        sy = sy + dt * (j[5] * w1 + j[6] * w2 + motion[1])
+    return sx, sy
+
+
+@kernel
+def gate_rejects(innovation, gate):
+    """The ESO controllers' gate: True when the innovation [m] exceeds ``gate`` [m] on either
+    coordinate (a kernel)."""
+    return abs(innovation[0]) > gate or abs(innovation[1]) > gate
+
+
+@kernel
+def vse_innovation_distance(x, P, z_x, z_y, r):
+    """The Kalman VSE's squared Mahalanobis innovation distance ``νᵀS⁻¹ν``, ``S = HPHᵀ + rI``,
+    ``H = [I2 0]``, of the measured point ``(z_x, z_y)`` [m] against the prior ``x, P`` (a
+    kernel; the χ² gate of the ``"gated"`` path)."""
+    s11 = P[0, 0] + r
+    s12 = P[0, 1]
+    s21 = P[1, 0]
+    s22 = P[1, 1] + r
+    det = s11 * s22 - s12 * s21
+    y0 = z_x - x[0]
+    y1 = z_y - x[1]
+    return (y0 * (s22 * y0 - s12 * y1) + y1 * (s11 * y1 - s21 * y0)) / det
