@@ -415,6 +415,9 @@ class ControllerCore:
             fixed["s_ref"] = meas[..., 0:2]
         if self.has_visual_observer:    # ŝ at the first image point, η̂ = 0
             fixed["s_hat"] = meas[..., 0:2]
+        if self.gated:                  # no rejection yet, a wide gate for the transient
+            sig = self.params.camera.from_px(self.options.gate.initial_scale_px)
+            fixed["gate_count"] = np.broadcast_to([0.0, sig * sig], batch + (2,))
         join = self.layout.join
         state = join(fixed, batch)
         # Two passes: the first finds ϖ_d (independent of the memories), the second τ_d.
@@ -551,6 +554,8 @@ class ControllerCore:
         put("layer_gain", rob.layer_gain)
         put("gate", p.camera.from_px(o.gate.gate_px))
         put("gate_chi2", o.gate.chi2)
+        put("gate_sigmas", o.gate.gate_sigmas)
+        put("gate_forget", min(1.0, o.period / o.gate.scale_time_s))
         flags.setflags(write=False)
         v.setflags(write=False)
         self._vectors = (flags, v)

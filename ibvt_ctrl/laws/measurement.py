@@ -47,9 +47,17 @@ class GateTuning:
     Parameters
     ----------
     gate_px : float
-        Innovation gate of the ESO controllers, per coordinate [px]. Default 8 px: four
-        times the largest Gaussian noise of the eso-vs-kalman study (2 px), well inside the
-        study's ±30 px outliers.
+        Smallest innovation gate of the ESO controllers, per coordinate [px]. Default 3 px.
+    gate_sigmas : float
+        The gate of the ESO controllers is ``max(gate_px, gate_sigmas·σ̂)``, σ̂ the RMS of
+        the accepted innovations (per coordinate, an exponential average over
+        ``scale_time_s``): the prediction's own error sets the gate, so it opens in the
+        start-up transient and under noise and closes in a quiet steady state. Default 4.
+    scale_time_s : float
+        Time constant of that average [s]. Default 0.5 s.
+    initial_scale_px : float
+        σ̂ at the start [px]: large, so the first frames, in the transient, are not gated
+        before the statistics exist. Default 100 px.
     chi2 : float
         Gate of the Kalman VSE on its squared Mahalanobis innovation distance [-]. Default
         13.8, the 0.999 quantile of χ² with 2 degrees of freedom.
@@ -61,14 +69,18 @@ class GateTuning:
         without one of its own (adaptive-eso, backstepping). Default 150 rad/s, robust-eso's.
     """
 
-    gate_px: float = 8.0
+    gate_px: float = 3.0
+    gate_sigmas: float = 4.0
+    scale_time_s: float = 0.5
+    initial_scale_px: float = 100.0
     chi2: float = 13.8
     max_rejects: int = 5
     predictor_bandwidth: float = 150.0
 
     def __post_init__(self):
         o = "GateTuning"
-        for name in ("gate_px", "chi2", "predictor_bandwidth"):
+        for name in ("gate_px", "gate_sigmas", "scale_time_s", "initial_scale_px", "chi2",
+                     "predictor_bandwidth"):
             object.__setattr__(self, name, positive_number(o, name, getattr(self, name)))
         m = self.max_rejects
         if isinstance(m, bool) or not isinstance(m, (int, np.integer)) or m < 1:

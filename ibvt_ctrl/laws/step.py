@@ -89,7 +89,8 @@ CONTROLLER_VECTOR = (
     ("do1", 3), ("do2", 3), ("vse_q", 1), ("vse_r", 1), ("filter_rate", 1),
     ("voltage_limit", 1), ("delta_bound", 2), ("vis_gains", 2), ("vis_Ad", 4),
     ("vis_Bd", 4), ("delta_max", 2), ("leakage", 1), ("dead_zone", 1), ("ref_gain", 1),
-    ("ref_speed", 1), ("w_max", 1), ("layer_gain", 1), ("gate", 1), ("gate_chi2", 1))
+    ("ref_speed", 1), ("w_max", 1), ("layer_gain", 1), ("gate", 1), ("gate_chi2", 1),
+    ("gate_sigmas", 1), ("gate_forget", 1))
 
 
 VECTOR_OFFSETS, VECTOR_SIZE = layout_offsets(CONTROLLER_VECTOR)
@@ -97,7 +98,7 @@ VECTOR_OFFSETS, VECTOR_SIZE = layout_offsets(CONTROLLER_VECTOR)
  V_W, V_W_INV, V_SIGMA, V_SGN_WIDTH, V_KAPPA, V_ESO1, V_ESO2, V_ESO1_AD, V_ESO1_BD,
  V_ESO2_AD, V_ESO2_BD, V_DO1, V_DO2, V_VSE_Q, V_VSE_R, V_FILTER_RATE, V_LIMIT,
  V_DELTA, V_VIS, V_VIS_AD, V_VIS_BD, V_DELTA_MAX, V_LEAKAGE, V_DEAD_ZONE, V_REF_GAIN,
- V_REF_SPEED, V_W_MAX, V_LAYER_GAIN, V_GATE, V_GATE_CHI2) = (VECTOR_OFFSETS[name] for name, _ in CONTROLLER_VECTOR)
+ V_REF_SPEED, V_W_MAX, V_LAYER_GAIN, V_GATE, V_GATE_CHI2, V_GATE_SIGMAS, V_GATE_FORGET) = (VECTOR_OFFSETS[name] for name, _ in CONTROLLER_VECTOR)
 
 #: Status codes of :func:`controller_step` (0: fine), numbered as the loop's statuses.
 STEP_STATUS = {4: "controller state not finite", 6: "J = T J̄ singular",
@@ -357,19 +358,25 @@ def controller_step(xc, s, Z, w, tau, sd, image, elapsed, dt_next, keep, last, f
             sm = (s[0], s[1])
     gated = flags[F_GATED] == 1
     count = 0.0
+    scale2 = 0.0
     if gated:
         count = xc[flags[AT_GATE_COUNT]]
+        scale2 = xc[flags[AT_GATE_COUNT] + 1]       # σ̂² of the accepted innovations [m²]
         if image:
+            nu = (sm[0] - v1[0], sm[1] - v1[1])
             if vse:
                 reject = vse_innovation_distance(xv, Pv, sm[0], sm[1], cv[V_VSE_R]) > \
                     cv[V_GATE_CHI2]
             else:
-                reject = gate_rejects((sm[0] - v1[0], sm[1] - v1[1]), cv[V_GATE])
+                reject = gate_rejects(nu, max(cv[V_GATE], cv[V_GATE_SIGMAS]
+                                              * np.sqrt(scale2)))
             if reject and count < flags[F_MAX_REJECTS]:
                 image = False
                 count = count + 1.0
             else:                        # accepted (after max_rejects: corrected as usual,
                 count = 0.0              # so that η̂ learns the motion it had missed)
+                a_f = cv[V_GATE_FORGET]
+                scale2 = (1.0 - a_f) * scale2 + a_f * 0.5 * (nu[0] * nu[0] + nu[1] * nu[1])
         if visual and not vse and not image:
             sm = v1                      # the prediction, in place of a missing point
     vis_correction = CORRECTION_NONE
@@ -464,6 +471,7 @@ def controller_step(xc, s, Z, w, tau, sd, image, elapsed, dt_next, keep, last, f
         xc[at + ch] = next_command_memory(tau_d[ch], tau_mem[ch], keep, deriv_filter)
     if gated:
         xc[flags[AT_GATE_COUNT]] = count
+        xc[flags[AT_GATE_COUNT] + 1] = scale2
     if n_lat > 0:                        # the last N frames' wheel speeds, oldest first
         aw = flags[AT_W_HIST]
         for i in range(3 * (n_lat - 1)):
