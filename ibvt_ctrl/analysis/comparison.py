@@ -22,11 +22,13 @@ from ..sensing import CameraConditions
 from ..sim.engines import simulate
 from .metrics import steady_state_metrics
 
-__all__ = ["COMPARED_CONTROLLERS", "IDEAL_CASE", "CameraCase", "CaseRecord", "camera_cases",
-           "run_case", "run_cases", "summarize", "winners", "TIE_RATIO", "PAPER_CLAIMS",
-           "degradation", "claim_verdicts"]
+__all__ = ["COMPARED_CONTROLLERS", "IDEAL_CASE", "ONSET_S", "CameraCase", "CaseRecord",
+           "camera_cases", "onset_cases",
+           "run_case", "run_cases", "summarize", "winners", "TIE_RATIO", "TIE_PX", "PAPER_CLAIMS",
+           "FAILED_PX", "degradation", "degrades", "claim_verdicts", "paired_difference",
+           "paired_call"]
 
-COMPARED_CONTROLLERS = ("adaptive-eso", "kalman-vse", "backstepping")
+COMPARED_CONTROLLERS = ("adaptive-eso", "robust-eso", "kalman-vse", "backstepping")
 #: Key of the ideal-camera case of :func:`camera_cases`, the reference of :func:`degradation`.
 IDEAL_CASE = "ideal"
 
@@ -61,6 +63,29 @@ class CameraCase:
         if self.maneuver:
             return maneuver_scenario(self.maneuver_times, t_final=t_final, camera_conditions=cond)
         return paper_scenario(t_final=t_final, camera_conditions=cond)
+
+
+#: When the impairments of :func:`onset_cases` switch on [s]: after the start-up transient
+#: (the paper start's kilovolt transient is over by 1 s).
+ONSET_S = 2.0
+
+
+def onset_cases(cases, onset_s: float = ONSET_S) -> list:
+    """The camera impairments of ``cases`` switched on at ``onset_s`` [s] instead of t = 0
+    (``CameraConditions.onset_s``), key ``"<key>@<onset>s"``: the steady-state robustness
+    apart from the start-up's. Left out: the ideal camera, the occlusion and the manoeuvre,
+    which already happen in the steady state, and quantization, which ``onset_s`` does not
+    switch."""
+    out = []
+    for c in cases:
+        k = c.conditions
+        timed = (k.noise_px > 0 or k.outlier_prob > 0 or k.latency_frames > 0 or k.jitter > 0
+                 or k.drop_prob > 0)             # what onset_s switches (not quantization)
+        if c.key == IDEAL_CASE or c.maneuver or k.occlusions or not timed:
+            continue
+        out.append(CameraCase(f"{c.name}, from t = {onset_s:g} s",
+                              c.conditions.replace(onset_s=onset_s), key=f"{c.key}@{onset_s:g}s"))
+    return out
 
 
 def camera_cases(t_final: float = 20.0) -> list:
@@ -221,8 +246,12 @@ def summarize(records) -> dict:
     return summary
 
 
-#: Errors within this ratio of each other count as a tie.
+#: The tie band: errors within this ratio of each other, or within :data:`TIE_PX` of each
+#: other, count as a tie (both must be exceeded for "better" or "degrades").
 TIE_RATIO = 1.1
+TIE_PX = 0.5
+#: The error [px] a failed run is given in a paired comparison: worse than any real one.
+FAILED_PX = 1e9
 
 
 def winners(summary, contenders=("adaptive-eso", "kalman-vse")) -> dict:
@@ -265,50 +294,128 @@ PAPER_CLAIMS = {
 
 def degradation(summary, case: str, controller: str, ideal: str = IDEAL_CASE):
     """How much worse ``controller`` does under ``case`` than on the ideal camera (case
-    keys): the failure rate, and the ratio of the worst max |e_x| (None when every run
-    failed)."""
+    keys): the failure rate, the ratio and the absolute change [px] of the worst max |e_x|
+    (None when every run failed)."""
     s, s0 = summary[case][controller], summary[ideal][controller]
-    ratio = None
+    ratio = change = None
     if "worst_max_error_px" in s and "worst_max_error_px" in s0:
-        ratio = s["worst_max_error_px"]["x"] / s0["worst_max_error_px"]["x"]
-    return s["failure_rate"], ratio
+        e, e0 = s["worst_max_error_px"]["x"], s0["worst_max_error_px"]["x"]
+        ratio, change = (e / e0 if e0 > 0 else math.inf), e - e0
+    return s["failure_rate"], ratio, change
 
 
-def claim_verdicts(summary, claims=PAPER_CLAIMS, kalman="kalman-vse", eso="adaptive-eso"):
-    """Judge each claim by how each estimator degrades against its own ideal-camera result
-    (not by which is better in absolute terms). A condition supports the claim when the
-    Kalman VSE fails more often, or, neither failing, degrades more than :data:`TIE_RATIO`
-    times as much as the ESO controller; it contradicts it in the opposite case; otherwise
-    it is neutral. ``{claim: (verdict, [(case key, 'supports'|'contradicts'|'neutral',
-    detail)])}`` with verdict ``supported``, ``not supported``, ``partly supported``,
-    ``undecided`` or ``no data``."""
+def degrades(failure_rate, ratio, change, ideal_failure_rate=0.0) -> bool:
+    """True when a controller is worse than on the ideal camera beyond the tie band: it
+    fails more often, or its worst error grows by more than :data:`TIE_RATIO` *and* by more
+    than :data:`TIE_PX`. An improvement is never a degradation."""
+    if failure_rate > ideal_failure_rate:
+        return True
+    return ratio is not None and ratio > TIE_RATIO and change > TIE_PX
+
+
+def claim_verdicts(summary, claims=PAPER_CLAIMS, kalman="kalman-vse", eso="adaptive-eso",
+                   onset: str | None = None):
+    """Judge each claim (the Kalman VSE needs this, the ESO controller does not) by how each
+    estimator degrades against its own ideal-camera result, with the tie band
+    (:func:`degrades`: the ratio and the absolute change must both exceed it). A condition
+    **supports** the claim only when the Kalman VSE itself degrades and the ESO controller
+    does not; it **contradicts** it when the ESO controller degrades and the Kalman VSE does
+    not; otherwise (both degrade, or neither) it is **neutral**. An improvement of either
+    is not a degradation, so it is never evidence. ``{claim: (verdict, [(case key, call,
+    detail)])}`` with verdict ``supported`` (every condition supports), ``partly supported``
+    (some support), ``not supported`` (none supports, some contradict), ``undecided`` (all
+    neutral) or ``no data``. ``onset``: None judges the conditions from t = 0, ``"2s"``
+    those of :func:`onset_cases` (keys ``"<key>@2s"``)."""
     out = {}
     for claim, cases in claims.items():
         rows = []
         for case in summary:
-            if case not in cases or IDEAL_CASE not in summary:
+            if case.split("@")[0] not in cases or IDEAL_CASE not in summary:
                 continue
-            fk, rk = degradation(summary, case, kalman)
-            fe, re_ = degradation(summary, case, eso)
-            detail = (f"{kalman}: fails {fk:.0%}" + (f", error ×{rk:.2g} of ideal" if rk else "")
-                      + f"; {eso}: fails {fe:.0%}" + (f", error ×{re_:.2g} of ideal" if re_ else ""))
-            if fk != fe:
-                call = "supports" if fk > fe else "contradicts"
-            elif rk is not None and re_ is not None and max(rk, re_) > TIE_RATIO * min(rk, re_):
-                call = "supports" if rk > re_ else "contradicts"
-            else:
-                call = "neutral"
+            if (case.partition("@")[2] or None) != onset:
+                continue
+            f0k = summary[IDEAL_CASE][kalman]["failure_rate"]
+            f0e = summary[IDEAL_CASE][eso]["failure_rate"]
+            fk, rk, ck = degradation(summary, case, kalman)
+            fe, re_, ce = degradation(summary, case, eso)
+            dk, de = degrades(fk, rk, ck, f0k), degrades(fe, re_, ce, f0e)
+
+            def part(name, f, r, c):
+                txt = f"{name}: fails {f:.0%}"
+                if r is not None:
+                    txt += f", worst error ×{r:.2g} ({c:+.2f} px) of its ideal"
+                return txt
+
+            detail = part(kalman, fk, rk, ck) + "; " + part(eso, fe, re_, ce)
+            call = ("supports" if dk and not de else "contradicts" if de and not dk
+                    else "neutral")
             rows.append((case, call, detail))
         calls = [c for _, c, _ in rows]
         if not rows:
             verdict = "no data"
         elif all(c == "supports" for c in calls):
             verdict = "supported"
-        elif "supports" not in calls and "contradicts" in calls:
-            verdict = "not supported"
-        elif "supports" in calls and "contradicts" in calls or "supports" in calls:
+        elif "supports" in calls:
             verdict = "partly supported"
+        elif "contradicts" in calls:
+            verdict = "not supported"
         else:
             verdict = "undecided"
         out[claim] = (verdict, rows)
     return out
+
+
+def paired_difference(records, case: str, a: str, b: str, n_boot: int = 2000,
+                      seed: int = 0, level: float = 0.95) -> dict:
+    """The paired comparison of controllers ``a`` and ``b`` on condition ``case`` (the same
+    seeds, so the same frames and noise): per seed the difference ``e_a - e_b`` of the
+    maximum steady-state |e_x| [px], a failed run ranked worst (its error +inf); the median
+    difference and a percentile bootstrap confidence interval of it (``n_boot`` resamples of
+    the seeds, seeded). Also the medians of each side. ``None`` entries where a median is
+    infinite (more than half of the runs failed)."""
+    by = {}
+    for r in records:
+        if r.case == case and r.controller in (a, b):
+            by.setdefault(r.seed, {})[r.controller] = (r.max_error_px[0] if r.ok else math.inf)
+    seeds = sorted(sd for sd, v in by.items() if a in v and b in v)
+    if not seeds:
+        raise ValueError(f"no paired runs of {a!r} and {b!r} on case {case!r}")
+    ea = np.array([by[sd][a] for sd in seeds])
+    eb = np.array([by[sd][b] for sd in seeds])
+    # A failure ranks worst: an error of FAILED_PX, larger than any real one, so that the
+    # median and its quantiles stay finite numbers; both failed is a tie.
+    fa, fb = np.isinf(ea), np.isinf(eb)
+    d = np.where(fa, FAILED_PX, ea) - np.where(fb, FAILED_PX, eb)
+    rng = np.random.default_rng(seed)
+    boot = np.median(d[rng.integers(0, d.size, (n_boot, d.size))], axis=1)
+    lo, hi = np.quantile(boot, [(1 - level) / 2, (1 + level) / 2])
+
+    def fin(v):
+        return None if not np.isfinite(v) or abs(v) >= 0.5 * FAILED_PX else float(v)
+
+    return {"case": case, "a": a, "b": b, "seeds": len(seeds),
+            "failures": {a: int(fa.sum()), b: int(fb.sum())},
+            "median_a_px": fin(np.median(ea)), "median_b_px": fin(np.median(eb)),
+            "median_difference_px": fin(np.median(d)),
+            "ci_px": [float(lo), float(hi)], "level": level}
+
+
+def paired_call(pd: dict) -> str:
+    """``"<a> better"``, ``"<b> better"``, ``"tie"``, ``"undecided"`` or ``"both fail"`` (every
+    run of each) from a
+    :func:`paired_difference`: better when the whole confidence interval of the median
+    difference lies beyond the tie band on one side (more than :data:`TIE_PX` and more than
+    ``TIE_RATIO - 1`` of the better side's median), a tie when it lies inside the band,
+    undecided otherwise."""
+    if pd["failures"][pd["a"]] == pd["failures"][pd["b"]] == pd["seeds"]:
+        return "both fail"
+    lo, hi = pd["ci_px"]
+    ref = [m for m in (pd["median_a_px"], pd["median_b_px"]) if m is not None]
+    band = max(TIE_PX, (TIE_RATIO - 1.0) * (min(ref) if ref else 0.0))
+    if hi < -band:
+        return f"{pd['a']} better"
+    if lo > band:
+        return f"{pd['b']} better"
+    if -band <= lo and hi <= band:
+        return "tie"
+    return "undecided"

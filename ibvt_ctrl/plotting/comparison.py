@@ -6,7 +6,8 @@ from matplotlib.figure import Figure
 
 __all__ = ["condition_bars_figure", "condition_traces_figure", "estimator_figure"]
 
-_COLORS = {"adaptive-eso": "tab:orange", "kalman-vse": "tab:blue", "backstepping": "tab:gray"}
+_COLORS = {"adaptive-eso": "tab:orange", "robust-eso": "tab:green", "kalman-vse": "tab:blue",
+           "backstepping": "tab:gray"}
 
 
 def condition_bars_figure(summary, cases, controllers, title: str, labels=None) -> Figure:

@@ -7,12 +7,16 @@ import numpy as np
 from ..analysis.comparison import (
     COMPARED_CONTROLLERS,
     IDEAL_CASE,
+    ONSET_S,
+    TIE_PX,
     TIE_RATIO,
     camera_cases,
     claim_verdicts,
+    onset_cases,
+    paired_call,
+    paired_difference,
     run_cases,
     summarize,
-    winners,
 )
 from ..errors import IbvtError
 from ..laws.eso import DiscreteESO
@@ -57,21 +61,26 @@ def _gain_section(rho: float, Ts: float, r: float = 1e-4):
 @register_study("eso-vs-kalman", "ESO versus Kalman visual state estimator under realistic "
                                  "camera conditions")
 def run_eso_kalman_study(quick: bool = False, progress=None) -> StudyOutput:
-    """Run the study (quick: one seed, 4 s horizon, eight of the conditions);
+    """Run the study (quick: two seeds, 4 s horizon, eight of the conditions);
     ``progress(done, total)`` per run."""
     t_final = 4.0 if quick else 20.0
-    seeds = [0] if quick else [0, 1, 2]
+    seeds = [0, 1] if quick else list(range(10))
     cases = camera_cases(t_final)
     if quick:   # a smoke test of every code path: one condition of each kind
         keep = (IDEAL_CASE, "noise-2px", "outliers", "latency-1", "jitter-20", "dropped-20",
                 "occlusion", "maneuver")
         cases = [c for c in cases if c.key in keep]
-    records = run_cases(cases, seeds, t_final=t_final, progress=progress)
-    summary = summarize(records)     # by case key, as are win and the records
-    win = winners(summary)
-    names = [c.name for c in cases]
-    name_of = {c.key: c.name for c in cases}
+    late = onset_cases(cases, ONSET_S if not quick else 1.0)
+    records = run_cases(cases + late, seeds, t_final=t_final, progress=progress)
+    summary = summarize(records)     # by case key, as are the records
+    all_cases = cases + late
+    names = [c.name for c in all_cases]
+    name_of = {c.key: c.name for c in all_cases}
     ctrls = list(COMPARED_CONTROLLERS)
+    pairs = (("kalman-vse", "adaptive-eso"), ("kalman-vse", "robust-eso"))
+    paired = {(c.key, a, b): paired_difference(records, c.key, a, b)
+              for c in all_cases for a, b in pairs}
+    calls = {k: paired_call(v) for k, v in paired.items()}
 
     # Traces of a few conditions (seed 0), for the figures.
     shown = (("maneuver",) if quick else ("noise-2px", "latency-1", "occlusion", "maneuver"))
@@ -87,7 +96,7 @@ def run_eso_kalman_study(quick: bool = False, progress=None) -> StudyOutput:
     man = traces.get("maneuver", {})
     traces_md = "![traces](traces.png)" if traces else ""
     figures = {
-        "conditions": condition_bars_figure(summary, [c.key for c in cases], ctrls,
+        "conditions": condition_bars_figure(summary, [c.key for c in all_cases], ctrls,
                                             "Worst steady-state error and voltage chatter per "
                                             "camera condition", labels=names),
         "estimators": estimator_figure(man.get("kalman-vse"), man.get("adaptive-eso"),
@@ -118,18 +127,36 @@ def run_eso_kalman_study(quick: bool = False, progress=None) -> StudyOutput:
     failures = [f"- {case.name} · {ctrl}: " + "; ".join(summary[case.key][ctrl]["failures_detail"])
                 for case in cases for ctrl in ctrls if summary[case.key][ctrl]["failures"]]
 
-    wins = {"adaptive-eso": [], "kalman-vse": []}
-    verdict_lines = []
-    for case in cases:
-        winner, ratio, why = win[case.key]
-        if winner is None:
-            verdict_lines.append(f"- {case.name}: neither ({why}).")
-            continue
-        else:
-            wins[winner].append(case.key)
-            verdict_lines.append(f"- {case.name}: **{winner}**"
-                                 + (f", {ratio:.1f}× lower worst max |e_x|"
-                                    if ratio is not None else f" ({why})") + ".")
+    def _cell(pd):
+        def m(v, f):
+            return f"{v:.2f}" if v is not None else f"failed ({f}/{pd['seeds']})"
+        lo, hi = pd["ci_px"]
+        ci = "—" if max(abs(lo), abs(hi)) >= 1e8 else f"[{lo:+.2f}, {hi:+.2f}]"
+        return (f"{m(pd['median_a_px'], pd['failures'][pd['a']])} | "
+                f"{m(pd['median_b_px'], pd['failures'][pd['b']])} | {ci}")
+
+    pair_head = ("| condition | seeds | kalman-vse | adaptive-eso | median difference, 95 % CI [px] "
+                 "| call | robust-eso | median difference, 95 % CI [px] | call |\n"
+                 "|---|---|---|---|---|---|---|---|---|")
+    pair_lines = [pair_head]
+    tally = {}
+    for c in all_cases:
+        pa = paired[(c.key, "kalman-vse", "adaptive-eso")]
+        pr = paired[(c.key, "kalman-vse", "robust-eso")]
+        ca, cr = calls[(c.key, "kalman-vse", "adaptive-eso")], calls[(c.key, "kalman-vse",
+                                                                          "robust-eso")]
+        for pair, call in ((("kalman-vse", "adaptive-eso"), ca), (("kalman-vse", "robust-eso"), cr)):
+            tally.setdefault(pair, {}).setdefault(call, []).append(c.key)
+        m_r = (f"{pr['median_b_px']:.2f}" if pr["median_b_px"] is not None
+               else f"failed ({pr['failures']['robust-eso']}/{pr['seeds']})")
+        lo, hi = pr["ci_px"]
+        ci_r = "—" if max(abs(lo), abs(hi)) >= 1e8 else f"[{lo:+.2f}, {hi:+.2f}]"
+        pair_lines.append(f"| {c.name} | {pa['seeds']} | {_cell(pa)} | {ca} | {m_r} | {ci_r} | "
+                          f"{cr} |")
+
+    def _tally(pair):
+        t = tally.get(pair, {})
+        return ", ".join(f"{k}: {len(v)}" for k, v in sorted(t.items()))
 
     def _u(case, ctrl):
         return summary.get(case, {}).get(ctrl, {}).get("mean_rms_voltage_V")
@@ -154,15 +181,22 @@ def run_eso_kalman_study(quick: bool = False, progress=None) -> StudyOutput:
               f"same frame); the Kalman VSE takes Z from its filtered ŷ. No controller here "
               f"gates implausible measurements.")
     claim_lines = []
-    for claim, (verdict, rows_) in claim_verdicts(summary).items():
-        detail = "; ".join(f"{name_of[case]}: {call} ({d})" for case, call, d in rows_) or "no condition"
-        claim_lines.append(f"- needs {claim}: **{verdict}** here — {detail}.")
+    onset_label = f"{ONSET_S if not quick else 1.0:g}s"
+    for eso in ("adaptive-eso", "robust-eso"):
+        for onset, when in ((None, "impairments from t = 0 (start-up included)"),
+                            (onset_label, f"impairments from t = {onset_label[:-1]} s "
+                                          f"(steady state)")):
+            claim_lines.append(f"\n**Against {eso}, {when}:**\n")
+            for claim, (verdict, rows_) in claim_verdicts(summary, eso=eso, onset=onset).items():
+                detail = ("; ".join(f"{name_of[case]}: {call} ({d})" for case, call, d in rows_)
+                          or "no condition")
+                claim_lines.append(f"- needs {claim}: **{verdict}** — {detail}.")
     gains, gain_md = _gain_section(45.0, 0.01)
     g = paper_parameters().gains
     vp = KalmanVSEParams()
     md = f"""The paper argues (§I) that a Kalman-filter visual state estimator (its ref. [9]) needs
 Gaussian noise, smooth motion and uniform sampling, while its adaptive law and ESOs do not.
-Here the three controllers run on the paper's scenario ({t_final:g} s{", quick mode" if quick else ""};
+Here the four controllers run on the paper's scenario ({t_final:g} s{", quick mode" if quick else ""};
 steady state from {0.25 * t_final:g} s; sampled engine, 10 ms camera) under each camera condition, with
 {len(seeds)} seed(s) for the random conditions:
 
@@ -172,6 +206,9 @@ steady state from {0.25 * t_final:g} s; sampled engine, 10 ms camera) under each
   Joseph-form update, tested against filterpy) on s(k+1) = s(k) + Δt(Φθ + Jϖ) with θ a random
   walk (q_θ = {vp.q_theta:g} (m/s)²/s, assumed pixel noise {vp.pixel_noise_px:g} px), eqs. 39–41 with
   the feed-forward −Φθ̂ in place of the sgn·δ̂ term, the same ESOs for ε and d.
+- **robust-eso**: the paper's structure with the modifications of `docs/robust.md` (a visual
+  ESO that estimates the target's image motion, bounded adaptation, scaled boundary layer,
+  stiff torque loop), at its defaults; no voltage limit here, as for the others.
 - **backstepping**: the paper's standard backstepping baseline.
 
 Lost frames: the ESO controllers hold the last image; the Kalman VSE predicts only. Jittered
@@ -194,21 +231,38 @@ Failures (diverged or target lost; the time is when the simulation stopped):
 
 {timing}
 
-## Where each one wins
+## Which estimator is better, with a confidence
 
-Comparing adaptive-eso and kalman-vse by worst-case maximum steady-state |e_x| (a
-controller that fails in any run loses):
+Paired comparison per condition: the same seeds, so the same frames and noise for every
+controller. Per seed the difference of the maximum steady-state |e_x| (kalman-vse minus the ESO
+controller), a failed run ranked worst; the median difference and a 95 % percentile-bootstrap
+confidence interval of it (2000 resamples, seeded). **Better** when the whole interval lies beyond
+the tie band (±{TIE_PX:g} px and ±{100 * (TIE_RATIO - 1):.0f} % of the better median), **tie** when it
+lies inside, **undecided** otherwise. Medians of max |e_x| [px]; "failed (k/n)" when more than half
+of the runs failed. Conditions "from t = {onset_label[:-1]} s" switch the impairment on after the
+start-up transient, so that start-up and steady-state robustness are read apart.
 
-{chr(10).join(verdict_lines)}
+{chr(10).join(pair_lines)}
 
-adaptive-eso wins {len(wins["adaptive-eso"])} of {len(names)} conditions, kalman-vse
-{len(wins["kalman-vse"])}. The paper's three claims (§I: the Kalman VSE needs Gaussian
-noise, smooth motion and uniform sampling; the adaptive law and ESOs do not) are about how
-each estimator degrades, so they are judged against each controller's own ideal-camera
-result: a condition supports a claim when the Kalman VSE fails more often or degrades more
-(by more than {TIE_RATIO:g}×) than the ESO controller:
+Tally, kalman-vse against adaptive-eso: {_tally(("kalman-vse", "adaptive-eso"))}; against
+robust-eso: {_tally(("kalman-vse", "robust-eso"))}.
 
+**The paper's §I claims** (the Kalman VSE needs Gaussian noise, smooth motion and uniform
+sampling; the adaptive law and ESOs do not) are about how each estimator degrades, so each is
+judged against its own ideal-camera result, by the worst max |e_x| over the seeds and the failure
+rate. A controller **degrades** under a condition when it fails more often than on the ideal camera,
+or when its worst error grows by more than ×{TIE_RATIO:g} *and* by more than {TIE_PX:g} px. A condition
+**supports** a claim only when the Kalman VSE degrades and the ESO controller does not; it
+**contradicts** it when the ESO controller degrades and the Kalman VSE does not; otherwise it is
+neutral. An improvement of either side is never evidence.
 {chr(10).join(claim_lines)}
+
+**What is not yet equal between them.** Every controller here takes the raw image point; the
+Kalman VSE filters it (its ŝ, and its depth from ŷ), the ESO controllers take the depth Z = λh/y
+from the raw y, so an outlier or a heavy-tailed sample hits their J⁻¹ directly: the comparison
+under outliers and Student-t noise is partly one of measurement paths. Nobody is told the camera's
+latency. A common gated measurement path and a known latency for every controller are not in this
+study yet.
 
 Control effort: from the ideal camera to 0.5 px of Gaussian noise the RMS steady-state
 voltage goes {effort}. All three laws differentiate their virtual commands ϖ_d and τ_d
@@ -239,13 +293,18 @@ above (about 1 % of their range; the test allows 3 %) (`tests/test_kalman.py::te
     metrics = {"t_final_s": t_final, "seeds": seeds, "quick": quick,
                "controllers": ctrls, "conditions": names,
                "summary": {name_of[key]: s for key, s in summary.items()},
-               "winners": {name_of[key]: {"winner": w, "ratio": r, "why": why}
-                           for key, (w, r, why) in win.items()},
+               "paired": [dict(v, call=calls[k], case=name_of[k[0]])
+                          for k, v in paired.items()],
                "gain_equivalence": gains,
                "runs": [{k: (name_of[v] if k == "case" else v) for k, v in rec.__dict__.items()
                          if k != "wall_time_s"} for rec in records]}
-    headline = (f"adaptive-eso better in {len(wins['adaptive-eso'])}, kalman-vse in "
-                f"{len(wins['kalman-vse'])} of {len(names)} camera conditions")
+    def _n(pair, who):
+        return len(tally.get(pair, {}).get(f"{who} better", []))
+
+    headline = (f"of {len(names)} conditions, {_n(pairs[0], 'kalman-vse')} kalman-vse better and "
+                f"{_n(pairs[0], 'adaptive-eso')} adaptive-eso better; {_n(pairs[1], 'kalman-vse')} "
+                f"kalman-vse and {_n(pairs[1], 'robust-eso')} robust-eso better (95 % CI, tie "
+                f"band ±{TIE_PX:g} px/±{100 * (TIE_RATIO - 1):.0f} %)")
     timing = {"run_wall_time_s": {f"{name_of[r.case]} · {r.controller} · seed {r.seed}": r.wall_time_s
                                   for r in records}}
     return StudyOutput(title="ESO versus Kalman visual state estimator", markdown=md,
