@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass, fields, replace
 
 from .laws.kalman import KalmanVSEParams
+from .laws.measurement import GateTuning
 from .laws.options import ControllerOptions
 from .laws.robust import RobustTuning
 from .params import CameraParams, GainParams, MotorParams, RobotParams
@@ -39,8 +40,9 @@ def scenario_from_mapping(data: dict, source: str = "scenario file"):
     :class:`~ibvt_ctrl.sensing.CameraConditions` (``occlusions = [[t0, t1], ...]``), and
     ``[controller]`` with the fields of :class:`~ibvt_ctrl.laws.options.ControllerOptions`
     but ``period`` (the scenario's ``dt`` sets it), its sub-tables ``[controller.kalman]``
-    (:class:`~ibvt_ctrl.laws.kalman.KalmanVSEParams`) and ``[controller.robust]``
-    (:class:`~ibvt_ctrl.laws.robust.RobustTuning`): the scenario's
+    (:class:`~ibvt_ctrl.laws.kalman.KalmanVSEParams`), ``[controller.robust]``
+    (:class:`~ibvt_ctrl.laws.robust.RobustTuning`) and ``[controller.gate]``
+    (:class:`~ibvt_ctrl.laws.measurement.GateTuning`): the scenario's
     ``controller_options``, on top of the base scenario's.
     """
     if not isinstance(data, dict):
@@ -142,10 +144,11 @@ _CONTROLLER_KEY_TYPES = {"derivative": (str, type(None)), "eso_form": str,
                          "voltage_limit": (float, type(None)), "motor_zoh_compensation": bool,
                          "visual_observer": bool, "bounded_adaptation": bool,
                          "scaled_layer": bool, "stiff_torque_loop": bool, "command_limits": bool,
-                         "reference_trajectory": bool}
+                         "reference_trajectory": bool, "measurement": str,
+                         "known_latency_frames": int}
 
 #: Sub-tables of ``[controller]`` and the dataclass each one sets.
-_CONTROLLER_TABLES = {"kalman": KalmanVSEParams, "robust": RobustTuning}
+_CONTROLLER_TABLES = {"kalman": KalmanVSEParams, "robust": RobustTuning, "gate": GateTuning}
 
 
 def _controller_options(table, base: ControllerOptions, source: str) -> ControllerOptions:

@@ -196,5 +196,8 @@ def test_eso_vs_kalman_study_builds_its_report(monkeypatch):
     assert "needs Gaussian noise: **no data**" in out.markdown   # no claim condition run
     calls = {(p["case"], p["b"]): p["call"] for p in out.metrics["paired"]}
     assert set(calls) == {(c, b) for c in out.metrics["summary"]
-                          for b in ("adaptive-eso", "robust-eso")}
+                          for b in ("adaptive-eso", "robust-eso", "adaptive-eso, fair",
+                                    "robust-eso, fair")}
+    # the fair configuration (gated path, told the latency) is its own table
+    assert "| ideal camera | kalman-vse, fair | 1 | 0 |" in out.markdown
     assert "| ideal camera | kalman-vse | 1 | 0 |" in out.markdown

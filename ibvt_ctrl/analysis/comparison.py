@@ -24,7 +24,8 @@ from .metrics import steady_state_metrics
 
 __all__ = ["COMPARED_CONTROLLERS", "IDEAL_CASE", "ONSET_S", "CameraCase", "CaseRecord",
            "camera_cases", "onset_cases",
-           "run_case", "run_cases", "summarize", "winners", "TIE_RATIO", "TIE_PX", "PAPER_CLAIMS",
+           "VARIANTS", "variant_options", "run_case", "run_cases", "summarize", "winners",
+           "TIE_RATIO", "TIE_PX", "PAPER_CLAIMS",
            "FAILED_PX", "degradation", "degrades", "claim_verdicts", "paired_difference",
            "paired_call"]
 
@@ -136,21 +137,50 @@ class CaseRecord:
     theta_err_rms: float | None = None      # θ̂ - θ [m/s] (kalman-vse)
     frames_lost: int = 0
     wall_time_s: float = 0.0
+    variant: str = "raw"                    # the measurement path (VARIANTS)
+
+    @property
+    def label(self) -> str:
+        """The controller and, but for the raw path, the variant: what tables group by."""
+        return self.controller if self.variant == "raw" else f"{self.controller}, {self.variant}"
 
 
 def _rms(a):
     return float(np.sqrt(np.mean(np.square(a))))
 
 
+#: The measurement paths the study runs: ``"raw"`` (the paper's: the raw point, nobody told
+#: the latency) and ``"fair"`` (every controller on the gated path, told the camera's
+#: latency where it is there from the start).
+VARIANTS = ("raw", "fair")
+
+
+def variant_options(case: CameraCase, variant: str) -> ControllerOptions:
+    """The controller options of ``variant`` on ``case``: the raw path, or the gated one
+    told the latency (``known_latency_frames``; 0 when the latency switches on later: a
+    constant compensation would be wrong before it)."""
+    if variant not in VARIANTS:
+        raise ValueError(f"variant = {variant!r} must be one of {VARIANTS}")
+    if variant == "raw":
+        return ControllerOptions()
+    c = case.conditions
+    known = c.latency_frames if c.onset_s == 0.0 else 0
+    return ControllerOptions(measurement="gated", known_latency_frames=known)
+
+
 def run_case(case: CameraCase, controller: str, seed: int, t_final: float = 20.0,
-             options: ControllerOptions | None = None) -> CaseRecord:
-    """Simulate one controller on one condition and seed (sampled engine, 10 ms)."""
+             options: ControllerOptions | None = None, variant: str = "raw") -> CaseRecord:
+    """Simulate one controller on one condition and seed (sampled engine, 10 ms), with the
+    options of ``variant`` (:func:`variant_options`) unless ``options`` are given."""
     sc = case.scenario(seed, t_final)
+    if options is None:
+        options = variant_options(case, variant)
     try:
         res = simulate(sc, controller, "sampled", options=options)
     except IbvtError as exc:
         return CaseRecord(case.key, controller, seed, False, f"{type(exc).__name__}: "
-                          f"{getattr(exc, 'condition', str(exc))}", getattr(exc, "t", None))
+                          f"{getattr(exc, 'condition', str(exc))}", getattr(exc, "t", None),
+                          variant=variant)
     m = steady_state_metrics(res)
     mask = res.t >= sc.steady_state_start
     u = res.stack(("u1", "u2"))[mask]
@@ -160,7 +190,7 @@ def run_case(case: CameraCase, controller: str, seed: int, t_final: float = 20.0
                      rms_voltage_V=_rms(u), max_voltage_V=m["max_abs_voltage_V"],
                      voltage_tv_V=m["voltage_total_variation_V"],
                      frames_lost=int(res.info.get("frames_lost", 0)),
-                     wall_time_s=res.wall_time_s)
+                     wall_time_s=res.wall_time_s, variant=variant)
     if controller != "backstepping":
         rec.eps_err_rms = _rms((res.stack(("eps_hat1", "eps_hat2"))
                                 - res.stack(("eps1", "eps2")))[mask])
@@ -176,8 +206,9 @@ def _run_tuple(args):
 
 
 def run_cases(cases, seeds, t_final: float = 20.0, controllers=COMPARED_CONTROLLERS,
-              executor: Executor | None = None, progress=None) -> list:
-    """Run every (case, controller, seed): random cases with each seed, the others once.
+              executor: Executor | None = None, progress=None, variants=("raw",)) -> list:
+    """Run every (case, controller, variant, seed): random cases with each seed, the others
+    once; ``variants`` of :data:`VARIANTS`.
 
     Parameters
     ----------
@@ -189,10 +220,10 @@ def run_cases(cases, seeds, t_final: float = 20.0, controllers=COMPARED_CONTROLL
     Returns
     -------
     list of CaseRecord
-        In the order (case, controller, seed), whatever order the runs finish in.
+        In the order (case, controller, variant, seed), whatever order the runs finish in.
     """
-    jobs = [(case, ctrl, seed, t_final)
-            for case in cases for ctrl in controllers
+    jobs = [(case, ctrl, seed, t_final, None, var)
+            for case in cases for ctrl in controllers for var in variants
             for seed in (seeds if case.random else seeds[:1])]
     own = executor is None
     pool = ProcessPoolExecutor(max_workers=os.cpu_count() or 1) if own else executor
@@ -215,7 +246,7 @@ def summarize(records) -> dict:
     estimator errors. Keys ``summary[case key][controller]``."""
     out: dict = {}
     for r in records:
-        out.setdefault(r.case, {}).setdefault(r.controller, []).append(r)
+        out.setdefault(r.case, {}).setdefault(r.label, []).append(r)
     summary: dict = {}
     for case, by_ctrl in out.items():
         summary[case] = {}
@@ -375,8 +406,8 @@ def paired_difference(records, case: str, a: str, b: str, n_boot: int = 2000,
     infinite (more than half of the runs failed)."""
     by = {}
     for r in records:
-        if r.case == case and r.controller in (a, b):
-            by.setdefault(r.seed, {})[r.controller] = (r.max_error_px[0] if r.ok else math.inf)
+        if r.case == case and r.label in (a, b):
+            by.setdefault(r.seed, {})[r.label] = (r.max_error_px[0] if r.ok else math.inf)
     seeds = sorted(sd for sd, v in by.items() if a in v and b in v)
     if not seeds:
         raise ValueError(f"no paired runs of {a!r} and {b!r} on case {case!r}")

@@ -184,9 +184,11 @@ class ControllerCore:
                              f"known_latency_frames={self.latency_frames}) is the sampled "
                              f"controller's measurement path: give a period (engine "
                              f"'sampled'); the continuous controller takes the raw point")
-        #: A visual ESO: robust-eso's, or the gated path's predictor (not fed to the law).
-        self.has_visual_observer = self.has_visual_compensation or (
-            self.gated and not kind.visual_kalman)
+        #: robust-eso's visual ESO (fed to the law).
+        self.has_visual_observer = self.has_visual_compensation
+        #: The gated path's own predictor of the image point (an ESO on ṡ = Jϖ + η): the
+        #: same measurement path for every ESO controller (the Kalman VSE gates on its own).
+        self.has_gate_predictor = self.gated and not kind.visual_kalman
         Ts = self.options.period
         self.sampled = Ts is not None
         if self.has_visual_kalman and not self.sampled:
@@ -214,10 +216,11 @@ class ControllerCore:
                                      and self.options.kalman.disturbance_observer == "kalman")
         self.observer1 = self.observer2 = self.visual_eso = None
         rob = self.options.robust
+        self.gate_eso = None
         if self.sampled and self.has_visual_observer:
-            bw = (rob.visual_bandwidth if self.has_visual_compensation
-                  else self.options.gate.predictor_bandwidth)
-            self.visual_eso = DiscreteESO(bw, Ts, self.options.eso_form)
+            self.visual_eso = DiscreteESO(rob.visual_bandwidth, Ts, self.options.eso_form)
+        if self.sampled and self.has_gate_predictor:
+            self.gate_eso = DiscreteESO(self.options.gate.predictor_bandwidth, Ts, "current")
         lim = self.options.voltage_limit
         #: ϖ_d cap of the command limits [rad/s] (inf without them or without a limit).
         self.wheel_speed_limit = np.inf
@@ -237,6 +240,7 @@ class ControllerCore:
             ("reference_trajectory", self.has_reference),
             ("visual_observer", self.has_visual_observer),
             ("measurement_gate", self.gated),
+            ("gate_predictor", self.has_gate_predictor),
             ("latency_compensation", self.latency_frames > 0),
             ("disturbance_observers", self.has_disturbance_observers),
             ("visual_kalman", self.has_visual_kalman),
@@ -415,9 +419,14 @@ class ControllerCore:
             fixed["s_ref"] = meas[..., 0:2]
         if self.has_visual_observer:    # ŝ at the first image point, η̂ = 0
             fixed["s_hat"] = meas[..., 0:2]
+        if self.has_gate_predictor:     # the gate's predictor at the first image point
+            fixed["g_hat"] = meas[..., 0:2]
         if self.gated:                  # no rejection yet, a wide gate for the transient
-            sig = self.params.camera.from_px(self.options.gate.initial_scale_px)
-            fixed["gate_count"] = np.broadcast_to([0.0, sig * sig], batch + (2,))
+            if self.has_visual_kalman:  # the mean NIS per degree of freedom, started wide
+                wide = (self.options.gate.initial_scale_px / self.options.kalman.pixel_noise_px) ** 2
+            else:                       # σ̂² of the innovations [m²], started wide
+                wide = self.params.camera.from_px(self.options.gate.initial_scale_px) ** 2
+            fixed["gate_count"] = np.broadcast_to([0.0, wide], batch + (2,))
         join = self.layout.join
         state = join(fixed, batch)
         # Two passes: the first finds ϖ_d (independent of the memories), the second τ_d.
@@ -491,6 +500,7 @@ class ControllerCore:
                     vse_dim=self.layout.vse_dim, **self.modifications)
         flag.update(visual_observer=self.has_visual_observer,
                     visual_compensation=self.has_visual_compensation, gated=self.gated,
+                    gate_predictor=self.has_gate_predictor,
                     latency_frames=self.latency_frames,
                     gate_max_rejects=o.gate.max_rejects)
         for b in self.layout.blocks:
@@ -555,6 +565,8 @@ class ControllerCore:
         put("gate", p.camera.from_px(o.gate.gate_px))
         put("gate_chi2", o.gate.chi2)
         put("gate_sigmas", o.gate.gate_sigmas)
+        if self.gate_eso is not None:
+            put("gate_gains", (self.gate_eso.l1, self.gate_eso.l2 / self.gate_eso.period))
         put("gate_forget", min(1.0, o.period / o.gate.scale_time_s))
         flags.setflags(write=False)
         v.setflags(write=False)

@@ -64,6 +64,8 @@ STATE_BLOCKS = (
     ("w_mem", None, ("w_mem1", "w_mem2")),
     ("tau_mem", None, ("tau_mem1", "tau_mem2")),
     ("gate_count", "measurement_gate", ("gate_rejects", "gate_scale")),
+    ("g_hat", "gate_predictor", ("g_hat1", "g_hat2")),
+    ("g_eta", "gate_predictor", ("g_eta1", "g_eta2")),
     ("w_hist", "latency_compensation", _w_hist_names),
 )
 

@@ -65,8 +65,11 @@ class GateTuning:
         Rejections in a row after which the next point is accepted and the predictor
         re-acquires it. Default 5 (50 ms at 100 Hz).
     predictor_bandwidth : float
-        Double pole [rad/s] of the visual ESO that predicts the point for a controller
-        without one of its own (adaptive-eso, backstepping). Default 150 rad/s, robust-eso's.
+        Double pole [rad/s] of the gate's predictor, an ESO on ṡ = Jϖ + η that every ESO
+        controller's gated path runs (robust-eso's visual ESO is a separate one, fed to its
+        law). Its corrected ŷ gives the depth. Default 40 rad/s: slow enough to filter y
+        (its current-form gain on the point is 1 − e^(−2ρTs) = 0.55 at 10 ms), fast enough
+        to follow the paper's 3.3 rad/s target motion.
     """
 
     gate_px: float = 3.0
@@ -75,7 +78,7 @@ class GateTuning:
     initial_scale_px: float = 100.0
     chi2: float = 13.8
     max_rejects: int = 5
-    predictor_bandwidth: float = 150.0
+    predictor_bandwidth: float = 40.0
 
     def __post_init__(self):
         o = "GateTuning"

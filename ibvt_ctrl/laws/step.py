@@ -66,15 +66,16 @@ CONTROLLER_FLAGS = ("bound_estimator", "disturbance_observers", "visual_kalman",
                     "kalman_observers", "eso_linear", "derivative_filter", "voltage_limited",
                     "lyapunov_with_delta", "vse_dim", "visual_observer", "bounded_adaptation",
                     "scaled_layer", "command_limits", "reference_trajectory",
-                    "visual_compensation", "gated", "latency_frames", "gate_max_rejects") + tuple(
+                    "visual_compensation", "gated", "latency_frames", "gate_max_rejects",
+                    "gate_predictor") + tuple(
                         f"at_{b}" for b in STATE_BLOCK_NAMES)
 (F_BOUND, F_OBSERVERS, F_VSE, F_KALMAN_OBSERVERS, F_ESO_LINEAR, F_DERIV_FILTER,
  F_LIMITED, F_WITH_DELTA, F_VSE_DIM, F_VISUAL, F_BOUNDED, F_SCALED_LAYER, F_CMD_LIMITS,
- F_REFERENCE, F_VIS_FF, F_GATED, F_LATENCY, F_MAX_REJECTS,
+ F_REFERENCE, F_VIS_FF, F_GATED, F_LATENCY, F_MAX_REJECTS, F_GATE_PREDICTOR,
  AT_DELTA_HAT, AT_S_REF, AT_S_HAT, AT_ETA_HAT, AT_VSE_X, AT_VSE_P, AT_X1_HAT, AT_EPS_HAT,
- AT_Z1_HAT, AT_D_HAT, AT_DO_COV, AT_W_MEM, AT_TAU_MEM, AT_GATE_COUNT, AT_W_HIST) = range(
-    len(CONTROLLER_FLAGS))
-assert CONTROLLER_FLAGS[AT_W_HIST] == "at_w_hist" and len(CONTROLLER_FLAGS) == 33
+ AT_Z1_HAT, AT_D_HAT, AT_DO_COV, AT_W_MEM, AT_TAU_MEM, AT_GATE_COUNT, AT_G_HAT, AT_G_ETA,
+ AT_W_HIST) = range(len(CONTROLLER_FLAGS))
+assert CONTROLLER_FLAGS[AT_W_HIST] == "at_w_hist" and len(CONTROLLER_FLAGS) == 36
 assert CONTROLLER_FLAGS[AT_S_HAT] == "at_s_hat" and CONTROLLER_FLAGS[F_REFERENCE] == (
     "reference_trajectory")
 
@@ -90,7 +91,7 @@ CONTROLLER_VECTOR = (
     ("voltage_limit", 1), ("delta_bound", 2), ("vis_gains", 2), ("vis_Ad", 4),
     ("vis_Bd", 4), ("delta_max", 2), ("leakage", 1), ("dead_zone", 1), ("ref_gain", 1),
     ("ref_speed", 1), ("w_max", 1), ("layer_gain", 1), ("gate", 1), ("gate_chi2", 1),
-    ("gate_sigmas", 1), ("gate_forget", 1))
+    ("gate_sigmas", 1), ("gate_forget", 1), ("gate_gains", 2))
 
 
 VECTOR_OFFSETS, VECTOR_SIZE = layout_offsets(CONTROLLER_VECTOR)
@@ -98,7 +99,8 @@ VECTOR_OFFSETS, VECTOR_SIZE = layout_offsets(CONTROLLER_VECTOR)
  V_W, V_W_INV, V_SIGMA, V_SGN_WIDTH, V_KAPPA, V_ESO1, V_ESO2, V_ESO1_AD, V_ESO1_BD,
  V_ESO2_AD, V_ESO2_BD, V_DO1, V_DO2, V_VSE_Q, V_VSE_R, V_FILTER_RATE, V_LIMIT,
  V_DELTA, V_VIS, V_VIS_AD, V_VIS_BD, V_DELTA_MAX, V_LEAKAGE, V_DEAD_ZONE, V_REF_GAIN,
- V_REF_SPEED, V_W_MAX, V_LAYER_GAIN, V_GATE, V_GATE_CHI2, V_GATE_SIGMAS, V_GATE_FORGET) = (VECTOR_OFFSETS[name] for name, _ in CONTROLLER_VECTOR)
+ V_REF_SPEED, V_W_MAX, V_LAYER_GAIN, V_GATE, V_GATE_CHI2, V_GATE_SIGMAS, V_GATE_FORGET,
+ V_GATE_GAINS) = (VECTOR_OFFSETS[name] for name, _ in CONTROLLER_VECTOR)
 
 #: Status codes of :func:`controller_step` (0: fine), numbered as the loop's statuses.
 STEP_STATUS = {4: "controller state not finite", 6: "J = T J̄ singular",
@@ -338,12 +340,19 @@ def controller_step(xc, s, Z, w, tau, sd, image, elapsed, dt_next, keep, last, f
             for j in range(n_v):
                 Pv[i, j] = xc[b + n_v * i + j]
     # ---- the measurement path (laws/measurement.py): the known latency, then the gate
+    predictor = flags[F_GATE_PREDICTOR] == 1
+    g1 = g2 = zero2
+    if predictor:                        # the gate's own predictor: prior ĝ, its η̂
+        g1 = _pair(xc, flags[AT_G_HAT])
+        g2 = _pair(xc, flags[AT_G_ETA])
     sm = (s[0], s[1])
     Zm = Z
     n_lat = flags[F_LATENCY]
     if n_lat > 0 and image:
         motion = zero2                   # the controller's own target-motion estimate
-        if visual:
+        if predictor:                    # the measurement path's own estimate
+            motion = g2
+        elif visual:
             motion = v2
         elif vse:
             pm = jacobian_entries(s[0], s[1], Z, lam, J_bar)
@@ -363,27 +372,37 @@ def controller_step(xc, s, Z, w, tau, sd, image, elapsed, dt_next, keep, last, f
         count = xc[flags[AT_GATE_COUNT]]
         scale2 = xc[flags[AT_GATE_COUNT] + 1]       # σ̂² of the accepted innovations [m²]
         if image:
-            nu = (sm[0] - v1[0], sm[1] - v1[1])
-            if vse:
-                reject = vse_innovation_distance(xv, Pv, sm[0], sm[1], cv[V_VSE_R]) > \
-                    cv[V_GATE_CHI2]
-            else:
+            nu = (sm[0] - g1[0], sm[1] - g1[1])
+            if vse:     # χ² on its own innovation, scaled by the mean NIS it has seen
+                d2 = vse_innovation_distance(xv, Pv, sm[0], sm[1], cv[V_VSE_R])
+                reject = d2 > cv[V_GATE_CHI2] * max(1.0, scale2)
+                stat = 0.5 * d2                          # NIS per degree of freedom
+            else:       # per coordinate against max(gate, k σ̂) of its own innovations
                 reject = gate_rejects(nu, max(cv[V_GATE], cv[V_GATE_SIGMAS]
                                               * np.sqrt(scale2)))
+                stat = 0.5 * (nu[0] * nu[0] + nu[1] * nu[1])
             if reject and count < flags[F_MAX_REJECTS]:
                 image = False
                 count = count + 1.0
             else:                        # accepted (after max_rejects: corrected as usual,
-                count = 0.0              # so that η̂ learns the motion it had missed)
+                count = 0.0              # so that the predictor learns the motion it missed)
                 a_f = cv[V_GATE_FORGET]
-                scale2 = (1.0 - a_f) * scale2 + a_f * 0.5 * (nu[0] * nu[0] + nu[1] * nu[1])
-        if visual and not vse and not image:
-            sm = v1                      # the prediction, in place of a missing point
+                scale2 = (1.0 - a_f) * scale2 + a_f * stat
+        if predictor:
+            if image:                    # corrected with the accepted point
+                ga, gb = eso_correct(g1[0], g2[0], sm[0], cv[V_GATE_GAINS], cv[V_GATE_GAINS + 1])
+                gc, gd = eso_correct(g1[1], g2[1], sm[1], cv[V_GATE_GAINS], cv[V_GATE_GAINS + 1])
+                g1 = (ga, gc)
+                g2 = (gb, gd)
+            else:                        # the prediction, in place of a missing point
+                sm = g1
+            if g1[1] > 0.0:              # the depth from the filtered ŷ
+                Zm = depth_of_row(g1[1], lam, cv[V_H])
     vis_correction = CORRECTION_NONE
     if visual and image and not eso_linear:
         vis_correction = CORRECTION_ESO
     vis_ff = flags[F_VIS_FF] == 1
-    depth_from_estimate = gated and visual and not vse
+    depth_from_estimate = False
     # ---- the Kalman VSE's correction: the law then uses ŝ, Z(ŷ) and θ̂
     s_law = sm
     Z_law = Zm
@@ -472,6 +491,14 @@ def controller_step(xc, s, Z, w, tau, sd, image, elapsed, dt_next, keep, last, f
     if gated:
         xc[flags[AT_GATE_COUNT]] = count
         xc[flags[AT_GATE_COUNT] + 1] = scale2
+    if predictor:                        # the gate's predictor to the next frame
+        known_g = (J[0] * w[0] + J[1] * w[1], J[2] * w[0] + J[3] * w[1])
+        ag = flags[AT_G_HAT]
+        bg = flags[AT_G_ETA]
+        for ch in range(2):
+            pa, pb = eso_predict_current(g1[ch], g2[ch], known_g[ch], dt_next)
+            xc[ag + ch] = pa
+            xc[bg + ch] = pb
     if n_lat > 0:                        # the last N frames' wheel speeds, oldest first
         aw = flags[AT_W_HIST]
         for i in range(3 * (n_lat - 1)):

@@ -43,12 +43,13 @@ def condition_bars_figure(summary, cases, controllers, title: str, labels=None) 
             vals = np.array(vals, dtype=float)
             top = max(top, np.nanmax(vals) if np.isfinite(vals).any() else top)
             pos = x + (j - (len(controllers) - 1) / 2) * width
-            ax.bar(pos, vals, width, label=ctrl, color=_COLORS.get(ctrl))
+            ax.bar(pos, vals, width, label=ctrl, color=_COLORS.get(ctrl.split(",")[0]))
             for p_, f_, case in zip(pos, fails, cases):
                 if f_:
                     runs = summary[case][ctrl]["runs"]
                     ax.annotate(f"×{f_}/{runs}", (p_, 1.0), xycoords=("data", "axes fraction"),
-                                ha="center", va="top", color=_COLORS.get(ctrl, "k"),
+                                ha="center", va="top",
+                                color=_COLORS.get(ctrl.split(",")[0], "k"),
                                 fontsize=8, rotation=90)
         ax.set_yscale("log")
         ax.set_ylabel(ylabel)

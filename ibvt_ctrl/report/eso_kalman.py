@@ -10,6 +10,7 @@ from ..analysis.comparison import (
     ONSET_S,
     TIE_PX,
     TIE_RATIO,
+    VARIANTS,
     camera_cases,
     claim_verdicts,
     onset_cases,
@@ -71,13 +72,19 @@ def run_eso_kalman_study(quick: bool = False, progress=None) -> StudyOutput:
                 "occlusion", "maneuver")
         cases = [c for c in cases if c.key in keep]
     late = onset_cases(cases, ONSET_S if not quick else 1.0)
-    records = run_cases(cases + late, seeds, t_final=t_final, progress=progress)
+    records = run_cases(cases + late, seeds, t_final=t_final, progress=progress,
+                        variants=VARIANTS)
     summary = summarize(records)     # by case key, as are the records
     all_cases = cases + late
     names = [c.name for c in all_cases]
     name_of = {c.key: c.name for c in all_cases}
-    ctrls = list(COMPARED_CONTROLLERS)
-    pairs = (("kalman-vse", "adaptive-eso"), ("kalman-vse", "robust-eso"))
+
+    def lab(c, v):
+        return c if v == "raw" else f"{c}, {v}"
+
+    ctrls = [lab(c, v) for v in VARIANTS for c in COMPARED_CONTROLLERS]
+    pairs = [(lab("kalman-vse", v), lab(e, v)) for v in VARIANTS
+             for e in ("adaptive-eso", "robust-eso")]
     paired = {(c.key, a, b): paired_difference(records, c.key, a, b)
               for c in all_cases for a, b in pairs}
     calls = {k: paired_call(v) for k, v in paired.items()}
@@ -88,7 +95,7 @@ def run_eso_kalman_study(quick: bool = False, progress=None) -> StudyOutput:
     traces = {}
     for case in trace_cases:
         traces[case.key] = {}
-        for ctrl in ctrls:
+        for ctrl in COMPARED_CONTROLLERS:     # the raw path, as the paper ran it
             try:
                 traces[case.key][ctrl] = simulate(case.scenario(0, t_final), ctrl, "sampled")
             except IbvtError:
@@ -96,9 +103,11 @@ def run_eso_kalman_study(quick: bool = False, progress=None) -> StudyOutput:
     man = traces.get("maneuver", {})
     traces_md = "![traces](traces.png)" if traces else ""
     figures = {
-        "conditions": condition_bars_figure(summary, [c.key for c in all_cases], ctrls,
+        "conditions": condition_bars_figure(summary, [c.key for c in all_cases],
+                                            [lab(c, "fair") for c in COMPARED_CONTROLLERS],
                                             "Worst steady-state error and voltage chatter per "
-                                            "camera condition", labels=names),
+                                            "camera condition (fair configuration)",
+                                            labels=names),
         "estimators": estimator_figure(man.get("kalman-vse"), man.get("adaptive-eso"),
                                        "Estimates on the manoeuvring target"),
     }
@@ -135,24 +144,28 @@ def run_eso_kalman_study(quick: bool = False, progress=None) -> StudyOutput:
         return (f"{m(pd['median_a_px'], pd['failures'][pd['a']])} | "
                 f"{m(pd['median_b_px'], pd['failures'][pd['b']])} | {ci}")
 
-    pair_head = ("| condition | seeds | kalman-vse | adaptive-eso | median difference, 95 % CI [px] "
-                 "| call | robust-eso | median difference, 95 % CI [px] | call |\n"
-                 "|---|---|---|---|---|---|---|---|---|")
-    pair_lines = [pair_head]
     tally = {}
-    for c in all_cases:
-        pa = paired[(c.key, "kalman-vse", "adaptive-eso")]
-        pr = paired[(c.key, "kalman-vse", "robust-eso")]
-        ca, cr = calls[(c.key, "kalman-vse", "adaptive-eso")], calls[(c.key, "kalman-vse",
-                                                                          "robust-eso")]
-        for pair, call in ((("kalman-vse", "adaptive-eso"), ca), (("kalman-vse", "robust-eso"), cr)):
-            tally.setdefault(pair, {}).setdefault(call, []).append(c.key)
-        m_r = (f"{pr['median_b_px']:.2f}" if pr["median_b_px"] is not None
-               else f"failed ({pr['failures']['robust-eso']}/{pr['seeds']})")
-        lo, hi = pr["ci_px"]
-        ci_r = "—" if max(abs(lo), abs(hi)) >= 1e8 else f"[{lo:+.2f}, {hi:+.2f}]"
-        pair_lines.append(f"| {c.name} | {pa['seeds']} | {_cell(pa)} | {ca} | {m_r} | {ci_r} | "
-                          f"{cr} |")
+
+    def pair_table(variant):
+        k, a, r = (lab(x, variant) for x in ("kalman-vse", "adaptive-eso", "robust-eso"))
+        out = [f"| condition | seeds | {k} | {a} | median difference, 95 % CI [px] | call | {r} | "
+               f"median difference, 95 % CI [px] | call |",
+               "|---|---|---|---|---|---|---|---|---|"]
+        for c in all_cases:
+            pa, pr = paired[(c.key, k, a)], paired[(c.key, k, r)]
+            ca, cr = calls[(c.key, k, a)], calls[(c.key, k, r)]
+            tally.setdefault((k, a), {}).setdefault(ca, []).append(c.key)
+            tally.setdefault((k, r), {}).setdefault(cr, []).append(c.key)
+            m_r = (f"{pr['median_b_px']:.2f}" if pr["median_b_px"] is not None
+                   else f"failed ({pr['failures'][r]}/{pr['seeds']})")
+            lo, hi = pr["ci_px"]
+            ci_r = "—" if max(abs(lo), abs(hi)) >= 1e8 else f"[{lo:+.2f}, {hi:+.2f}]"
+            out.append(f"| {c.name} | {pa['seeds']} | {_cell(pa)} | {ca} | {m_r} | {ci_r} | "
+                       f"{cr} |")
+        return out
+
+    pair_lines_fair = pair_table("fair")
+    pair_lines = pair_table("raw")
 
     def _tally(pair):
         t = tally.get(pair, {})
@@ -187,7 +200,9 @@ def run_eso_kalman_study(quick: bool = False, progress=None) -> StudyOutput:
                             (onset_label, f"impairments from t = {onset_label[:-1]} s "
                                           f"(steady state)")):
             claim_lines.append(f"\n**Against {eso}, {when}:**\n")
-            for claim, (verdict, rows_) in claim_verdicts(summary, eso=eso, onset=onset).items():
+            for claim, (verdict, rows_) in claim_verdicts(summary, kalman="kalman-vse, fair",
+                                                          eso=f"{eso}, fair",
+                                                          onset=onset).items():
                 detail = ("; ".join(f"{name_of[case]}: {call} ({d})" for case, call, d in rows_)
                           or "no condition")
                 claim_lines.append(f"- needs {claim}: **{verdict}** — {detail}.")
@@ -242,13 +257,29 @@ lies inside, **undecided** otherwise. Medians of max |e_x| [px]; "failed (k/n)" 
 of the runs failed. Conditions "from t = {onset_label[:-1]} s" switch the impairment on after the
 start-up transient, so that start-up and steady-state robustness are read apart.
 
+**In the fair configuration** ("fair"): every controller on the same gated measurement path
+(`ControllerOptions(measurement="gated")`, `laws/measurement.py`: the point checked against a
+motion-compensated prediction, the depth from a filtered y; the Kalman VSE gates on its own χ²
+innovation), and told the camera's latency where it is there from the start
+(`known_latency_frames`):
+
+{chr(10).join(pair_lines_fair)}
+
+Tally, kalman-vse against adaptive-eso: {_tally(("kalman-vse, fair", "adaptive-eso, fair"))};
+against robust-eso: {_tally(("kalman-vse, fair", "robust-eso, fair"))}.
+
+**On the paper's raw path** (every controller takes the raw point, nobody is told the latency),
+for reference: the differences between the two tables are the measurement path's, not the
+estimators'.
+
 {chr(10).join(pair_lines)}
 
 Tally, kalman-vse against adaptive-eso: {_tally(("kalman-vse", "adaptive-eso"))}; against
 robust-eso: {_tally(("kalman-vse", "robust-eso"))}.
 
 **The paper's §I claims** (the Kalman VSE needs Gaussian noise, smooth motion and uniform
-sampling; the adaptive law and ESOs do not) are about how each estimator degrades, so each is
+sampling; the adaptive law and ESOs do not), judged in the fair configuration, are about how
+each estimator degrades, so each is
 judged against its own ideal-camera result, by the worst max |e_x| over the seeds and the failure
 rate. A controller **degrades** under a condition when it fails more often than on the ideal camera,
 or when its worst error grows by more than ×{TIE_RATIO:g} *and* by more than {TIE_PX:g} px. A condition
@@ -257,12 +288,12 @@ or when its worst error grows by more than ×{TIE_RATIO:g} *and* by more than {T
 neutral. An improvement of either side is never evidence.
 {chr(10).join(claim_lines)}
 
-**What is not yet equal between them.** Every controller here takes the raw image point; the
-Kalman VSE filters it (its ŝ, and its depth from ŷ), the ESO controllers take the depth Z = λh/y
-from the raw y, so an outlier or a heavy-tailed sample hits their J⁻¹ directly: the comparison
-under outliers and Student-t noise is partly one of measurement paths. Nobody is told the camera's
-latency. A common gated measurement path and a known latency for every controller are not in this
-study yet.
+**What the fair configuration does and does not equalise.** The measurement path and the
+knowledge of the latency are the same for every controller; the estimators' own tunings are
+not retuned per condition (the Kalman VSE assumes {vp.pixel_noise_px:g} px of noise; its χ² gate is
+scaled by the mean normalized innovation it sees, the ESO controllers' gate by the RMS of theirs).
+A latency that switches on after the start is not told (a constant compensation would be wrong
+before it).
 
 Control effort: from the ideal camera to 0.5 px of Gaussian noise the RMS steady-state
 voltage goes {effort}. All three laws differentiate their virtual commands ϖ_d and τ_d
@@ -301,10 +332,12 @@ above (about 1 % of their range; the test allows 3 %) (`tests/test_kalman.py::te
     def _n(pair, who):
         return len(tally.get(pair, {}).get(f"{who} better", []))
 
-    headline = (f"of {len(names)} conditions, {_n(pairs[0], 'kalman-vse')} kalman-vse better and "
-                f"{_n(pairs[0], 'adaptive-eso')} adaptive-eso better; {_n(pairs[1], 'kalman-vse')} "
-                f"kalman-vse and {_n(pairs[1], 'robust-eso')} robust-eso better (95 % CI, tie "
-                f"band ±{TIE_PX:g} px/±{100 * (TIE_RATIO - 1):.0f} %)")
+    fa, fr = ("kalman-vse, fair", "adaptive-eso, fair"), ("kalman-vse, fair", "robust-eso, fair")
+    headline = (f"fair configuration, {len(names)} conditions: {_n(fa, 'kalman-vse, fair')} "
+                f"kalman-vse better and {_n(fa, 'adaptive-eso, fair')} adaptive-eso better; "
+                f"{_n(fr, 'kalman-vse, fair')} kalman-vse and {_n(fr, 'robust-eso, fair')} "
+                f"robust-eso better (95 % CI, tie band ±{TIE_PX:g} px/"
+                f"±{100 * (TIE_RATIO - 1):.0f} %)")
     timing = {"run_wall_time_s": {f"{name_of[r.case]} · {r.controller} · seed {r.seed}": r.wall_time_s
                                   for r in records}}
     return StudyOutput(title="ESO versus Kalman visual state estimator", markdown=md,

@@ -109,6 +109,11 @@ def simulate_reference(scenario: Scenario, controller: str, options: ControllerO
     opts, n_sub1 = sampled_options(scenario, options, substeps, max_substep)
     core = ControllerCore(controller, scenario.controller_params, opts,
                           delta_bound=delta_bound(scenario))
+    if core.gated or core.latency_frames:
+        raise ValueError(f"backend='reference' runs the raw measurement path; "
+                         f"measurement={opts.measurement!r}, known_latency_frames="
+                         f"{opts.known_latency_frames} are the compiled step's "
+                         f"(laws/measurement.py; backend='compiled' or 'numpy')")
     world = scenario.target is not None
     p = scenario.params
     if world:
