@@ -167,3 +167,37 @@ def test_the_fair_variant_is_told_only_a_latency_there_from_the_start():
     assert variant_options(lat, "raw") == ControllerOptions()
     with pytest.raises(ValueError, match=r"variant = 'x' must be one of"):
         variant_options(lat, "x")
+
+
+def test_scenario_files_set_the_measurement_path_and_the_onset():
+    from ibvt_ctrl.config import scenario_from_mapping
+
+    sc = scenario_from_mapping({
+        "camera_conditions": {"latency_frames": 1, "noise_px": 0.5, "onset_s": 2.0},
+        "controller": {"measurement": "gated", "known_latency_frames": 1,
+                       "gate": {"gate_px": 4.0, "max_rejects": 3}}})
+    o = sc.controller_options
+    assert (o.measurement, o.known_latency_frames, o.gate.gate_px, o.gate.max_rejects) == (
+        "gated", 1, 4.0, 3)
+    assert sc.camera_conditions.onset_s == 2.0
+    for bad, match in (({"controller": {"measurement": "smart"}}, r"measurement = 'smart'"),
+                       ({"controller": {"gate": {"bogus": 1}}},
+                        r"unknown key controller\.gate\.bogus"),
+                       ({"camera_conditions": {"onset_s": -1.0}},
+                        r"CameraConditions\.onset_s = -1\.0 must be in")):
+        with pytest.raises(ValueError, match=match):
+            scenario_from_mapping(bad)
+
+
+def test_onset_switches_the_impairments_on_later():
+    # Before onset_s the camera delivers the exact point on time: the run is the ideal one
+    # there, to rounding (the camera's px → m conversion, 4.6e-12 px measured); after it the
+    # impairments apply.
+    cond = CameraConditions(noise_px=2.0, drop_prob=0.3, jitter=0.1, seed=4, onset_s=1.0)
+    a = ib.simulate(ib.paper_scenario(t_final=2.0, camera_conditions=cond), "adaptive-eso")
+    ideal = ib.simulate(ib.paper_scenario(t_final=2.0), "adaptive-eso")
+    before = a.t < 1.0 - 1e-9
+    np.testing.assert_allclose(a.s_px[before], ideal.s_px[before], rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(a["x_meas_px"][before], a.s_px[before, 0])   # exact point
+    assert np.all(a["image_ok"][before] == 1.0) and np.any(a["image_ok"][~before] == 0.0)
+    assert not np.allclose(a.s_px[~before], ideal.s_px[ideal.t >= 1.0 - 1e-9][:np.sum(~before)])
