@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["real_number", "positive_number", "nonnegative_number"]
+__all__ = ["real_number", "positive_number", "nonnegative_number", "set_positive_fields"]
 
 
 def real_number(owner: str, name: str, value) -> float:
@@ -38,3 +38,10 @@ def nonnegative_number(owner: str, name: str, value) -> float:
     if v < 0.0:
         raise ValueError(f"{owner}.{name} = {v!r} must be >= 0")
     return v
+
+
+def set_positive_fields(obj, owner: str, names) -> None:
+    """Check the fields ``names`` of the frozen dataclass ``obj`` with
+    :func:`positive_number` and store them as floats (in ``__post_init__``)."""
+    for name in names:
+        object.__setattr__(obj, name, positive_number(owner, name, getattr(obj, name)))

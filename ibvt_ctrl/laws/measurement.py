@@ -32,7 +32,7 @@ import numpy as np
 
 from ..kernels import kernel
 from ..model.camera import jacobian_entries
-from ..validation import positive_number
+from ..validation import set_positive_fields
 
 __all__ = ["MEASUREMENTS", "GateTuning", "latency_compensated_point", "gate_rejects",
            "vse_innovation_distance"]
@@ -82,9 +82,8 @@ class GateTuning:
 
     def __post_init__(self):
         o = "GateTuning"
-        for name in ("gate_px", "gate_sigmas", "scale_time_s", "initial_scale_px", "chi2",
-                     "predictor_bandwidth"):
-            object.__setattr__(self, name, positive_number(o, name, getattr(self, name)))
+        set_positive_fields(self, o, ("gate_px", "gate_sigmas", "scale_time_s",
+                                      "initial_scale_px", "chi2", "predictor_bandwidth"))
         m = self.max_rejects
         if isinstance(m, bool) or not isinstance(m, (int, np.integer)) or m < 1:
             raise ValueError(f"{o}.max_rejects = {m!r} must be an integer >= 1")

@@ -41,7 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..kernels import kernel
-from ..validation import positive_number, real_number
+from ..validation import positive_number, real_number, set_positive_fields
 
 __all__ = ["MODIFICATIONS", "ROBUST_DEFAULTS", "RobustTuning", "reference_velocity", "reference_step",
            "bounded_rate", "bounded_bound_step", "command_scale"]
@@ -115,9 +115,8 @@ class RobustTuning:
 
     def __post_init__(self):
         o = "RobustTuning"
-        for name in ("visual_bandwidth", "layer_gain", "reference_gain", "reference_speed_px",
-                     "torque_gain"):
-            object.__setattr__(self, name, positive_number(o, name, getattr(self, name)))
+        set_positive_fields(self, o, ("visual_bandwidth", "layer_gain", "reference_gain",
+                                      "reference_speed_px", "torque_gain"))
         for name in ("leakage", "dead_zone_px"):       # 0: no leakage, no dead zone
             v = real_number(o, name, getattr(self, name))
             if v < 0.0:
