@@ -402,8 +402,8 @@ def paired_difference(records, case: str, a: str, b: str, n_boot: int = 2000,
     seeds, so the same frames and noise): per seed the difference ``e_a - e_b`` of the
     maximum steady-state |e_x| [px], a failed run ranked worst (its error +inf); the median
     difference and a percentile bootstrap confidence interval of it (``n_boot`` resamples of
-    the seeds, seeded). Also the medians of each side. ``None`` entries where a median is
-    infinite (more than half of the runs failed)."""
+    the seeds, seeded). Also the medians of each side. ``None`` entries where a median took
+    in a failure (at least half of the runs failed)."""
     by = {}
     for r in records:
         if r.case == case and r.label in (a, b):
@@ -421,8 +421,8 @@ def paired_difference(records, case: str, a: str, b: str, n_boot: int = 2000,
     boot = np.median(d[rng.integers(0, d.size, (n_boot, d.size))], axis=1)
     lo, hi = np.quantile(boot, [(1 - level) / 2, (1 + level) / 2])
 
-    def fin(v):
-        return None if not np.isfinite(v) or abs(v) >= 0.5 * FAILED_PX else float(v)
+    def fin(v):     # a median that took in a failure (an even count averages two values)
+        return None if not np.isfinite(v) or abs(v) >= 0.1 * FAILED_PX else float(v)
 
     return {"case": case, "a": a, "b": b, "seeds": len(seeds),
             "failures": {a: int(fa.sum()), b: int(fb.sum())},

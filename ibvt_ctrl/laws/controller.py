@@ -426,7 +426,7 @@ class ControllerCore:
                 wide = (self.options.gate.initial_scale_px / self.options.kalman.pixel_noise_px) ** 2
             else:                       # σ̂² of the innovations [m²], started wide
                 wide = self.params.camera.from_px(self.options.gate.initial_scale_px) ** 2
-            fixed["gate_count"] = np.broadcast_to([0.0, wide], batch + (2,))
+            fixed["gate_count"] = np.broadcast_to([0.0, wide, 0.0], batch + (3,))
         join = self.layout.join
         state = join(fixed, batch)
         # Two passes: the first finds ϖ_d (independent of the memories), the second τ_d.

@@ -63,7 +63,7 @@ STATE_BLOCKS = (
     ("do_cov", "kalman_observers", _do_cov_names),
     ("w_mem", None, ("w_mem1", "w_mem2")),
     ("tau_mem", None, ("tau_mem1", "tau_mem2")),
-    ("gate_count", "measurement_gate", ("gate_rejects", "gate_scale")),
+    ("gate_count", "measurement_gate", ("gate_rejects", "gate_scale", "gate_gap")),
     ("g_hat", "gate_predictor", ("g_hat1", "g_hat2")),
     ("g_eta", "gate_predictor", ("g_eta1", "g_eta2")),
     ("w_hist", "latency_compensation", _w_hist_names),

@@ -18,11 +18,20 @@ comparison of estimators is not a comparison of measurement paths (``docs/estima
     and the predictor re-acquires it (a gate must not lock the target out after a real
     manoeuvre).
 
+On the gated path a gap (frames lost or rejected) widens the ESO controllers' gate by the
+number of frames since the last accepted image, as the Kalman VSE's covariance grows while it
+predicts. Through a gap of up to ``max_rejects`` frames the prediction stands in for the
+point. Through a longer one the held image does, as on the raw path, and the prediction
+follows the robot's own motion only.
+
 ``ControllerOptions(known_latency_frames=N)`` tells the controller that the camera's image
 is N frames old. Each controller predicts the delayed point forward over those frames with
-the wheel speeds it measured then (the robot's own motion, J ϖ) and its own estimate of the
-target's image motion: η̂ of the visual ESO, Φθ̂ of the Kalman VSE, none for the paper's
-adaptive-eso and the backstepping (:func:`latency_compensated_point`).
+the wheel speeds it measured then (the robot's own motion, J ϖ) and an estimate of the
+target's image motion (:func:`latency_compensated_point`):
+
+- on the gated path, the path's own predictor's η̂, for every ESO controller;
+- otherwise robust-eso's visual-ESO η̂, or the Kalman VSE's Φθ̂;
+- none for the paper's adaptive-eso and the backstepping on the raw path.
 """
 from __future__ import annotations
 
@@ -54,10 +63,12 @@ class GateTuning:
         ``scale_time_s``): the prediction's own error sets the gate, so it opens in the
         start-up transient and under noise and closes in a quiet steady state. Default 4.
     scale_time_s : float
-        Time constant of that average [s]. Default 0.5 s.
+        Time constant of that average of σ̂² [s] (σ̂ itself settles at twice it). Default
+        0.2 s.
     initial_scale_px : float
         σ̂ at the start [px]: large, so the first frames, in the transient, are not gated
-        before the statistics exist. Default 100 px.
+        before the statistics exist. Default 50 px: with 0.2 s the start value has decayed
+        below 1 px by t = 1.6 s, before the study's impairments switch on at 2 s.
     chi2 : float
         Gate of the Kalman VSE on its squared Mahalanobis innovation distance [-]. Default
         13.8, the 0.999 quantile of χ² with 2 degrees of freedom.
@@ -74,8 +85,8 @@ class GateTuning:
 
     gate_px: float = 3.0
     gate_sigmas: float = 4.0
-    scale_time_s: float = 0.5
-    initial_scale_px: float = 100.0
+    scale_time_s: float = 0.2
+    initial_scale_px: float = 50.0
     chi2: float = 13.8
     max_rejects: int = 5
     predictor_bandwidth: float = 40.0

@@ -368,18 +368,23 @@ def controller_step(xc, s, Z, w, tau, sd, image, elapsed, dt_next, keep, last, f
     gated = flags[F_GATED] == 1
     count = 0.0
     scale2 = 0.0
+    gap = 0.0
     if gated:
         count = xc[flags[AT_GATE_COUNT]]
         scale2 = xc[flags[AT_GATE_COUNT] + 1]       # σ̂² of the accepted innovations [m²]
+        gap = xc[flags[AT_GATE_COUNT] + 2]          # frames since the last accepted image
+        # The gate widens with the frames the predictor has run open loop (lost or
+        # rejected), as the Kalman VSE's P grows while it predicts.
+        widen = 1.0 + gap
         if image:
             nu = (sm[0] - g1[0], sm[1] - g1[1])
             if vse:     # χ² on its own innovation, scaled by the mean NIS it has seen
                 d2 = vse_innovation_distance(xv, Pv, sm[0], sm[1], cv[V_VSE_R])
-                reject = d2 > cv[V_GATE_CHI2] * max(1.0, scale2)
+                reject = d2 > cv[V_GATE_CHI2] * max(1.0, scale2)      # (P has grown)
                 stat = 0.5 * d2                          # NIS per degree of freedom
             else:       # per coordinate against max(gate, k σ̂) of its own innovations
-                reject = gate_rejects(nu, max(cv[V_GATE], cv[V_GATE_SIGMAS]
-                                              * np.sqrt(scale2)))
+                reject = gate_rejects(nu, widen * max(cv[V_GATE], cv[V_GATE_SIGMAS]
+                                                      * np.sqrt(scale2)))
                 stat = 0.5 * (nu[0] * nu[0] + nu[1] * nu[1])
             if reject and count < flags[F_MAX_REJECTS]:
                 image = False
@@ -387,15 +392,16 @@ def controller_step(xc, s, Z, w, tau, sd, image, elapsed, dt_next, keep, last, f
             else:                        # accepted (after max_rejects: corrected as usual,
                 count = 0.0              # so that the predictor learns the motion it missed)
                 a_f = cv[V_GATE_FORGET]
-                scale2 = (1.0 - a_f) * scale2 + a_f * stat
+                if gap == 0.0:           # (an innovation after a gap is not a one-frame one)
+                    scale2 = (1.0 - a_f) * scale2 + a_f * stat
         if predictor:
             if image:                    # corrected with the accepted point
                 ga, gb = eso_correct(g1[0], g2[0], sm[0], cv[V_GATE_GAINS], cv[V_GATE_GAINS + 1])
                 gc, gd = eso_correct(g1[1], g2[1], sm[1], cv[V_GATE_GAINS], cv[V_GATE_GAINS + 1])
                 g1 = (ga, gc)
                 g2 = (gb, gd)
-            else:                        # the prediction, in place of a missing point
-                sm = g1
+            elif gap < flags[F_MAX_REJECTS]:     # the prediction, in place of a missing point
+                sm = g1                  # (through a longer gap: the held image, as raw)
             if g1[1] > 0.0:              # the depth from the filtered ŷ
                 Zm = depth_of_row(g1[1], lam, cv[V_H])
     vis_correction = CORRECTION_NONE
@@ -491,12 +497,18 @@ def controller_step(xc, s, Z, w, tau, sd, image, elapsed, dt_next, keep, last, f
     if gated:
         xc[flags[AT_GATE_COUNT]] = count
         xc[flags[AT_GATE_COUNT] + 1] = scale2
+        xc[flags[AT_GATE_COUNT] + 2] = 0.0 if image else gap + 1.0
     if predictor:                        # the gate's predictor to the next frame
         known_g = (J[0] * w[0] + J[1] * w[1], J[2] * w[0] + J[3] * w[1])
         ag = flags[AT_G_HAT]
         bg = flags[AT_G_ETA]
+        # Through a long gap (more frames than max_rejects without an image) the target's
+        # motion estimate η̂ is not extrapolated: the prediction follows the robot's own
+        # motion Jϖ, which is measured, and η̂ waits for the next image.
+        eta_w = 1.0 if gap < flags[F_MAX_REJECTS] else 0.0
         for ch in range(2):
-            pa, pb = eso_predict_current(g1[ch], g2[ch], known_g[ch], dt_next)
+            pa, pb = eso_predict_current(g1[ch], eta_w * g2[ch], known_g[ch], dt_next)
+            pb = g2[ch]
             xc[ag + ch] = pa
             xc[bg + ch] = pb
     if n_lat > 0:                        # the last N frames' wheel speeds, oldest first

@@ -138,7 +138,9 @@ def run_eso_kalman_study(quick: bool = False, progress=None) -> StudyOutput:
 
     def _cell(pd):
         def m(v, f):
-            return f"{v:.2f}" if v is not None else f"failed ({f}/{pd['seeds']})"
+            if v is None:
+                return f"failed ({f}/{pd['seeds']})"
+            return f"{v:.2f}" + (f" ({f}/{pd['seeds']} failed)" if f else "")
         lo, hi = pd["ci_px"]
         ci = "—" if max(abs(lo), abs(hi)) >= 1e8 else f"[{lo:+.2f}, {hi:+.2f}]"
         return (f"{m(pd['median_a_px'], pd['failures'][pd['a']])} | "
@@ -156,8 +158,10 @@ def run_eso_kalman_study(quick: bool = False, progress=None) -> StudyOutput:
             ca, cr = calls[(c.key, k, a)], calls[(c.key, k, r)]
             tally.setdefault((k, a), {}).setdefault(ca, []).append(c.key)
             tally.setdefault((k, r), {}).setdefault(cr, []).append(c.key)
-            m_r = (f"{pr['median_b_px']:.2f}" if pr["median_b_px"] is not None
-                   else f"failed ({pr['failures'][r]}/{pr['seeds']})")
+            fr_ = pr["failures"][r]
+            m_r = (f"failed ({fr_}/{pr['seeds']})" if pr["median_b_px"] is None
+                   else f"{pr['median_b_px']:.2f}" + (f" ({fr_}/{pr['seeds']} failed)"
+                                                      if fr_ else ""))
             lo, hi = pr["ci_px"]
             ci_r = "—" if max(abs(lo), abs(hi)) >= 1e8 else f"[{lo:+.2f}, {hi:+.2f}]"
             out.append(f"| {c.name} | {pa['seeds']} | {_cell(pa)} | {ca} | {m_r} | {ci_r} | "
@@ -183,16 +187,16 @@ def run_eso_kalman_study(quick: bool = False, progress=None) -> StudyOutput:
             and r.failure_time_s >= 1.0]
 
     def _who(recs):
-        return ", ".join(sorted({f"{r.controller} ({name_of[r.case]})" for r in recs})) or "none"
+        return ", ".join(sorted({f"{r.label} ({name_of[r.case]})" for r in recs})) or "none"
 
     timing = (f"Failures in the first second, during the initial transient (no voltage limit, "
               f"as in the paper): {_who(early)}. Failures later, in the steady state: "
-              f"{_who(late)}. The target sits 10 px below the horizon (s_d = (0, 10) px), and "
-              f"the ESO controllers and the baseline take the depth from the measured point, "
-              f"Z = λh/y: one noise sample or outlier that brings the measured y near 0 makes "
-              f"Z jump several-fold, and that frame is what throws them off (both fail on the "
-              f"same frame); the Kalman VSE takes Z from its filtered ŷ. No controller here "
-              f"gates implausible measurements.")
+              f"{_who(late)}. The target sits 10 px below the horizon (s_d = (0, 10) px). On "
+              f"the raw path the ESO controllers and the baseline take the depth from the "
+              f"measured point, Z = λh/y: one noise sample or outlier that brings the measured "
+              f"y near 0 makes Z jump several-fold, and that frame is what throws them off; the "
+              f"Kalman VSE takes Z from its filtered ŷ. The fair configuration's gated path "
+              f"rejects such points and takes the depth from a filtered ŷ for every controller.")
     claim_lines = []
     onset_label = f"{ONSET_S if not quick else 1.0:g}s"
     for eso in ("adaptive-eso", "robust-eso"):
@@ -226,12 +230,15 @@ steady state from {0.25 * t_final:g} s; sampled engine, 10 ms camera) under each
   stiff torque loop), at its defaults; no voltage limit here, as for the others.
 - **backstepping**: the paper's standard backstepping baseline.
 
-Lost frames: the ESO controllers hold the last image; the Kalman VSE predicts only. Jittered
-frames: every controller uses the actual frame intervals (backward differences divided by
-the elapsed time, ESO and VSE predictions over it); that choice matters: with ±5 % jitter
-using the nominal period instead gave a smaller transient error in a spot check. Nobody
-compensates latency. The
-Kalman filter is tuned once (defaults of `KalmanVSEParams`), not per condition.
+Lost frames: on the raw path the ESO controllers hold the last image; on the gated path the
+prediction stands in for up to 5 frames, then the held image; the Kalman VSE predicts only.
+Jittered frames: every controller uses the actual frame intervals (backward differences
+divided by the elapsed time, ESO and VSE predictions over it). That choice matters: with ±5 %
+jitter, using the nominal period instead gave a smaller transient error in a spot check.
+Latency: on the raw path nobody is told it; in the fair configuration every controller is told
+a latency that is there from the start. The Kalman filter is tuned once (defaults of
+`KalmanVSEParams`), not per condition. A condition run with one seed is deterministic: its call
+compares two runs exactly, and its interval has no width.
 Numbers from `ibvt-ctrl report{" --quick" if quick else ""} eso-vs-kalman` on this run.
 
 ## Results
