@@ -145,9 +145,10 @@ def _simulate(args) -> int:
         print(f"  wrote {args.json}")
     if args.plot is not None:
         from .plotting import summary_figure
+        from .report.framework import save_figure
 
         args.plot.parent.mkdir(parents=True, exist_ok=True)
-        summary_figure(res).savefig(args.plot, dpi=110)
+        save_figure(summary_figure(res), Path(args.plot), dpi=110)
         print(f"  wrote {args.plot}")
     if args.gif is not None or args.top_view_gif is not None:
         from matplotlib.animation import PillowWriter

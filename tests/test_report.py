@@ -247,3 +247,27 @@ def test_real_studies_reproduce_their_metrics_file(tmp_path):
     for study in ("eso-poles", "lyapunov"):
         assert (tmp_path / "a" / study / "metrics.json").read_bytes() == \
             (tmp_path / "b" / study / "metrics.json").read_bytes()
+
+
+def test_figures_are_written_byte_for_byte_the_same(tmp_path):
+    """Regenerating a report must not rewrite unchanged figures: no creation date in the SVG
+    and a fixed id salt (matplotlib salts SVG ids randomly otherwise)."""
+    import numpy as np
+    from matplotlib.figure import Figure
+
+    from ibvt_ctrl.report.framework import save_figure
+
+    def fig():
+        f = Figure(figsize=(3, 2))
+        ax = f.subplots()
+        ax.plot(np.arange(5), np.arange(5) ** 2, label="a")
+        ax.fill_between(np.arange(5), 0, np.arange(5))    # clip paths get salted ids
+        ax.legend()
+        return f
+
+    for suffix in (".svg", ".png"):
+        a, b = tmp_path / f"a{suffix}", tmp_path / f"b{suffix}"
+        save_figure(fig(), a)
+        save_figure(fig(), b)
+        assert a.read_bytes() == b.read_bytes(), suffix
+    assert b"<dc:date>" not in (tmp_path / "a.svg").read_bytes()

@@ -28,7 +28,7 @@ import markdown as _markdown
 from matplotlib.animation import PillowWriter
 
 __all__ = ["StudyOutput", "Study", "STUDIES", "register_study", "write_reports", "split_timing",
-           "TIMING_KEYS"]
+           "TIMING_KEYS", "SVG_HASH_SALT", "save_figure"]
 
 
 @dataclass
@@ -118,12 +118,29 @@ def split_timing(obj):
     return obj, 0
 
 
+#: Salt of matplotlib's SVG element ids: fixed, so that a figure is written byte for byte
+#: the same on every run (matplotlib salts them randomly unless ``svg.hashsalt`` is set).
+SVG_HASH_SALT = "ibvt-ctrl"
+
+
+def save_figure(fig, path: Path, **kwargs) -> None:
+    """``fig.savefig(path)`` so that the same figure gives the same bytes on every run: no
+    creation date in the metadata (SVG's ``dc:date``, PNG's none by default) and a fixed SVG
+    id salt (:data:`SVG_HASH_SALT`)."""
+    import matplotlib
+
+    path = Path(path)
+    meta = {"Date": None} if path.suffix in (".svg", ".pdf") else {}
+    with matplotlib.rc_context({"svg.hashsalt": SVG_HASH_SALT}):
+        fig.savefig(path, metadata=meta, **kwargs)
+
+
 def _write_study(folder: Path, out: StudyOutput, wall: float, svg: bool = True) -> None:
     folder.mkdir(parents=True, exist_ok=True)
     for stem, fig in out.figures.items():
-        fig.savefig(folder / f"{stem}.png", dpi=110 if svg else 72)   # quick: draft PNGs
+        save_figure(fig, folder / f"{stem}.png", dpi=110 if svg else 72)   # quick: drafts
         if svg:
-            fig.savefig(folder / f"{stem}.svg")
+            save_figure(fig, folder / f"{stem}.svg")
     for stem, anim in out.animations.items():
         anim.save(folder / f"{stem}.gif", writer=PillowWriter(fps=GIF_FPS), dpi=GIF_DPI)
     metrics, _ = split_timing(out.metrics)
