@@ -111,6 +111,39 @@ def _load_scenario(spec: str):
     return get_scenario(spec)
 
 
+def _check_output(path: Path, what: str, *, directory: bool = False, suffixes=None) -> None:
+    """Refuse an output path before any work starts (one line, exit status 2): a suffix
+    not among ``suffixes``, a file where a folder is needed or the other way round, or a
+    place nothing can be written (probed by creating and removing a temporary file in the
+    nearest existing folder)."""
+    import tempfile
+
+    path = Path(path)
+    if suffixes is not None and path.suffix.lower() not in suffixes:
+        raise ValueError(f"{what} {str(path)!r}: the suffix {path.suffix or '(none)'!r} is not "
+                         f"one of {', '.join(sorted(suffixes))}")
+    if path.exists() and path.is_dir() != directory:
+        raise ValueError(f"{what} {str(path)!r} is a {'file' if directory else 'folder'}; "
+                         f"expected a {'folder' if directory else 'file'}")
+    base = path if directory else path.parent
+    while not base.exists():
+        base = base.parent
+    if not base.is_dir():
+        raise ValueError(f"{what} {str(path)!r}: {str(base)!r} is a file, not a folder")
+    try:
+        with tempfile.NamedTemporaryFile(dir=base, prefix=".ibvt-ctrl-probe-"):
+            pass
+    except OSError as exc:
+        raise ValueError(f"{what} {str(path)!r}: cannot write in {str(base)!r} "
+                         f"({exc.strerror})") from None
+
+
+def _figure_suffixes():
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    return {f".{k}" for k in FigureCanvasBase.get_supported_filetypes()}
+
+
 def _write_json(path: Path, data) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(data, indent=2) + "\n")
@@ -118,6 +151,14 @@ def _write_json(path: Path, data) -> None:
 
 def _simulate(args) -> int:
     from .analysis.metrics import steady_state_metrics
+
+    # every output checked before the run (a failure here costs no simulation)
+    for path, what, suffixes in ((args.json, "--json", None),
+                                 (args.plot, "--plot", _figure_suffixes()),
+                                 (args.gif, "--gif", {".gif"}),
+                                 (args.top_view_gif, "--top-view-gif", {".gif"})):
+        if path is not None:
+            _check_output(path, what, suffixes=suffixes)
     from .sim.engines import simulate
 
     sc = _load_scenario(args.scenario)
@@ -171,6 +212,7 @@ def _simulate(args) -> int:
 def _report(args) -> int:
     from .report import write_reports
 
+    _check_output(args.out, "--out", directory=True)
     names = list(args.studies)
     if args.study_file:
         from .config import study_from_mapping
@@ -206,6 +248,8 @@ def _progress_bar(name: str):
 
 
 def _open_loop(args) -> int:
+    if args.json is not None:
+        _check_output(args.json, "--json")
     sc = get_scenario(args.scenario)
     res = simulate_open_loop(sc, (args.u1, args.u2), t_final=args.t_final,
                              fov_check=True if args.fov_check else None)

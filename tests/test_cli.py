@@ -56,3 +56,30 @@ def test_simulate_backend_option(tmp_path, capsys):
                  "--engine", "python-control", "--backend", "numpy"]) == 2
     assert ("--backend numpy applies to the sampled and batch engines, not to --engine "
             "python-control") in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["report", "--out", "/proc/forbidden"], r"--out '/proc/forbidden': cannot write in '/proc'"),
+    (["simulate", "--controller", "backstepping", "--json", "/proc/x/out.json"],
+     r"--json '/proc/x/out.json': cannot write in '/proc'"),
+    (["simulate", "--controller", "backstepping", "--plot", "{file}/inside.png"],
+     r"--plot '.*/inside.png': '.*afile' is a file, not a folder"),
+    (["simulate", "--controller", "backstepping", "--plot", "{tmp}/x.xyz"],
+     r"--plot '.*x.xyz': the suffix '.xyz' is not one of .*\.png"),
+    (["simulate", "--controller", "backstepping", "--gif", "{tmp}/x.png"],
+     r"--gif '.*x.png': the suffix '.png' is not one of .gif"),
+    (["report", "--out", "{file}"], r"--out '.*afile' is a file; expected a folder"),
+    (["open-loop", "--json", "{tmp}"], r"--json '.*' is a folder; expected a file"),
+])
+def test_output_paths_are_checked_before_the_work(tmp_path, capsys, argv, message):
+    """A bad output path ends in one line and exit status 2 before anything runs (no
+    traceback after a finished simulation or report)."""
+    import re
+
+    afile = tmp_path / "afile"
+    afile.write_text("")
+    argv = [a.format(file=afile, tmp=tmp_path) for a in argv]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and re.search(message, err[0]), err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["afile"]   # nothing written, no probe
