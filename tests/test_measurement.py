@@ -149,7 +149,7 @@ def test_compiled_and_python_run_the_same_measurement_path(controller):
 def test_the_gated_path_keeps_the_paper_controller_through_outliers():
     # Outliers (2 % of frames, ±30 px, and 0.5 px noise): on the raw path the paper's
     # adaptive-eso diverges (at t = 0.98 s, seed 1, measured 2026-12-16); gated, it tracks
-    # (7.0 px after 5 s).
+    # (6.5 px after 5 s, measured 2026-12-16 with the review fixes of the gate).
     cond = CameraConditions(noise_px=0.5, outlier_prob=0.02, outlier_px=30.0, seed=1)
     sc = ib.paper_scenario(camera_conditions=cond)
     with pytest.raises(ib.SimulationError):

@@ -175,7 +175,7 @@ def observer_correction(x1, x2, y, cov, gains, correction):
 @kernel
 def law_terms(s, Z, w, tau, sr, sr_dot, delta_hat, theta_hat, v1, v2, x1, x2, z1, z2, cov1,
               cov2, w_mem, tau_mem, gain, compensation, observers, correction,
-              vis_correction, vis_ff, depth_from_estimate, lam, h, sgn_width, layer_gain,
+              vis_correction, vis_ff, lam, sgn_width, layer_gain,
               Gamma1, Gamma2, Gamma3, J_bar, M, c, B, R, K1, K2, kappa, sigma, vis, eso1, eso2,
               w_max, limit, limited):
     """One evaluation of the law, in components (a kernel; arrays broadcast).
@@ -197,9 +197,6 @@ def law_terms(s, Z, w, tau, sr, sr_dot, delta_hat, theta_hat, v1, v2, x1, x2, z1
         The visual observer's ŝ [m] and η̂ [m/s] (priors in sampled time; zero without
         it), corrected by ``vis_correction`` with gains ``vis``; η̂ is fed forward with
         ``vis_ff`` (robust-eso's visual observer; not the gated path's predictor alone).
-    depth_from_estimate : bool
-        Take Z = λh/ŷ from the visual observer's (corrected) ŷ instead of ``Z`` (the gated
-        measurement path).
     x1, x2, z1, z2 : 2 components
         Observer states (priors in sampled time; ignored without ``observers``).
     cov1, cov2 : 3 × 2 components
@@ -227,8 +224,6 @@ def law_terms(s, Z, w, tau, sr, sr_dot, delta_hat, theta_hat, v1, v2, x1, x2, z1
         ``s - sr``. J is not checked: a caller tests ``det J = 0``.
     """
     v1, v2, _ = observer_correction(v1, v2, s, ((0.0, 0.0),) * 3, vis, vis_correction)
-    if depth_from_estimate:
-        Z = depth_of_row(v1[1], lam, h)
     ff = (-sr_dot[0], -sr_dot[1])
     if vis_ff:
         ff = (v2[0] - sr_dot[0], v2[1] - sr_dot[1])
@@ -408,7 +403,6 @@ def controller_step(xc, s, Z, w, tau, sd, image, elapsed, dt_next, keep, last, f
     if visual and image and not eso_linear:
         vis_correction = CORRECTION_ESO
     vis_ff = flags[F_VIS_FF] == 1
-    depth_from_estimate = False
     # ---- the Kalman VSE's correction: the law then uses ŝ, Z(ŷ) and θ̂
     s_law = sm
     Z_law = Zm
@@ -459,7 +453,8 @@ def controller_step(xc, s, Z, w, tau, sd, image, elapsed, dt_next, keep, last, f
      known1, known2, v1, v2) = law_terms(
         s_law, Z_law, w, tau, sr, sr_dot, delta, theta_hat, v1, v2, x1, x2, z1, z2, cov1,
         cov2, w_mem, tau_mem, gain, compensation, observers, correction, vis_correction,
-        vis_ff, depth_from_estimate, lam, cv[V_H], cv[V_SGN_WIDTH], layer_gain, _quad(cv, V_GAMMA1), _quad(cv, V_GAMMA2), _quad(cv, V_GAMMA3), J_bar,
+        vis_ff, lam, cv[V_SGN_WIDTH], layer_gain, _quad(cv, V_GAMMA1), _quad(cv, V_GAMMA2),
+        _quad(cv, V_GAMMA3), J_bar,
         _quad(cv, V_M), cv[V_C], B, _pair(cv, V_R), _pair(cv, V_K1), _pair(cv, V_K2), kappa,
         sigma, _pair(cv, V_VIS), gains1, gains2, w_max, cv[V_LIMIT], flags[F_LIMITED] == 1)
     if J[0] * J[3] - J[1] * J[2] == 0.0:   # numpy's solve raises here
