@@ -121,3 +121,33 @@ def test_interconnect_zero_pass_does_not_raise():
     x0 = ib.paper_scenario().initial_plant_state()
     out = plant.output(0.0, x0, np.zeros(8))
     np.testing.assert_allclose(out[:2], x0[:2])
+
+
+@pytest.mark.parametrize("world", [False, True])
+@pytest.mark.parametrize("controller", ["backstepping", "adaptive-eso", "robust-eso"])
+def test_flat_closed_loop_is_the_nested_loop(world, controller):
+    """The engine's one-level loop has the nested loop's signals, states and right-hand
+    side: the same block functions are called with the same signals, so the two agree to
+    the last bit at any state and input."""
+    from ibvt_ctrl.blocks.controllers import flat_closed_loop, make_closed_loop
+
+    p = ib.paper_parameters()
+    if world:
+        sc = ib.get_scenario("world-line")
+        plant = ib.blocks.make_world_plant(p, sc.target, fov_check=False)
+    else:
+        plant = ib.make_plant(p, fov_check=False)
+    ctrl = ib.make_controller(controller, p)
+    nested, flat = make_closed_loop(plant, ctrl), flat_closed_loop(plant, ctrl)
+    assert len(flat.syslist) == len(plant.syslist) + 1
+    assert (flat.state_labels, flat.input_labels, flat.output_labels) == \
+        (nested.state_labels, nested.input_labels, nested.output_labels)
+    rng = np.random.default_rng(7)
+    for _ in range(3):
+        x = 1e-2 * rng.standard_normal(nested.nstates)
+        x[:4] += [0.1, 0.05, 1.0, 2.0]           # x, y [m/m]; wheel speeds [rad/s]
+        if world:
+            x[6:9] = sc.pose0
+        u = 1e-2 * rng.standard_normal(nested.ninputs)
+        np.testing.assert_array_equal(flat._rhs(0.3, x, u), nested._rhs(0.3, x, u))
+        np.testing.assert_array_equal(flat._out(0.3, x, u), nested._out(0.3, x, u))

@@ -7,7 +7,7 @@ import numpy as np
 from ..laws.controller import CONTROLLER_INPUTS, ControllerCore, ControllerOptions
 from ..params import Parameters
 
-__all__ = ["make_controller", "make_closed_loop", "CLOSED_LOOP_INPUTS"]
+__all__ = ["make_controller", "make_closed_loop", "flat_closed_loop", "CLOSED_LOOP_INPUTS"]
 
 CLOSED_LOOP_INPUTS = ("theta1", "theta2", "eps1", "eps2", "d1", "d2", "x_d", "y_d")
 
@@ -96,3 +96,28 @@ def make_closed_loop(plant: ct.InputOutputSystem, ctrl: ct.InputOutputSystem, *,
                                            if n not in plant.output_labels]
     return ct.interconnect([plant, ctrl], name=name, inplist=inputs, inputs=inputs,
                            outlist=outputs, outputs=outputs, check_unused=True)
+
+
+def _leaf_blocks(sys: ct.InputOutputSystem) -> list:
+    if isinstance(sys, ct.InterconnectedSystem):
+        return [b for sub in sys.syslist for b in _leaf_blocks(sub)]
+    return [sys]
+
+
+def flat_closed_loop(plant: ct.InputOutputSystem, ctrl: ct.InputOutputSystem, *,
+                     name: str = "closed_loop") -> ct.InterconnectedSystem:
+    """:func:`make_closed_loop` with the plant's own blocks connected to the controller
+    directly: the same signals, states (names and order), inputs and outputs, on one level.
+
+    python-control resolves an interconnection's static signals by a fixed-point sweep
+    over its subsystems, and a nested interconnection repeats that sweep inside every call
+    of the outer one. One level costs about half the block calls per right-hand side
+    (docs/performance.md); the simulation engine uses this form, the analyses and users
+    the nested one, whose plant stays a block of its own.
+    """
+    nested = make_closed_loop(plant, ctrl, name=name)
+    blocks = _leaf_blocks(plant) + [ctrl]
+    return ct.interconnect(blocks, name=name, inplist=list(nested.input_labels),
+                           inputs=list(nested.input_labels), outlist=list(nested.output_labels),
+                           outputs=list(nested.output_labels), states=list(nested.state_labels),
+                           check_unused=True)

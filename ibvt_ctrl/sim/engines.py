@@ -1,8 +1,11 @@
 """Closed-loop simulation engines behind :func:`simulate`.
 
 ``"python-control"``
-    The continuous closed loop (``make_closed_loop``) integrated by
-    ``ct.input_output_response`` (scipy ``solve_ivp``): the reference.
+    The continuous closed loop (``make_closed_loop``, built on one level by
+    ``flat_closed_loop``) integrated by ``ct.input_output_response`` (scipy
+    ``solve_ivp``): the reference. The integration method defaults per controller to
+    the fastest one measured to meet the tests' accuracy
+    (:data:`PYTHON_CONTROL_METHODS`, ``benchmarks/bench_solvers.py``).
 ``"sampled"``
     Sampled-data: the controller runs at the camera period ``scenario.dt`` (discrete ESOs,
     backward-difference or discretized filter derivatives), its voltages are held (ZOH),
@@ -25,7 +28,7 @@ import time
 import control as ct
 import numpy as np
 
-from ..blocks.controllers import make_closed_loop, make_controller
+from ..blocks.controllers import flat_closed_loop, make_controller
 from ..blocks.plant import PLANT_STATES, make_plant
 from ..blocks.world import WORLD_STATES, make_world_plant
 from ..errors import DivergenceError, SimulationError
@@ -47,13 +50,20 @@ from .sampling import (
     sampled_signals,
 )
 
-__all__ = ["ENGINES", "BACKENDS", "register_engine", "simulate", "measurement",
+__all__ = ["ENGINES", "BACKENDS", "PYTHON_CONTROL_METHODS", "register_engine", "simulate", "measurement",
            "compiled_backend_reason", "resolve_backend", "loop_function", "run_loop"]
 
 #: Backends of the sampled and batch engines (``"reference"``: the sampled engine only).
 BACKENDS = ("auto", "compiled", "numpy", "reference")
 
 ENGINES: dict = {}
+
+#: Default ``solve_ivp`` method of the python-control engine, per controller: the fastest
+#: of LSODA, RK45, RK23, DOP853, BDF and Radau (with and without a Jacobian sparsity) that
+#: keeps the image error within 0.01 px of a tight-tolerance run over the 20 s paper
+#: scenario (measured 2026-12-16 by ``benchmarks/bench_solvers.py``, docs/performance.md).
+PYTHON_CONTROL_METHODS = {"backstepping": "LSODA", "adaptive-eso": "RK45",
+                          "robust-eso": "RK45"}
 
 
 def register_engine(name: str, fn) -> None:
@@ -81,8 +91,10 @@ def simulate(scenario: Scenario, controller: str = "adaptive-eso", engine: str =
         engines set the period to ``scenario.dt``; the python-control engine uses a
         continuous controller.
     **engine_kwargs
-        Passed to the engine: ``method``, ``rtol``, ``atol``, ``input_step``,
-        ``max_step`` (python-control); ``substeps``, ``max_substep`` and
+        Passed to the engine: ``method`` (default per controller,
+        :data:`PYTHON_CONTROL_METHODS`), ``rtol``, ``atol``, ``input_step``, ``max_step``,
+        further ``solve_ivp_kwargs`` and ``progress(t_reached, t_final)``, called as the
+        integration advances (python-control); ``substeps``, ``max_substep`` and
         ``backend`` (sampled, batch): ``"auto"`` (default: compiled by numba where it is
         installed, see :func:`compiled_backend_reason`), ``"compiled"``, ``"numpy"`` (the
         same loop run as Python) or, sampled only, ``"reference"`` (:mod:`.reference`).
@@ -106,8 +118,10 @@ def simulate(scenario: Scenario, controller: str = "adaptive-eso", engine: str =
 
 # --------------------------------------------------------------------------- python-control
 def _simulate_python_control(scenario: Scenario, controller: str, options: ControllerOptions,
-                             *, method: str = "LSODA", rtol: float = 1e-6, atol: float = 1e-9,
-                             input_step: float = 1e-3, max_step: float | None = None):
+                             *, method: str | None = None, rtol: float = 1e-6,
+                             atol: float = 1e-9,
+                             input_step: float = 1e-3, max_step: float | None = None,
+                             solve_ivp_kwargs: dict | None = None, progress=None):
     if options.period is not None:
         raise ValueError(f"the python-control engine runs a continuous controller; got "
                          f"options.period = {options.period!r} (use engine='sampled')")
@@ -120,14 +134,29 @@ def _simulate_python_control(scenario: Scenario, controller: str, options: Contr
         plant_states = PLANT_STATES + WORLD_STATES
     ctrl = make_controller(controller, scenario.controller_params, options,
                            delta_bound=delta_bound(scenario))
-    loop = make_closed_loop(plant, ctrl)
+    loop = flat_closed_loop(plant, ctrl)
+    if method is None:
+        method = PYTHON_CONTROL_METHODS.get(controller, "LSODA")
+    rhs, calls, reached = loop._rhs, [0], [0.0]
+    T = float(scenario.t_final)
+
+    def counted_rhs(t, x, u):
+        # the right-hand-side evaluations, for info["nfev"], and the simulated time reached
+        # for ``progress(t, t_final)`` (called at every 1/200 of the horizon)
+        calls[0] += 1
+        if progress is not None and t >= reached[0] + T / 200 and t < T:
+            reached[0] = t
+            progress(float(t), T)
+        return rhs(t, x, u)
+
+    loop._rhs = counted_rhs
     t_out = scenario.time_grid()
     t_in = np.linspace(0.0, scenario.t_final, int(math.ceil(scenario.t_final / input_step)) + 1)
     U = scenario.loop_inputs(loop.input_labels, t_in)
     xp0 = scenario.initial_plant_state()
     xc0 = ctrl.core.initial_state(measurement(xp0, scenario))
     x0 = np.concatenate([xp0, scenario.pose0 if scenario.target is not None else [], xc0])
-    kwargs = dict(rtol=rtol, atol=atol)
+    kwargs = dict(rtol=rtol, atol=atol, **(solve_ivp_kwargs or {}))
     if max_step is not None:
         kwargs["max_step"] = max_step
     start = time.perf_counter()
@@ -139,6 +168,8 @@ def _simulate_python_control(scenario: Scenario, controller: str, options: Contr
     except RuntimeError as exc:
         raise DivergenceError(f"integrator failed: {exc}") from None
     wall = time.perf_counter() - start
+    if progress is not None:
+        progress(T, T)
     n_plant = len(plant_states)
     check_trajectory(resp.time, resp.states[:n_plant].T, plant_states, p.camera,
                      fov=scenario.fov_check)
@@ -149,7 +180,7 @@ def _simulate_python_control(scenario: Scenario, controller: str, options: Contr
     return SimulationResult(t=resp.time, signals=signals, scenario=scenario,
                             controller=controller, engine="python-control", wall_time_s=wall,
                             info=dict(method=method, rtol=rtol, atol=atol,
-                                      nfev=int(getattr(resp, "nfev", -1) or -1)))
+                                      nfev=calls[0]))
 
 
 # --------------------------------------------------------------------------- sampled
