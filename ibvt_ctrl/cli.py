@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 from pathlib import Path
 
 from .config import scenario_from_mapping
@@ -45,6 +44,14 @@ def build_parser() -> argparse.ArgumentParser:
                      help="also run the study defined in this TOML file (tables [study], "
                           "[scenario], [sweep]; see analysis/rho_sweep.toml); repeatable. "
                           "With study files and no STUDY names, only the files' studies run")
+    rep.add_argument("--no-progress", action="store_true",
+                     help="no progress on stderr (default: which study runs, k of n, with an "
+                          "estimate of what is left; tqdm bars on a terminal, plain lines "
+                          "otherwise)")
+    rep.add_argument("--slow-demos", action="store_true",
+                     help="also run the slow demonstrations that the default report leaves "
+                          "out (the paper study's continuous exact-sgn run, about 2 min); "
+                          "the report marks what they add")
 
     sim = sub.add_parser(
         "simulate", help="simulate one controller on one scenario",
@@ -70,6 +77,9 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--top-view-gif", type=Path, default=None, metavar="FILE",
                      help="save an animated GIF of the top view of robot and target to FILE "
                           "(world-frame scenarios only, e.g. world-line)")
+    sim.add_argument("--no-progress", action="store_true",
+                     help="no progress bar on stderr for a long run (the python-control "
+                          "engine shows one: simulated time, with an estimate of what is left)")
 
     ol = sub.add_parser(
         "open-loop", help="simulate the plant under constant motor voltages",
@@ -165,7 +175,13 @@ def _simulate(args) -> int:
     if args.engine == "python-control" and args.backend != "auto":
         raise ValueError(f"--backend {args.backend} applies to the sampled and batch "
                          f"engines, not to --engine python-control")
-    kw = {} if args.engine == "python-control" else {"backend": args.backend}
+    if args.engine == "python-control":
+        from .report.progress import ProgressDisplay
+
+        display = ProgressDisplay(enabled=not args.no_progress)
+        kw = {"progress": display.counter(f"{args.controller}, python-control", unit="s")}
+    else:   # the compiled loops take milliseconds
+        kw = {"backend": args.backend}
     res = simulate(sc, args.controller, args.engine, **kw)
     m = steady_state_metrics(res)
     metrics = {k: m[k] for k in ("max_abs_error_px", "rms_error_px", "max_abs_voltage_V",
@@ -221,9 +237,12 @@ def _report(args) -> int:
         for path in args.study_file:
             spec = study_from_mapping(_read_toml(str(path), "study"), source=str(path))
             names.append(register_sweep_study(spec))
-    done = write_reports(args.out, names, quick=args.quick,
-                         progress=lambda msg: print(msg, flush=True),
-                         study_progress=_progress_bar if sys.stderr.isatty() else None)
+    from .report.progress import ProgressDisplay
+
+    display = ProgressDisplay(enabled=not args.no_progress)
+    done = write_reports(args.out, names, quick=args.quick, slow_demos=args.slow_demos,
+                         progress=display.message,
+                         study_progress=lambda name: display.counter(name, unit="steps"))
     width = max(len(n) for n in done)
     print(f"\n{'study':<{width}}  wall [s]  headline")
     for name, d in done.items():
@@ -231,20 +250,6 @@ def _report(args) -> int:
     print(f"total {sum(d['wall_time_s'] for d in done.values()):.1f} s; "
           f"wrote {args.out / 'index.html'}")
     return 0
-
-
-def _progress_bar(name: str):
-    """A one-line text progress bar on stderr for study ``name``."""
-    start = time.perf_counter()
-
-    def update(done: int, total: int) -> None:
-        frac = done / total if total else 1.0
-        bar = "#" * int(30 * frac)
-        end = "\n" if done >= total else ""
-        print(f"\r  {name} [{bar:<30}] {done}/{total} runs, {time.perf_counter() - start:.0f} s",
-              end=end, file=sys.stderr, flush=True)
-
-    return update
 
 
 def _open_loop(args) -> int:

@@ -147,8 +147,11 @@ def test_cli_simulate_bad_file_one_line(tmp_path, capsys):
 def test_cli_report_runs_a_registered_study(tmp_path, fake_study, capsys):
     assert main(["report", "--out", str(tmp_path), "--quick", "fake"]) == 0
     assert (tmp_path / "fake" / "report.md").exists()
-    out = capsys.readouterr().out
-    assert "study fake: done" in out
+    captured = capsys.readouterr()
+    out = captured.out
+    # Progress goes to stderr (plain lines: capsys is no terminal), results to stdout.
+    assert "[1/1] study fake: running (quick)" in captured.err
+    assert "[1/1] study fake: done" in captured.err and "study fake: done" not in out
     # The summary table at the end: one row per study with its wall time and headline.
     assert out.splitlines()[-2].split()[0] == "fake" and out.splitlines()[-2].endswith("all good")
 

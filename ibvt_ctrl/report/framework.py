@@ -1,7 +1,8 @@
 """The report framework: studies produce content, this module writes it.
 
-A study is a function ``run(quick: bool) -> StudyOutput`` (optionally taking a keyword
-``progress(done, total)`` that it calls as its runs complete). :func:`write_reports`
+A study is a function ``run(quick: bool) -> StudyOutput`` (optionally taking the keywords
+``progress``, a ``progress(done, total)`` that it calls as its work advances, and
+``slow_demos``, true when the slow demonstrations it leaves out by default are wanted). :func:`write_reports`
 writes, for each study, ``<out>/<study>/report.md``, ``metrics.json`` (deterministic: the
 same seeds give the same file), ``timing.json`` (wall times) and the figures as PNG and SVG,
 and ``<out>/index.html``: one self-contained page with every study's text, tables and
@@ -27,8 +28,10 @@ from typing import Callable
 import markdown as _markdown
 from matplotlib.animation import PillowWriter
 
+from .progress import eta_text
+
 __all__ = ["StudyOutput", "Study", "STUDIES", "register_study", "write_reports", "split_timing",
-           "TIMING_KEYS", "SVG_HASH_SALT", "save_figure"]
+           "TIMING_KEYS", "SVG_HASH_SALT", "save_figure", "previous_wall_time"]
 
 
 @dataclass
@@ -135,7 +138,8 @@ def save_figure(fig, path: Path, **kwargs) -> None:
         fig.savefig(path, metadata=meta, **kwargs)
 
 
-def _write_study(folder: Path, out: StudyOutput, wall: float, svg: bool = True) -> None:
+def _write_study(folder: Path, out: StudyOutput, wall: float, quick: bool = False) -> None:
+    svg = not quick   # quick: draft PNGs only
     folder.mkdir(parents=True, exist_ok=True)
     for stem, fig in out.figures.items():
         save_figure(fig, folder / f"{stem}.png", dpi=110 if svg else 72)   # quick: drafts
@@ -148,6 +152,7 @@ def _write_study(folder: Path, out: StudyOutput, wall: float, svg: bool = True) 
         json.dumps(metrics, indent=2, sort_keys=True, default=_json_default) + "\n")
     timing = dict(out.timing)
     timing["study_wall_time_s"] = round(wall, 3)
+    timing["quick"] = bool(quick)
     timing["headline"] = out.headline
     (folder / "timing.json").write_text(
         json.dumps(timing, indent=2, sort_keys=True, default=_json_default) + "\n")
@@ -214,15 +219,44 @@ def _replace_dir(tmp: Path, final: Path) -> None:
         shutil.rmtree(old)
 
 
-def _run_study(study: Study, quick: bool, progress):
+def previous_wall_time(out_dir: Path, name: str, quick: bool) -> float | None:
+    """Wall time [s] of study ``name`` in the report already under ``out_dir``, if that
+    report was made in the same mode (quick or full), else None: the basis of the
+    estimate of what is left."""
+    try:
+        timing = json.loads((Path(out_dir) / name / "timing.json").read_text())
+    except (OSError, ValueError):
+        return None
+    if bool(timing.get("quick", False)) != bool(quick):
+        return None
+    wall = timing.get("study_wall_time_s")
+    return float(wall) if isinstance(wall, (int, float)) else None
+
+
+def _expectation(expected: dict, remaining: list, done: dict) -> str:
+    """`` (last run 71.7 s; about 2 min 30 s left in all)`` for the study about to run
+    (the first of ``remaining``), from the previous report's times; empty when unknown."""
+    last = expected.get(remaining[0])
+    if last is None:
+        return ""
+    known = [expected[n] for n in remaining if expected.get(n) is not None]
+    unknown = len(remaining) - len(known)
+    left = eta_text(sum(known)) + (f" (+{unknown} not timed before)" if unknown else "")
+    return f" (last run {last:.1f} s; {left} in all)"
+
+
+def _run_study(study: Study, quick: bool, progress, slow_demos: bool = False):
     params = inspect.signature(study.run).parameters
+    kwargs = {}
     if progress is not None and "progress" in params:
-        return study.run(quick, progress=progress)
-    return study.run(quick)
+        kwargs["progress"] = progress
+    if "slow_demos" in params:
+        kwargs["slow_demos"] = slow_demos
+    return study.run(quick, **kwargs)
 
 
 def write_reports(out_dir, names=None, quick: bool = False, progress=None,
-                  study_progress=None) -> dict:
+                  study_progress=None, slow_demos: bool = False) -> dict:
     """Run studies and write their reports under ``out_dir``.
 
     Each study folder, and ``index.html``, is written to a temporary path first and moved
@@ -236,10 +270,16 @@ def write_reports(out_dir, names=None, quick: bool = False, progress=None,
     quick : bool
         Fewer and shorter runs, and draft PNG figures only (72 dpi, no SVG).
     progress : callable, optional
-        ``progress(message)`` for status lines.
+        ``progress(message)`` for status lines: which study runs (k of n), and an estimate
+        of the time left from the wall times of the report already in ``out_dir``
+        (:func:`previous_wall_time`).
     study_progress : callable, optional
         ``study_progress(name)`` returning a ``progress(done, total)`` callable for that
         study (a progress bar), or None.
+    slow_demos : bool
+        Also run the slow demonstrations that studies leave out by default (passed to the
+        studies whose ``run`` takes a ``slow_demos`` keyword; their reports mark what
+        was not run).
 
     Returns
     -------
@@ -253,24 +293,28 @@ def write_reports(out_dir, names=None, quick: bool = False, progress=None,
         raise ValueError(f"unknown study {unknown[0]!r}; available: {sorted(STUDIES)}")
     out_dir.mkdir(parents=True, exist_ok=True)
     done = {}
-    for name in names:
+    expected = {n: previous_wall_time(out_dir, n, quick) for n in names}
+    for k, name in enumerate(names, 1):
         study = STUDIES[name]
         if progress:
-            progress(f"study {name}: running{' (quick)' if quick else ''} ...")
+            progress(f"[{k}/{len(names)}] study {name}: running{' (quick)' if quick else ''}"
+                     f"{_expectation(expected, names[k - 1:], done)} ...")
         start = time.perf_counter()
-        out = _run_study(study, quick, study_progress(name) if study_progress else None)
+        out = _run_study(study, quick, study_progress(name) if study_progress else None,
+                         slow_demos)
         wall = time.perf_counter() - start
         tmp = Path(tempfile.mkdtemp(prefix=f".{name}-", dir=out_dir))
         try:
             tmp.chmod(0o755)   # mkdtemp makes it private; a report is for reading
-            _write_study(tmp, out, wall, svg=not quick)
+            _write_study(tmp, out, wall, quick=quick)
             _replace_dir(tmp, out_dir / name)
         finally:
             if tmp.exists():
                 shutil.rmtree(tmp)
         done[name] = {"wall_time_s": wall, "headline": out.headline}
         if progress:
-            progress(f"study {name}: done in {wall:.1f} s -> {out_dir / name}")
+            progress(f"[{k}/{len(names)}] study {name}: done in {wall:.1f} s -> "
+                     f"{out_dir / name}")
     entries = []
     for name in STUDIES:
         folder = out_dir / name

@@ -184,15 +184,27 @@ def _margins_table(rows) -> list:
 
 @register_study("robust-eso", "robust-eso: ablation, robot start grid, starts across the image, "
                               "±30 % mismatch, operating point")
-def run_robust_study(quick: bool = False) -> StudyOutput:
+def run_robust_study(quick: bool = False, progress=None) -> StudyOutput:
+    """The robust-eso study; ``progress(done, total)`` after each of its 11 steps (the
+    ablation, its grid, the δ_max sweep, the robot grid, the starts, the mismatch check,
+    three operating points, the Lyapunov check and the robot run)."""
     t_final = 40.0 if quick else 600.0
     paper = paper_scenario(t_final=t_final, steady_state_from=min(20.0, t_final / 4))
     robot = robot_scenario(2.0, 0.0, t_final=t_final)
-    abl = lr.ablation_runs(paper, 12.0)
+    steps = [0]
+
+    def step(value):
+        steps[0] += 1
+        if progress is not None:
+            progress(steps[0], 11)
+        return value
+
+    abl = step(lr.ablation_runs(paper, 12.0))
     abl_grid = lr.ablation_grid(t_final, mismatch_seeds=((20240606, 4),) if quick else
                                 ((20240606, 12), (3, 20)),
                                 mismatch_t_final=20.0 if quick else 200.0)
-    sweep = lr.delta_max_sweep(paper, (1.0, 2.0, 4.0, 8.0))
+    step(None)
+    sweep = step(lr.delta_max_sweep(paper, (1.0, 2.0, 4.0, 8.0)))
     wlines = ["| δ_max [m/s] | " + " | ".join(f"{r['delta_max']:g}" for r in sweep) + " |",
               "|---|" + "---|" * len(sweep),
               "| max \\|e_x\\| / \\|e_y\\| [px] | " + " | ".join(_outcome(r) for r in sweep) + " |",
@@ -200,7 +212,7 @@ def run_robust_study(quick: bool = False) -> StudyOutput:
                   "—" if r.get("delta_hat_final") is None
                   else f"{r['delta_hat_final'][0]:.3g}, {r['delta_hat_final'][1]:.3g}"
                   for r in sweep) + " |"]
-    grid = lr.robot_grid(t_final, distances=(1.0, 2.0, 3.0), x0s=(-150.0, 0.0, 150.0))
+    grid = step(lr.robot_grid(t_final, distances=(1.0, 2.0, 3.0), x0s=(-150.0, 0.0, 150.0)))
     glines = ["| controller | " + " | ".join(f"{d:g} m, x0 = {x:g} px" for d in (1.0, 2.0, 3.0)
                                           for x in (-150.0, 0.0, 150.0)) + " |",
               "|---|" + "---|" * 9]
@@ -208,13 +220,13 @@ def run_robust_study(quick: bool = False) -> StudyOutput:
         rs = [g for g in grid if g["controller"] == c]
         glines.append(f"| {c} | " + " | ".join(_outcome(g) for g in rs) + " |")
     grid_ok = all(g.get("meets_targets") for g in grid if g["controller"] == "robust-eso")
-    starts = lr.initial_point_grid(t_final)
+    starts = step(lr.initial_point_grid(t_final))
     slines = ["| s(0) [px] | max \\|e_x\\| / \\|e_y\\| [px] |", "|---|---|"]
     slines += [f"| ({p['s0_px'][0]:g}, {p['s0_px'][1]:g}) | {_outcome(p)} |" for p in starts]
     starts_ok = all(p.get("meets_targets") for p in starts)
     seeds = ((20240606, 4),) if quick else lr.MISMATCH_SEEDS
-    mc = lr.mismatch_check(seeds=seeds, t_final=t_final,
-                           baseline_t_final=20.0 if quick else 200.0)
+    mc = step(lr.mismatch_check(seeds=seeds, t_final=t_final,
+                                baseline_t_final=20.0 if quick else 200.0))
     mlines = ["| controller, supply | horizon [s] | within 5 px | within 5 px, plants that need ≤ 12 V | failed | median / worst max error [px] |",
               "|---|---|---|---|---|---|"]
     for key, v in mc["summary"].items():
@@ -224,9 +236,9 @@ def run_robust_study(quick: bool = False) -> StudyOutput:
     rob12 = mc["summary"]["robust-eso, ±12 V"]
     end = abl[0]
     dh_end = end.get("delta_hat_final") or [0.0, 0.0]
-    lin_rows = [lr.operating_point_margins("adaptive-eso"),
-                lr.operating_point_margins("robust-eso", dh_end),
-                lr.operating_point_margins("robust-eso", (4.0, 4.0))]
+    lin_rows = [step(lr.operating_point_margins("adaptive-eso")),
+                step(lr.operating_point_margins("robust-eso", dh_end)),
+                step(lr.operating_point_margins("robust-eso", (4.0, 4.0)))]
     key12, key0 = "robust-eso, ±12 V", "robust-eso, ideal supply"
 
     def within(r):
@@ -278,6 +290,7 @@ margin and {'inside' if gm_paper > gm_30 else 'outside'} the paper's. The stiff 
                                             "robust-eso",
                                             options=ControllerOptions(voltage_limit=12.0)),
                                    (0.0, 1.0, 2.0, 5.0, 10.0))
+    step(None)
     ly2 = next((r for r in lyap["rows"] if r["T_m_s"] == 2.0), lyap["rows"][-1])
     W = paper.params.gains.matrix("W")
     bound = np.maximum(np.asarray(ControllerOptions().robust.delta_max),
@@ -285,7 +298,7 @@ margin and {'inside' if gm_paper > gm_30 else 'outside'} the paper's. The stiff 
     beta_prior = float(np.linalg.eigvalsh(W).max() * np.sum(bound ** 2))
     vis = ControllerOptions().robust.visual_bandwidth
     eso = DiscreteESO(vis, paper.dt)
-    run = simulate(robot, "robust-eso")
+    run = step(simulate(robot, "robust-eso"))
     figures = {"robot_run": robot_run_figure(
         run, f"robust-eso on the robot scenario (target 2 m ahead, ±12 V), {t_final:g} s")}
     md = f"""
