@@ -36,7 +36,8 @@ class Variant:
     paper scenario and the default gains/options.
 
     ``label`` is what a reader is shown; ``key`` (keyword-only) is the stable identifier
-    that code finds the run by, so that a label can be reworded freely.
+    that code finds the run by, so that a label can be reworded freely. ``slow``
+    (keyword-only) marks a slow demonstration, which a report runs only when asked to.
     """
 
     label: str
@@ -48,6 +49,7 @@ class Variant:
     scenario: dict = field(default_factory=dict)
     engine_kwargs: dict = field(default_factory=dict)
     key: str = field(kw_only=True)
+    slow: bool = field(default=False, kw_only=True)
 
     def build(self, base: Scenario) -> tuple:
         p = base.params
@@ -114,8 +116,7 @@ def reproduction_variants(quick: bool = False) -> list:
         Variant("standard backstepping · sampled 10 ms", "backstepping", "sampled",
                 key="backstepping/sampled-10ms"),
         Variant("proposed, boundary layer 3e-6 m · python-control (continuous)",
-                "adaptive-eso", "python-control", engine_kwargs=dict(method="RK45"),
-                key="proposed/python-control"),
+                "adaptive-eso", "python-control", key="proposed/python-control"),
         Variant("proposed, boundary layer 3e-6 m · sampled 10 ms", "adaptive-eso", "sampled",
                 key="proposed/sampled-10ms"),
         Variant("proposed, boundary layer 1e-6 m · sampled 5 ms", "adaptive-eso", "sampled",
@@ -128,9 +129,10 @@ def reproduction_variants(quick: bool = False) -> list:
                 key="proposed-as-printed/sampled-10ms"),
         Variant("proposed, exact sgn · sampled 1 ms", "adaptive-eso", "sampled", period=0.001,
                 gains=dict(sgn_boundary_layer=0.0), key="proposed-exact-sgn/sampled-1ms"),
+        # a slow demonstration: the chattering loop takes the integrator ~2 min
         Variant("proposed, exact sgn · python-control (continuous)", "adaptive-eso",
                 "python-control", gains=dict(sgn_boundary_layer=0.0),
-                engine_kwargs=dict(method="RK45"), key="proposed-exact-sgn/python-control"),
+                key="proposed-exact-sgn/python-control", slow=True),
     ]
     if quick:
         v = [x for x in v if not (x.controller == "adaptive-eso" and x.engine == "python-control")

@@ -28,7 +28,7 @@ def _fmt(v, nd=2):
     return "—" if v is None else f"{v:.{nd}f}"
 
 
-def _table(rows) -> str:
+def _table(rows, skipped=()) -> str:
     head = ("| run | max \\|e_x\\| [px] | max \\|e_y\\| [px] | RMS e_x [px] | max \\|u\\| t≥5 s [V] "
             "| max \\|u\\| [V] | TV(u) t≥5 s [V] | wall [s] |\n|---|---|---|---|---|---|---|---|")
     lines = [head]
@@ -40,6 +40,8 @@ def _table(rows) -> str:
         else:
             lines.append(f"| {r['label']} | **{r['error_type']}** at t = {_fmt(r['error_time_s'], 3)} s "
                          f"| | | | | | {r['wall_time_s']:.3g} |")
+    lines += [f"| {label} | *not run: a slow demonstration, `ibvt-ctrl report paper "
+              f"--slow-demos` runs it* | | | | | | |" for label in skipped]
     return "\n".join(lines)
 
 
@@ -73,9 +75,11 @@ def _verdicts(rows) -> list:
 
 
 @register_study("paper", "§IV reproduction: proposed adaptive-ESO controller vs standard backstepping")
-def run_paper_study(quick: bool = False, progress=None) -> StudyOutput:
+def run_paper_study(quick: bool = False, progress=None, slow_demos: bool = False) -> StudyOutput:
     base = paper_scenario(t_final=5.0) if quick else paper_scenario()
-    variants = reproduction_variants(quick)
+    listed = reproduction_variants(quick)
+    variants = [v for v in listed if slow_demos or not v.slow]
+    skipped = [v.label for v in listed if v not in variants]
     periods = (10,) if quick else (1, 2, 5, 10, 20)
     total = len(variants) + (2 if quick else 4) + 2 + 4 * len(periods)
     done = [0]
@@ -187,7 +191,7 @@ Paper (§IV): standard backstepping **{paper_baseline_x} px** (x), **{paper_base
 
 ## Maximum steady-state errors
 
-{_table(rows)}
+{_table(rows, skipped)}
 
 {chr(10).join(_verdicts(rows))}
 
@@ -248,7 +252,7 @@ period.
         "target_max_error_px": {"adaptive-eso": {"x": TARGET_MAX_ERROR_PX["adaptive-eso"][0],
                                                  "y": TARGET_MAX_ERROR_PX["adaptive-eso"][1]}},
         "runs": rows, "d_reading": reading, "field_of_view": fov, "period_sweep": sweep,
-        "engine_agreement": agree,
+        "engine_agreement": agree, "slow_demos_not_run": skipped,
     }
     headline = (f"baseline {_fmt(baseline_sampled.row().get('max_x_px'))} px x (paper 49.01); "
                 f"proposed at 10 ms {_fmt(proposed_sampled.row().get('max_x_px'))} px x "
