@@ -364,7 +364,7 @@ def operating_point_margins(controller: str, delta_hat=None, scenario: Scenario 
     blocks = lin.linear_blocks(scenario, controller, delta_hat=delta_hat)
     voltages = ("u1", "u2")
     lat = mg.loop_at_a_time(blocks, voltages, omega=omega)
-    Lu = mg.loop_frequency_response(blocks, voltages, omega=omega)
+    Lu = mg.balanced_loop_response(blocks, voltages, omega=omega)
     slow = lin.slowest_pole(poles)
     fast = poles[np.argmin(poles.real)]
     return {"controller": controller, "delta_hat": [float(v) for v in op.delta_hat],

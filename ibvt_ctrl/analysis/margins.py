@@ -7,15 +7,23 @@ from the injected copy to the signal itself, python-control's convention (negati
 feedback, ``u_in = -y`` closes the loop) gives the loop transfer ``L = -G``; the closed
 loop poles are the zeros of ``det(I + L)``.
 
-Numerics. The loop transfer has a double integrator (camera integrator and ESO) and
-near-cancelling slow modes; ``ct.frequency_response`` of the interconnected state-space
-``L`` returned wrong values at low frequency here (|L(j1)| = 0.53 instead of 122), and its
-transfer-function conversion is worse. So margins are computed from the frequency
-response **composed block by block** (:func:`loop_frequency_response`: each block's
-``C(jωI-A)⁻¹B + D`` by a linear solve, then the interconnection solved per frequency),
-which is independent of the signal units, and passed to ``ct.stability_margins`` as
-``ct.frd`` data. Closed-loop stability is checked separately from eigenvalues of the
-state-space loop (:func:`closed_loop_is_stable`), which are reliable.
+Numerics. The loop transfer's state-space realization is badly scaled: the nonzero entries
+of ``[A B; C D]`` of the loop cut at ``u1`` span 24 decades (the controller block's own
+linearization has entries from 7e-15 to 5e9). ``ct.frequency_response`` evaluates a
+state-space system with slycot's TB05AD without balancing (an orthogonal Hessenberg
+reduction of ``A``), and on this realization it returns round-off at low frequency: at the
+u1 cut its relative error is about 1 at 0.01 and 1 rad/s (|L(j1)| is 122.6) and 8e-2 at
+20 rad/s. The margins are therefore computed with ``ct.frequency_response`` on
+:func:`balanced_realization` (an exact power-of-two diagonal similarity that balances the
+system matrix ``[A B; C 0]``; balancing ``A`` alone is not enough for the cut at both
+torques), by :func:`balanced_frequency_response` and :func:`balanced_loop_response`, and
+passed to ``ct.stability_margins`` as ``ct.frd`` data.
+:func:`loop_frequency_response` composes the same response block by block (each block's
+``C(jωI-A)⁻¹B + D`` by a linear solve, then the interconnection solved per frequency); it is
+independent of the realization of the interconnected loop and is kept as the cross-check
+(``tests/test_margins.py``). Measurements and a reproducer: ``docs/analysis.md``. Closed-loop
+stability is checked separately from eigenvalues of the state-space loop
+(:func:`closed_loop_is_stable`).
 
 Camera latency is a delay on the camera outputs ``x, y, Z`` as the controller reads them,
 approximated by :func:`control.pade` (in the state-space loop and in the frequency
@@ -28,12 +36,16 @@ from dataclasses import dataclass
 
 import control as ct
 import numpy as np
+import scipy.linalg
 
 __all__ = [
     "DEFAULT_OMEGA",
     "SisoMargins",
     "delay_block",
     "loop_transfer",
+    "balanced_realization",
+    "balanced_frequency_response",
+    "balanced_loop_response",
     "frequency_response",
     "loop_frequency_response",
     "siso_margins",
@@ -111,8 +123,9 @@ def loop_transfer(blocks: dict, cut, consumers=None, *, latency: float = 0.0,
                   pade_order: int = 3) -> ct.StateSpace:
     """The loop transfer ``L = -G`` as a state-space system, loop cut at ``cut``.
 
-    Use it for closed-loop eigenvalues (:func:`closed_loop_is_stable`); for frequency
-    responses use :func:`loop_frequency_response` (see the module notes).
+    Use it for closed-loop eigenvalues (:func:`closed_loop_is_stable`); evaluate its
+    frequency response on :func:`balanced_realization` (:func:`balanced_loop_response`),
+    not on this realization directly (see the module notes).
 
     Parameters
     ----------
@@ -140,9 +153,110 @@ def loop_transfer(blocks: dict, cut, consumers=None, *, latency: float = 0.0,
     return ct.ss(G.A, G.B, -G.C, -G.D, inputs=ins, outputs=cut, name="L_" + "_".join(cut))
 
 
+def balanced_realization(sys) -> ct.StateSpace:
+    """The state-space system ``sys`` in balanced coordinates: a diagonal similarity of
+    powers of two that equalizes the row and column norms of the system matrix.
+
+    Parameters
+    ----------
+    sys : ct.StateSpace or ct.LTI
+        A state-space system (anything :func:`control.ss` converts).
+
+    Returns
+    -------
+    ct.StateSpace
+        ``(T⁻¹AT, T⁻¹B, CT, D)`` with ``T = diag(t)``, the same labels, name and sampling
+        time. ``t`` is the state part of :func:`scipy.linalg.matrix_balance` (no permutation)
+        of the square, zero-padded ``[[A, B], [C, 0]]``; its entries are powers of two, so
+        the similarity is exact in floating point and the transfer function is unchanged.
+
+    Raises
+    ------
+    ValueError
+        If ``A``, ``B``, ``C`` or ``D`` has a non-finite entry.
+
+    Notes
+    -----
+    The inputs and outputs are not scaled (the input/output part of the balancing is
+    discarded), so this is a state similarity only. Balancing ``A`` alone ignores ``B`` and
+    ``C``: on the loop cut at both wheel torques it scales a state by 2⁻⁸⁶ and the balanced
+    ``B``, ``C`` then span 63 decades (``docs/analysis.md``).
+    """
+    sys = ct.ss(sys)
+    A, B, C, D = (np.asarray(m, dtype=float) for m in (sys.A, sys.B, sys.C, sys.D))
+    for label, M in (("A", A), ("B", B), ("C", C), ("D", D)):
+        if not np.all(np.isfinite(M)):
+            bad = float(M[~np.isfinite(M)].ravel()[0])
+            raise ValueError(f"{label} of {sys.name!r} has a non-finite entry ({bad!r})")
+    n, m, p = A.shape[0], B.shape[1], C.shape[0]
+    if n == 0:
+        t = np.ones(0)
+    else:
+        k = n + max(m, p)
+        S = np.zeros((k, k))
+        S[:n, :n], S[:n, n:n + m], S[n:n + p, :n] = A, B, C
+        _, (scale, _) = scipy.linalg.matrix_balance(S, permute=False, separate=True)
+        t = scale[:n]
+    return ct.ss(A * t[None, :] / t[:, None], B / t[:, None], C * t[None, :], D, sys.dt,
+                 name=sys.name, inputs=list(sys.input_labels),
+                 outputs=list(sys.output_labels), states=list(sys.state_labels))
+
+
+def balanced_frequency_response(sys, omega) -> np.ndarray:
+    """``C(jωI - A)⁻¹B + D`` by :func:`control.frequency_response` on
+    :func:`balanced_realization` of ``sys``.
+
+    Parameters
+    ----------
+    sys : ct.StateSpace or ct.LTI
+        A state-space system (anything :func:`control.ss` converts).
+    omega : array_like, 1-D
+        Frequencies [rad/s], any order.
+
+    Returns
+    -------
+    ndarray, shape (len(omega), noutputs, ninputs)
+        The response at each ``omega`` in the order given.
+
+    Raises
+    ------
+    ValueError
+        If ``omega`` is empty, not 1-D or not finite.
+    """
+    omega = np.asarray(omega, dtype=float)
+    if omega.ndim != 1 or omega.size == 0 or not np.all(np.isfinite(omega)):
+        raise ValueError(f"omega must be a non-empty 1-D array of finite frequencies; "
+                         f"got shape {omega.shape}")
+    bal = balanced_realization(sys)
+    order = np.argsort(omega, kind="stable")
+    # ct.frequency_response returns the response on the sorted frequencies.
+    resp = ct.frequency_response(bal, omega, squeeze=False)
+    if not np.array_equal(np.asarray(resp.omega), omega[order]):
+        raise RuntimeError("ct.frequency_response returned other frequencies than asked for")
+    out = np.empty((omega.size, bal.noutputs, bal.ninputs), dtype=complex)
+    out[order] = np.moveaxis(np.asarray(resp.complex), -1, 0)
+    return out
+
+
+def balanced_loop_response(blocks: dict, cut, consumers=None, omega=None, *,
+                           latency: float = 0.0, pade_order: int = 3) -> np.ndarray:
+    """``L(jω)`` with the loop cut at ``cut``: :func:`balanced_frequency_response` of
+    :func:`loop_transfer` (arguments as :func:`loop_transfer`; ``omega`` default
+    :data:`DEFAULT_OMEGA`). The frequency response the margins use.
+
+    Returns
+    -------
+    ndarray, shape (len(omega), m, m)
+    """
+    omega = DEFAULT_OMEGA if omega is None else np.asarray(omega, dtype=float)
+    L = loop_transfer(blocks, cut, consumers, latency=latency, pade_order=pade_order)
+    return balanced_frequency_response(L, omega)
+
+
 def frequency_response(sys: ct.StateSpace, omega) -> np.ndarray:
     """``C(jωI - A)⁻¹B + D`` of a state-space system by a (batched) linear solve per
-    frequency, shape ``(len(omega), noutputs, ninputs)``."""
+    frequency, shape ``(len(omega), noutputs, ninputs)``: the per-block evaluation of
+    :func:`loop_frequency_response` (independent of python-control's)."""
     A, B, C, D = (np.asarray(m, dtype=float) for m in (sys.A, sys.B, sys.C, sys.D))
     omega = np.asarray(omega, dtype=float)
     n = A.shape[0]
@@ -156,7 +270,8 @@ def frequency_response(sys: ct.StateSpace, omega) -> np.ndarray:
 def loop_frequency_response(blocks: dict, cut, consumers=None, omega=None, *,
                             latency: float = 0.0, pade_order: int = 3) -> np.ndarray:
     """``L(jω) = -G(jω)`` with the loop cut at ``cut``, composed from the blocks'
-    frequency responses (arguments as :func:`loop_transfer`).
+    frequency responses (arguments as :func:`loop_transfer`): the cross-check of
+    :func:`balanced_loop_response`, independent of the interconnected realization.
 
     Returns
     -------
@@ -240,8 +355,8 @@ def siso_margins(L, omega=None) -> SisoMargins:
     Parameters
     ----------
     L : ct.LTI or ndarray
-        A SISO LTI system (evaluated with :func:`frequency_response`) or its complex
-        frequency response on ``omega``.
+        A SISO LTI system (evaluated with :func:`balanced_frequency_response`) or its
+        complex frequency response on ``omega``.
     omega : array_like, optional
         Frequencies [rad/s]; default :data:`DEFAULT_OMEGA`.
 
@@ -254,7 +369,7 @@ def siso_margins(L, omega=None) -> SisoMargins:
     if isinstance(L, ct.LTI):
         if not L.issiso():
             raise ValueError(f"siso_margins needs a SISO loop; got {L.noutputs}×{L.ninputs}")
-        resp = frequency_response(ct.ss(L), omega)[:, 0, 0]
+        resp = balanced_frequency_response(L, omega)[:, 0, 0]
     else:
         resp = np.asarray(L, dtype=complex).reshape(-1)
         if resp.shape != omega.shape:
@@ -283,9 +398,10 @@ def siso_margins(L, omega=None) -> SisoMargins:
 
 def loop_at_a_time(blocks: dict, signals, consumers=None, omega=None, **kw) -> dict:
     """Loop-at-a-time margins: cut one channel of ``signals`` while the others stay
-    closed. Returns ``{signal: SisoMargins}``; ``kw`` as :func:`loop_transfer`."""
+    closed, from :func:`balanced_loop_response`. Returns ``{signal: SisoMargins}``; ``kw``
+    as :func:`loop_transfer`."""
     omega = DEFAULT_OMEGA if omega is None else np.asarray(omega, dtype=float)
-    return {s: siso_margins(loop_frequency_response(blocks, [s], consumers, omega, **kw)
+    return {s: siso_margins(balanced_loop_response(blocks, [s], consumers, omega, **kw)
                             [:, 0, 0], omega)
             for s in signals}
 
@@ -299,6 +415,8 @@ def disk_margin(L, omega=None, skew: float = 0.0) -> dict:
     Parameters
     ----------
     L : ct.LTI or ndarray (len(omega), m, m)
+        An LTI system (evaluated with :func:`balanced_frequency_response`) or its
+        frequency response on ``omega``.
     omega : array_like, optional
     skew : float
         0: balanced (symmetric gain margin), 1: S, -1: T.
@@ -311,7 +429,8 @@ def disk_margin(L, omega=None, skew: float = 0.0) -> dict:
         ``omega`` [rad/s] of the worst frequency.
     """
     omega = DEFAULT_OMEGA if omega is None else np.asarray(omega, dtype=float)
-    resp = frequency_response(ct.ss(L), omega) if isinstance(L, ct.LTI) else np.asarray(L)
+    resp = (balanced_frequency_response(L, omega) if isinstance(L, ct.LTI)
+            else np.asarray(L))
     if resp.ndim == 1:
         resp = resp[:, None, None]
     m = resp.shape[1]

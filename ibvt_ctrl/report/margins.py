@@ -62,8 +62,8 @@ def _margin_set(sc, controller, omega, latency=0.0, mimo_delay=True):
         return out, blocks
     lat_u = mg.loop_at_a_time(blocks, VOLTAGES, omega=omega, latency=latency)
     lat_t = mg.loop_at_a_time(blocks, TORQUES, ["robot"], omega=omega, latency=latency)
-    Lu = mg.loop_frequency_response(blocks, VOLTAGES, omega=omega, latency=latency)
-    Lt = mg.loop_frequency_response(blocks, TORQUES, ["robot"], omega=omega, latency=latency)
+    Lu = mg.balanced_loop_response(blocks, VOLTAGES, omega=omega, latency=latency)
+    Lt = mg.balanced_loop_response(blocks, TORQUES, ["robot"], omega=omega, latency=latency)
     out.update({
         "loop_at_a_time": {k: v.as_dict() for k, v in (lat_u | lat_t).items()},
         "disk_voltages": mg.disk_margin(Lu, omega), "disk_torques": mg.disk_margin(Lt, omega),
@@ -128,9 +128,9 @@ def run_margins_study(quick: bool = False) -> StudyOutput:
         "closed_loop_poles": closed_loop_poles_figure(
             sweeps, lam, "Closed-loop eigenvalues at s = s_d (boundary layer 3e-6 m, δ̂ frozen at [0.5, 3.6] m/s)"),
     }
-    Lu1 = mg.loop_frequency_response(blocks, ["u1"], omega=omega)[:, 0, 0]
-    Lt1 = mg.loop_frequency_response(blocks, ["tau1"], ["robot"], omega=omega)[:, 0, 0]
-    Lu1_bs = mg.loop_frequency_response(blocks_bs, ["u1"], omega=omega)[:, 0, 0]
+    Lu1 = mg.balanced_loop_response(blocks, ["u1"], omega=omega)[:, 0, 0]
+    Lt1 = mg.balanced_loop_response(blocks, ["tau1"], ["robot"], omega=omega)[:, 0, 0]
+    Lu1_bs = mg.balanced_loop_response(blocks_bs, ["u1"], omega=omega)[:, 0, 0]
     figures["loop_bode"] = loop_bode_figure(
         omega, {"adaptive-eso, cut at u1 (u2 closed)": Lu1,
                 "adaptive-eso, cut at τ1 into the robot (τ2 closed)": Lt1,
@@ -284,9 +284,12 @@ The loop is cut where u enters the motors (u1, u2) and where τ enters the robot
 (τ1, τ2; the controller keeps its torque measurement). L = −G, G the transfer from the injected
 signal to the cut signal with everything else closed: the physical connection u_in = u is then
 negative feedback around L, the convention of `ct.stability_margins`; stability of every closed loop is checked from its
-eigenvalues. Loop-at-a-time = one channel cut, the other closed. Frequency responses are composed
-block by block (the interconnected state-space L has a double integrator and evaluating it with
-`ct.frequency_response` gave wrong low-frequency values here; see `ibvt_ctrl.analysis.margins`).
+eigenvalues. Loop-at-a-time = one channel cut, the other closed. Frequency responses are
+`ct.frequency_response` of the state-space L after balancing its realization (an exact
+power-of-two diagonal similarity, `analysis.margins.balanced_realization`): on the unbalanced
+realization, whose entries span 24 decades, `ct.frequency_response` (slycot TB05AD, no balancing)
+returns round-off at low frequency. The tests cross-check the balanced response against one
+composed from the blocks' own responses (`docs/analysis.md`, "Numerics of the margins").
 Delay margin = PM/ω_gc, smallest over all gain crossovers.
 
 {chr(10).join(m_lines)}
