@@ -240,8 +240,14 @@ def test_closed_loop_disk_margin_is_finite_and_positive(blocks):
     assert 0.0 < d["alpha"] < 2.0
     assert 0.0 < d["gain_margin_db"] < math.inf
     assert 0.0 < d["phase_margin_deg"] < 90.0
-    ref = ct.disk_margins(mg.loop_transfer(blocks, ["u1", "u2"]), mg.DEFAULT_OMEGA)
-    assert d["alpha"] == pytest.approx(float(ref[0]), rel=1e-3)
+    # ct.disk_margins evaluates the state-space loop with ct.frequency_response: on the
+    # balanced realization it agrees with the block-wise response's disk margin to 1e-14
+    # (measured; same grid, same worst point); on the unbalanced one only to 5e-5.
+    L = mg.balanced_realization(mg.loop_transfer(blocks, ["u1", "u2"]))
+    ref = ct.disk_margins(L, mg.DEFAULT_OMEGA)
+    assert d["alpha"] == pytest.approx(float(ref[0]), rel=1e-9)
+    assert d["gain_margin_db"] == pytest.approx(float(ref[1]), rel=1e-9)
+    assert d["phase_margin_deg"] == pytest.approx(float(ref[2]), rel=1e-9)
 
 
 def test_mimo_delay_margin_brackets_stability(blocks):

@@ -107,7 +107,7 @@ def run_margins_study(quick: bool = False) -> StudyOutput:
     # ---- item 3: margins
     nominal, blocks = _margin_set(sc, "adaptive-eso", omega)
     nominal_bs, blocks_bs = _margin_set(sc, "backstepping", omega)
-    ct_disk = ct.disk_margins(mg.loop_transfer(blocks, VOLTAGES), omega)
+    ct_disk = ct.disk_margins(mg.balanced_realization(mg.loop_transfer(blocks, VOLTAGES)), omega)
     # The image channel: cut x (and y) where the controller reads them.
     image = mg.loop_at_a_time(blocks, ("x", "y"), ["controller"], omega=omega)
     cam_margin = mg.camera_latency_margin(blocks)
@@ -295,7 +295,7 @@ Delay margin = PM/ω_gc, smallest over all gain crossovers.
 {chr(10).join(m_lines)}
 
 MIMO disk margins (`ct.disk_margins` method, balanced skew 0, μ upper bound from slycot ab13md;
-cross-check with `ct.disk_margins` on the state-space loop at the voltages: α = {float(ct_disk[0]):.4f},
+cross-check with `ct.disk_margins` on the balanced state-space loop at the voltages: α = {float(ct_disk[0]):.4f},
 ±{float(ct_disk[1]):.2f} dB, ±{float(ct_disk[2]):.1f}°) and the largest equal delay in both channels
 (Padé order 5, bisection on closed-loop eigenvalues):
 
