@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -48,6 +49,10 @@ def build_parser() -> argparse.ArgumentParser:
                      help="no progress on stderr (default: which study runs, k of n, with an "
                           "estimate of what is left; tqdm bars on a terminal, plain lines "
                           "otherwise)")
+    rep.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1), metavar="N",
+                     help="studies run at once, each in a process of its own, the longest "
+                          "first (default: %(default)s, at most 2: the long studies' batch "
+                          "engine already uses every core); 1 runs them one after the other")
     rep.add_argument("--slow-demos", action="store_true",
                      help="also run the slow demonstrations that the default report leaves "
                           "out (the paper study's continuous exact-sgn run, about 2 min); "
@@ -241,6 +246,7 @@ def _report(args) -> int:
 
     display = ProgressDisplay(enabled=not args.no_progress)
     done = write_reports(args.out, names, quick=args.quick, slow_demos=args.slow_demos,
+                         jobs=args.jobs,
                          progress=display.message,
                          study_progress=lambda name: display.counter(name, unit="steps"))
     width = max(len(n) for n in done)

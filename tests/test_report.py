@@ -151,7 +151,7 @@ def test_cli_report_runs_a_registered_study(tmp_path, fake_study, capsys):
     out = captured.out
     # Progress goes to stderr (plain lines: capsys is no terminal), results to stdout.
     assert "[1/1] study fake: running (quick)" in captured.err
-    assert "[1/1] study fake: done" in captured.err and "study fake: done" not in out
+    assert "study fake: done" in captured.err and "study fake: done" not in out
     # The summary table at the end: one row per study with its wall time and headline.
     assert out.splitlines()[-2].split()[0] == "fake" and out.splitlines()[-2].endswith("all good")
 
@@ -245,11 +245,39 @@ def test_cli_report_runs_a_study_file(tmp_path, capsys):
 def test_real_studies_reproduce_their_metrics_file(tmp_path):
     # The same code and seeds give the same metrics.json (issue 7): two quick runs of two
     # cheap studies, byte for byte.
-    for out in ("a", "b"):
-        write_reports(tmp_path / out, ["eso-poles", "lyapunov"], quick=True)
+    # The second run puts each study in a worker process of its own (jobs=2): the same
+    # files, and the progress of both relayed to this process.
+    msgs, ticks = [], []
+    write_reports(tmp_path / "a", ["eso-poles", "lyapunov"], quick=True)
+    done = write_reports(tmp_path / "b", ["eso-poles", "lyapunov"], quick=True, jobs=2,
+                         progress=msgs.append,
+                         study_progress=lambda name: lambda d, n: ticks.append(name))
+    assert list(done) == ["eso-poles", "lyapunov"]
+    assert sorted(m.split(":")[0].split()[-1] for m in msgs if "running" in m) == \
+        ["eso-poles", "lyapunov"]
+    assert sum("done in" in m for m in msgs) == 2
     for study in ("eso-poles", "lyapunov"):
         assert (tmp_path / "a" / study / "metrics.json").read_bytes() == \
             (tmp_path / "b" / study / "metrics.json").read_bytes()
+    assert framework.runs_in_worker(framework.STUDIES["paper"])
+
+
+def _crashing_worker_job(*args):
+    raise RuntimeError("worker study crashed")
+
+
+def test_a_study_that_fails_in_a_worker_stops_the_report(tmp_path, monkeypatch):
+    """An exception in a worker's study reaches the caller (as in a serial run), and a
+    study registered at run time (no module-level function) runs in this process."""
+    from ibvt_ctrl.report import framework as fw
+
+    # The pool sends the job by reference: a worker imports this module and runs this one.
+    monkeypatch.setattr(fw, "_worker_job", _crashing_worker_job)
+    assert not fw.runs_in_worker(fw.Study("x", "x", lambda quick: None))
+    with pytest.raises(RuntimeError, match="worker study crashed"):
+        write_reports(tmp_path, ["eso-poles", "lyapunov"], quick=True, jobs=2)
+    with pytest.raises(ValueError, match=r"jobs = 0 must be an integer >= 1"):
+        write_reports(tmp_path, ["eso-poles"], jobs=0)
 
 
 def test_figures_are_written_byte_for_byte_the_same(tmp_path):

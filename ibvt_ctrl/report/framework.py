@@ -31,7 +31,8 @@ from matplotlib.animation import PillowWriter
 from .progress import eta_text
 
 __all__ = ["StudyOutput", "Study", "STUDIES", "register_study", "write_reports", "split_timing",
-           "TIMING_KEYS", "SVG_HASH_SALT", "save_figure", "previous_wall_time"]
+           "TIMING_KEYS", "SVG_HASH_SALT", "save_figure", "previous_wall_time",
+           "runs_in_worker"]
 
 
 @dataclass
@@ -233,15 +234,17 @@ def previous_wall_time(out_dir: Path, name: str, quick: bool) -> float | None:
     return float(wall) if isinstance(wall, (int, float)) else None
 
 
-def _expectation(expected: dict, remaining: list, done: dict) -> str:
+def _expectation(expected: dict, remaining: list, workers: int = 1) -> str:
     """`` (last run 71.7 s; about 2 min 30 s left in all)`` for the study about to run
-    (the first of ``remaining``), from the previous report's times; empty when unknown."""
+    (the first of ``remaining``), from the previous report's times (their sum, shared by
+    ``workers`` processes); empty when unknown."""
     last = expected.get(remaining[0])
     if last is None:
         return ""
     known = [expected[n] for n in remaining if expected.get(n) is not None]
     unknown = len(remaining) - len(known)
-    left = eta_text(sum(known)) + (f" (+{unknown} not timed before)" if unknown else "")
+    left = eta_text(sum(known) / workers) + (f" (+{unknown} not timed before)" if unknown
+                                             else "")
     return f" (last run {last:.1f} s; {left} in all)"
 
 
@@ -255,8 +258,97 @@ def _run_study(study: Study, quick: bool, progress, slow_demos: bool = False):
     return study.run(quick, **kwargs)
 
 
+def _run_and_write(study: Study, out_dir: Path, quick: bool, slow_demos: bool,
+                   progress) -> dict:
+    """Run one study and write its folder (aside, then moved into place)."""
+    start = time.perf_counter()
+    out = _run_study(study, quick, progress, slow_demos)
+    wall = time.perf_counter() - start
+    tmp = Path(tempfile.mkdtemp(prefix=f".{study.name}-", dir=out_dir))
+    try:
+        tmp.chmod(0o755)   # mkdtemp makes it private; a report is for reading
+        _write_study(tmp, out, wall, quick=quick)
+        _replace_dir(tmp, out_dir / study.name)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp)
+    return {"wall_time_s": wall, "headline": out.headline}
+
+
+def runs_in_worker(study: Study) -> bool:
+    """Whether ``study`` can run in a worker process: its ``run`` is a module-level
+    function of :mod:`ibvt_ctrl.report` (a worker finds it by importing the package); a
+    study registered at run time (a TOML study file, a test's) runs in this process."""
+    fn = study.run
+    return (getattr(fn, "__module__", "").startswith(__name__.rsplit(".", 1)[0] + ".")
+            and getattr(fn, "__qualname__", "") == getattr(fn, "__name__", None))
+
+
+_WORKER_QUEUE = None
+
+
+def _init_worker(queue) -> None:
+    global _WORKER_QUEUE
+    _WORKER_QUEUE = queue
+
+
+def _worker_job(name: str, out_dir: str, quick: bool, slow_demos: bool) -> dict:
+    """A worker process's job: run study ``name`` and write its folder; messages
+    ``("start"|"progress"|"done", name, ...)`` go to the parent through the queue."""
+    import importlib
+
+    importlib.import_module(__name__.rsplit(".", 1)[0])   # registers the studies
+    queue = _WORKER_QUEUE
+    queue.put(("start", name, None, None))
+    res = _run_and_write(STUDIES[name], Path(out_dir), quick, slow_demos,
+                         lambda d, t: queue.put(("progress", name, d, t)))
+    queue.put(("done", name, res["wall_time_s"], res["headline"]))
+    return res
+
+
+def _run_parallel(names, out_dir: Path, quick: bool, slow_demos: bool, jobs: int,
+                  expected: dict, announce, finish, study_progress) -> dict:
+    """Run studies ``names`` in ``jobs`` spawned worker processes, the longest first (by
+    ``expected``), relaying their progress to this process's callbacks."""
+    import multiprocessing as mp
+    import queue as _queue
+    from concurrent.futures import ProcessPoolExecutor
+
+    order = sorted(names, key=lambda n: -(expected.get(n) if expected.get(n) is not None
+                                          else float("inf")))
+    ctx = mp.get_context("spawn")     # no fork of a process that may hold numba threads
+    messages = ctx.Queue()
+    results, bars, left = {}, {}, set(order)
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_init_worker,
+                             initargs=(messages,)) as pool:
+        futures = [pool.submit(_worker_job, n, str(out_dir), quick, slow_demos) for n in order]
+        try:
+            while left:
+                try:
+                    kind, name, a, b = messages.get(timeout=0.5)
+                except _queue.Empty:
+                    for f in futures:   # a worker that raised (or died) sends no "done"
+                        if f.done() and f.exception() is not None:
+                            raise f.exception() from None
+                    continue
+                if kind == "start":
+                    announce(name, sorted(left, key=order.index), jobs)
+                    bars[name] = study_progress(name) if study_progress else None
+                elif kind == "progress" and bars.get(name) is not None:
+                    bars[name](a, b)
+                elif kind == "done":
+                    left.discard(name)
+                    results[name] = {"wall_time_s": a, "headline": b}
+                    finish(name, a)
+        except BaseException:
+            for f in futures:
+                f.cancel()
+            raise
+    return results
+
+
 def write_reports(out_dir, names=None, quick: bool = False, progress=None,
-                  study_progress=None, slow_demos: bool = False) -> dict:
+                  study_progress=None, slow_demos: bool = False, jobs: int = 1) -> dict:
     """Run studies and write their reports under ``out_dir``.
 
     Each study folder, and ``index.html``, is written to a temporary path first and moved
@@ -280,41 +372,55 @@ def write_reports(out_dir, names=None, quick: bool = False, progress=None,
         Also run the slow demonstrations that studies leave out by default (passed to the
         studies whose ``run`` takes a ``slow_demos`` keyword; their reports mark what
         was not run).
+    jobs : int
+        Studies run at once, each in a worker process of its own (``spawn``), the longest
+        first; 1 runs them one after the other in this process. Studies registered at run
+        time run in this process first (:func:`runs_in_worker`). Every study computes the
+        same numbers whatever ``jobs`` is: each runs the same code on the same seeds.
 
     Returns
     -------
     dict
-        study name -> ``{"wall_time_s", "headline"}``.
+        study name -> ``{"wall_time_s", "headline"}``, in the order of ``names``.
     """
     out_dir = Path(out_dir)
     names = list(STUDIES) if not names else list(names)
     unknown = [n for n in names if n not in STUDIES]
     if unknown:
         raise ValueError(f"unknown study {unknown[0]!r}; available: {sorted(STUDIES)}")
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+        raise ValueError(f"jobs = {jobs!r} must be an integer >= 1")
     out_dir.mkdir(parents=True, exist_ok=True)
     done = {}
     expected = {n: previous_wall_time(out_dir, n, quick) for n in names}
-    for k, name in enumerate(names, 1):
-        study = STUDIES[name]
+    started = [0]
+    mode = " (quick)" if quick else ""
+
+    def announce(name, remaining, workers=1):
+        started[0] += 1
         if progress:
-            progress(f"[{k}/{len(names)}] study {name}: running{' (quick)' if quick else ''}"
-                     f"{_expectation(expected, names[k - 1:], done)} ...")
-        start = time.perf_counter()
-        out = _run_study(study, quick, study_progress(name) if study_progress else None,
-                         slow_demos)
-        wall = time.perf_counter() - start
-        tmp = Path(tempfile.mkdtemp(prefix=f".{name}-", dir=out_dir))
-        try:
-            tmp.chmod(0o755)   # mkdtemp makes it private; a report is for reading
-            _write_study(tmp, out, wall, quick=quick)
-            _replace_dir(tmp, out_dir / name)
-        finally:
-            if tmp.exists():
-                shutil.rmtree(tmp)
-        done[name] = {"wall_time_s": wall, "headline": out.headline}
+            progress(f"[{started[0]}/{len(names)}] study {name}: running{mode}"
+                     f"{_expectation(expected, remaining, workers)} ...")
+
+    def finish(name, wall):
         if progress:
-            progress(f"[{k}/{len(names)}] study {name}: done in {wall:.1f} s -> "
-                     f"{out_dir / name}")
+            progress(f"study {name}: done in {wall:.1f} s -> {out_dir / name}")
+
+    in_workers = [n for n in names if jobs > 1 and runs_in_worker(STUDIES[n])]
+    if len(in_workers) < 2:
+        in_workers = []
+    here = [n for n in names if n not in in_workers]
+    for k, name in enumerate(here):
+        announce(name, here[k:] + in_workers)
+        res = _run_and_write(STUDIES[name], out_dir, quick, slow_demos,
+                             study_progress(name) if study_progress else None)
+        done[name] = res
+        finish(name, res["wall_time_s"])
+    if in_workers:
+        done.update(_run_parallel(in_workers, out_dir, quick, slow_demos,
+                                  min(jobs, len(in_workers)), expected, announce, finish,
+                                  study_progress))
+    done = {n: done[n] for n in names}
     entries = []
     for name in STUDIES:
         folder = out_dir / name
