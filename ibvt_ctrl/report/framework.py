@@ -332,7 +332,8 @@ def _run_parallel(names, out_dir: Path, quick: bool, slow_demos: bool, jobs: int
                             raise f.exception() from None
                     continue
                 if kind == "start":
-                    announce(name, sorted(left, key=order.index), jobs)
+                    announce(name, [name] + [n for n in order if n in left and n != name],
+                             jobs)
                     bars[name] = study_progress(name) if study_progress else None
                 elif kind == "progress" and bars.get(name) is not None:
                     bars[name](a, b)

@@ -16,6 +16,8 @@ go on, unchanged.
 """
 from __future__ import annotations
 
+import contextlib
+
 import threading
 import time
 from typing import Callable, Sequence
@@ -74,6 +76,15 @@ def _core_key(sc: Scenario, options: ControllerOptions):
     bound = delta_bound(sc)
     return (sc.controller_params, options, None if bound is None
             else tuple(np.asarray(bound, dtype=float)))
+
+
+def _dynamic_schedule(parallel: bool):
+    """numba hands the threads one run at a time (``parallel_chunksize(1)``) instead of an
+    equal share each up front: a run takes milliseconds, and a thread whose core is busy
+    with other work then takes fewer runs instead of holding up the batch."""
+    if not parallel:
+        return contextlib.nullcontext()
+    return numba_module().parallel_chunksize(1)
 
 
 def _simulate_chunk(runs, chunk, run_cores, backend, parallel, n_sub, substeps, max_substep,
@@ -177,7 +188,8 @@ def _simulate_chunk(runs, chunk, run_cores, backend, parallel, n_sub, substeps, 
         jit = jit_warm_up(loop, lambda: loop(*head, np.ascontiguousarray(n_subs[:, :0]),
                                              *body))
         start = time.perf_counter()
-        loop(*head, n_subs, *body)
+        with _dynamic_schedule(parallel):
+            loop(*head, n_subs, *body)
         wall = time.perf_counter() - start
         if sel.size != R:
             for full, part in zip((states, outs, measured, fail, result), outs_s):
