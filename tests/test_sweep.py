@@ -76,3 +76,24 @@ def test_sweep_input_errors(runs):
     with pytest.raises(ValueError, match=r"executor = 'pool' has no submit\(\)"):
         run_sweep(runs, executor="pool")
     assert [list(r) for r in split_batches(5, 2)] == [[0, 1], [2, 3], [4]]
+
+
+def test_sweep_merges_the_per_run_info_of_its_batches(runs):
+    # frames_lost / frames_rejected are per run: merged run by run, in input order, as
+    # the direct batch gives them (not the first batch's alone).
+    from ibvt_ctrl.sensing import CameraConditions
+
+    lossy = [runs[0].replace(camera_conditions=CameraConditions(drop_prob=0.05 * (s + 1),
+                                                                seed=s))
+             for s in range(3)] + [runs[1]]
+    direct = simulate_batch(lossy, "adaptive-eso")
+    with cf.ThreadPoolExecutor(max_workers=2) as ex:
+        res = run_sweep(lossy, "adaptive-eso", executor=ex, batch_size=3)
+    assert res.info["frames_lost"] == direct.info["frames_lost"]
+    assert len(set(res.info["frames_lost"])) == 4  # distinct counts: the order is checked
+    assert res.info["frames_rejected"] == direct.info["frames_rejected"]
+    a, b = simulate_batch(lossy[:1], "adaptive-eso"), simulate_batch(lossy[1:], "adaptive-eso")
+    back = ib.BatchResult.concatenate([a, b], order=[3, 0, 1, 2])
+    assert back.info["frames_lost"] == direct.info["frames_lost"][1:] + \
+        direct.info["frames_lost"][:1]
+    assert back.info["jit_s"] == a.info["jit_s"] + b.info["jit_s"]

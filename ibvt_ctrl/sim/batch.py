@@ -213,7 +213,7 @@ def _simulate_chunk(runs, chunk, run_cores, backend, parallel, n_sub, substeps, 
         traces["outputs"][:, pos] = np.swapaxes(outs[:, ::decimate], 0, 1)
         traces["measured"][:, pos] = np.swapaxes(measured[:, ::decimate], 0, 1)
     lost = [p[0].frames_lost for p in prepared]
-    return wall, jit, lost, list(rejected)
+    return wall, jit, lost, [int(v) for v in rejected]
 
 
 def check_batch_scenarios(scenarios) -> list:

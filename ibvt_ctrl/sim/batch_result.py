@@ -67,6 +67,12 @@ class RunFailure:
         return str(self.to_exception())
 
 
+#: ``BatchResult.info`` entries that hold one value per run (lists), and entries that hold
+#: one value for the batch or, where its runs differ, a list of each run's.
+_PER_RUN_INFO = ("frames_lost", "frames_rejected")
+_SHARED_OR_PER_RUN_INFO = ("eso_form", "derivative")
+
+
 # --------------------------------------------------------------------------- result
 @dataclass(frozen=True)
 class BatchResult:
@@ -188,7 +194,12 @@ class BatchResult:
     def concatenate(cls, parts: Sequence["BatchResult"], order=None) -> "BatchResult":
         """One result from the results of several batches (same controller, horizon,
         period and keep mode), runs in the order of ``parts``; ``order[j]`` is the
-        position in the merged result of the j-th run of the concatenation."""
+        position in the merged result of the j-th run of the concatenation.
+
+        ``info`` is the first part's, with the per-run entries (``frames_lost``,
+        ``frames_rejected``, and ``eso_form``/``derivative`` where the runs differ) merged
+        run by run, ``jit_s`` summed over the parts, ``n_parts`` and
+        ``part_wall_times_s``."""
         parts = list(parts)
         if not parts:
             raise ValueError("parts is empty; give at least one BatchResult")
@@ -212,6 +223,20 @@ class BatchResult:
         traces = first.states is not None
         info = dict(first.info, n_parts=len(parts),
                     part_wall_times_s=[p.wall_time_s for p in parts])
+        if all("jit_s" in p.info for p in parts):
+            info["jit_s"] = sum(p.info["jit_s"] for p in parts)
+        for key in _PER_RUN_INFO:
+            if all(key in p.info for p in parts):
+                runs = [v for p in parts for v in p.info[key]]
+                info[key] = [runs[j] for j in inv]
+        for key in _SHARED_OR_PER_RUN_INFO:
+            if not all(key in p.info for p in parts):
+                continue
+            values = [p.info[key] for p in parts]
+            if any(isinstance(v, list) for v in values) or any(v != values[0] for v in values):
+                runs = [x for p, v in zip(parts, values)
+                        for x in (v if isinstance(v, list) else [v] * len(p))]
+                info[key] = [runs[j] for j in inv]
         return cls(scenarios=tuple(scen[j] for j in inv), controller=first.controller,
                    status=cat([p.status for p in parts]),
                    failures=tuple(fails[j] for j in inv),
