@@ -6,7 +6,7 @@ import pytest
 
 import ibvt_ctrl as ib
 from ibvt_ctrl.sim.batch import BATCH_METRICS, simulate_batch
-from ibvt_ctrl.sim.sweep import run_sweep, split_batches
+from ibvt_ctrl.sim.sweep import run_sweep, split_batches, warm_up
 
 
 @pytest.fixture(scope="module")
@@ -75,6 +75,8 @@ def test_sweep_input_errors(runs):
             run_sweep([runs[0], runs[0].replace(dt=0.005)], executor=ex)
     with pytest.raises(ValueError, match=r"executor = 'pool' has no submit\(\)"):
         run_sweep(runs, executor="pool")
+    with pytest.raises(ValueError, match=r"progress = 3 must be None or a callable"):
+        run_sweep(runs, executor=ex, progress=3)
     assert [list(r) for r in split_batches(5, 2)] == [[0, 1], [2, 3], [4]]
 
 
@@ -97,3 +99,13 @@ def test_sweep_merges_the_per_run_info_of_its_batches(runs):
     assert back.info["frames_lost"] == direct.info["frames_lost"][1:] + \
         direct.info["frames_lost"][:1]
     assert back.info["jit_s"] == a.info["jit_s"] + b.info["jit_s"]
+
+
+def test_warm_up_compiles_once_per_process():
+    first = warm_up()
+    assert first["backend"] == "compiled" and first["parallel"] is False
+    assert first["cache"] in ("loaded", "compiled", "in-memory")
+    again = warm_up()
+    assert again["cache"] == "in-memory" and again["jit_s"] == 0.0
+    assert again["pid"] == first["pid"]
+    assert warm_up(backend="numpy")["cache"] == "none"
