@@ -89,6 +89,8 @@ def test_sweep_on_client_executor_equals_serial_batch(client, runs, serial):
     assert_identical(res, serial)
     assert res.status.tolist() == ["ok"] * 7 + ["diverged"]
     assert res.info["n_batches"] == 3 and res.info["executor"] == "ClientExecutor"
+    # The workers do not send the scenarios back: the result holds the caller's own.
+    assert all(a is b for a, b in zip(res.scenarios, runs))
     done = [d for d, _ in seen]
     assert len(seen) == 3 and all(t == 8 for _, t in seen) and done[-1] == 8
     assert done == sorted(done) and len(set(done)) == 3

@@ -80,6 +80,13 @@ def _completed(futures, client):
     return iter(futures)
 
 
+def _sweep_batch(runs, controller, **kwargs) -> BatchResult:
+    """:func:`~ibvt_ctrl.sim.batch.simulate_batch` as a sweep's task: the result comes back
+    without its scenarios (the caller has them; they are most of a metrics result's
+    pickled size)."""
+    return dataclasses.replace(simulate_batch(runs, controller, **kwargs), scenarios=())
+
+
 def run_sweep(scenarios: Sequence[Scenario], controller: str = "adaptive-eso", *,
               executor: cf.Executor | None = None, batch_size: int | None = None,
               progress: Callable[[int, int], None] | None = None,
@@ -96,7 +103,8 @@ def run_sweep(scenarios: Sequence[Scenario], controller: str = "adaptive-eso", *
     executor : concurrent.futures.Executor or distributed.Client, optional
         Anything with ``submit(fn, *args, **kwargs)`` returning a future with
         ``result()``: a process or thread pool, a dask client's ``get_executor()``, or a
-        ``distributed.Client`` itself (its tasks are submitted with ``pure=False``).
+        ``distributed.Client`` itself (dask tasks are submitted with ``pure=False``,
+        unless the ``get_executor`` call set ``pure``).
         Default: a ``ProcessPoolExecutor(max_workers=os.cpu_count())`` created and shut
         down here. An executor passed in is left running.
     batch_size : int, optional
@@ -144,8 +152,13 @@ def run_sweep(scenarios: Sequence[Scenario], controller: str = "adaptive-eso", *
     own = executor is None
     if own:
         executor = cf.ProcessPoolExecutor(max_workers=os.cpu_count())
-    # dask's Client.submit hashes the arguments unless pure=False (a batch is a new task).
-    extra = {"pure": False} if client is not None and executor is client else {}
+    # dask's Client.submit hashes the arguments unless pure=False (about 1 ms a run,
+    # benchmarks/bench_dask.py); a batch is a new task. A ClientExecutor made with an
+    # explicit pure= keeps it.
+    extra = {}
+    if client is not None and (executor is client
+                               or "pure" not in getattr(executor, "_kwargs", {})):
+        extra = {"pure": False}
     n = len(runs)
     size = batch_size or max(1, min(DEFAULT_MAX_BATCH,
                                     math.ceil(n / _workers(executor, client))))
@@ -154,7 +167,7 @@ def run_sweep(scenarios: Sequence[Scenario], controller: str = "adaptive-eso", *
     futures = []
     try:
         for chunk in chunks:
-            futures.append(executor.submit(simulate_batch, [runs[i] for i in chunk],
+            futures.append(executor.submit(_sweep_batch, [runs[i] for i in chunk],
                                            controller, options=options, keep=keep,
                                            decimate=decimate, **extra, **batch_kwargs))
         results = [None] * len(chunks)
@@ -162,7 +175,8 @@ def run_sweep(scenarios: Sequence[Scenario], controller: str = "adaptive-eso", *
         which = {id(f): j for j, f in enumerate(futures)}
         for fut in _completed(futures, client):
             j = which[id(fut)]
-            results[j] = fut.result()
+            results[j] = dataclasses.replace(fut.result(),
+                                             scenarios=tuple(runs[i] for i in chunks[j]))
             done += len(chunks[j])
             if progress is not None:
                 progress(done, n)
