@@ -152,7 +152,7 @@ def run_sweep(scenarios: Sequence[Scenario], controller: str = "adaptive-eso", *
     own = executor is None
     if own:
         executor = cf.ProcessPoolExecutor(max_workers=os.cpu_count())
-    # dask's Client.submit hashes the arguments unless pure=False (about 1 ms a run,
+    # dask's Client.submit hashes the arguments unless pure=False (0.7 ms a run,
     # benchmarks/bench_dask.py); a batch is a new task. A ClientExecutor made with an
     # explicit pure= keeps it.
     extra = {}
