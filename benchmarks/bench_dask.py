@@ -11,7 +11,7 @@ Prints, for worker processes on loopback (``--workers``, one thread each):
   one task each against the same calls made serially;
 - **a real sweep**: a seeded Monte Carlo set of 20 s paper runs (``bench_engines.py``'s)
   on the cluster against one process (1 and ``--workers`` numba threads); the fastest of
-  3 calls each, the machine being shared;
+  3 interleaved rounds each, the machine being shared;
 - **data per run**: the pickled size (protocol 5, as dask sends) of a task's arguments
   and of its result with ``keep="metrics"``, per run, and of dask's hashing of the
   arguments (``pure=True``).
@@ -170,21 +170,34 @@ def sweep_costs(client, workers: int, n: int) -> None:
     ib.simulate_batch(runs[:2], threads=workers)  # both variants compiled or loaded
     first, _ = _timed(ib.run_sweep, runs, executor=client)
     print(f"first sweep on the warmed-up workers: {first:.2f} s")
-    one, _ = _best(3, ib.simulate_batch, runs, threads=1)
-    both, _ = _best(3, ib.simulate_batch, runs, threads=workers)
-    print(f"one process, 1 thread: {one:.2f} s; {workers} numba threads: {both:.2f} s "
-          f"(fastest of 3, as below)")
-    for label, ex, size in (("Client, default batches", client, None),
-                            ("client.get_executor(), default batches",
+    cases = {"one process, 1 thread": lambda: ib.simulate_batch(runs, threads=1),
+             f"one process, {workers} numba threads":
+                 lambda: ib.simulate_batch(runs, threads=workers)}
+    seen = {}
+    for label, ex, size in (("cluster, Client, default batches", client, None),
+                            ("cluster, client.get_executor(), default batches",
                              client.get_executor(), None),
-                            ("Client, batches of 50", client, 50)):
-        seen = []
-        wall, res = _best(3, ib.run_sweep, runs, executor=ex, batch_size=size,
-                          progress=lambda d, t, seen=seen: seen.append(d))
-        seen = seen[-res.info["n_batches"]:]   # the last call's reports
-        print(f"cluster, {label} ({res.info['n_batches']} × {res.info['batch_size']}): "
-              f"{wall:.2f} s, {1e3 * wall / n:.2f} ms a run, {one / wall:.2f}× one thread; "
-              f"progress {seen[:3]}{'…' if len(seen) > 3 else ''}")
+                            ("cluster, Client, batches of 50", client, 50)):
+        def call(ex=ex, size=size, label=label):
+            seen[label] = []
+            return ib.run_sweep(runs, executor=ex, batch_size=size,
+                                progress=lambda d, t: seen[label].append(d))
+        cases[label] = call
+    # Interleaved rounds, the fastest of each: the machine is shared, and a busy spell
+    # then falls on every case alike rather than on one.
+    best, out = {k: float("inf") for k in cases}, {}
+    for _ in range(3):
+        for label, fn in cases.items():
+            wall, out[label] = _timed(fn)
+            best[label] = min(best[label], wall)
+    one = best["one process, 1 thread"]
+    for label, wall in best.items():
+        res = out[label]
+        shape = (f" ({res.info['n_batches']} × {res.info['batch_size']}; progress "
+                 f"{seen[label][:3]}{'…' if len(seen[label]) > 3 else ''})"
+                 if label in seen else "")
+        print(f"{label}: {wall:.2f} s, {1e3 * wall / n:.2f} ms a run, {one / wall:.2f}× "
+              f"one thread{shape}")
 
 
 def data_sizes(n: int) -> None:
