@@ -17,7 +17,6 @@ go on, unchanged.
 from __future__ import annotations
 
 import contextlib
-
 import threading
 import time
 from typing import Callable, Sequence

@@ -11,6 +11,7 @@ in numpy (the reference engine's, and the failure reconstruction's).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import time
 from dataclasses import dataclass
@@ -27,13 +28,13 @@ from ..model.plant import plant_rhs, plant_vector, world_plant_derivative
 from ..model.robot import wheel_to_body
 from ..model.world import target_velocity_in_camera
 from ..scenario import EXOGENOUS_SIGNALS, Scenario
-from ..sensing import camera_errors_px, camera_streams, frame_schedule
+from ..sensing import CameraConditions, camera_errors_px, camera_streams, frame_schedule
 from .integrators import rk4_stage_point
 from .loop import STATUS_NAMES, camera_point, sample_status, usable_point
 
 __all__ = ["DIVERGENCE_IMAGE_FACTOR", "RunInputs", "delta_bound", "measurement", "world_rhs",
            "check_sample", "check_controller_state", "between_samples", "sampled_options",
-           "frame_grids", "inputs_key", "prepare_run", "initial_controller_state", "sampled_signals", "failure_exception",
+           "frame_grids", "camera_draws", "inputs_key", "prepare_run", "initial_controller_state", "sampled_signals", "failure_exception",
            "controller_failure", "jit_warm_up"]
 
 #: With the field-of-view check off, an image point this many image half-widths from the
@@ -157,6 +158,29 @@ def frame_grids(t_frames, max_substep, substeps):
     return n_sub, offsets, grid
 
 
+@functools.lru_cache(maxsize=32)
+def camera_draws(cond: CameraConditions, Ts: float, t_final: float, max_substep: float,
+                 substeps) -> tuple:
+    """One camera's frames and draws: frame times, delivered, source frames, substeps,
+    grid offsets, the half-step grid, and the noise and outlier offsets [px] (zero before
+    ``cond.onset_s``), all from ``cond.seed`` (:func:`camera_streams`).
+
+    Memoized (the last 32): the runs that compare controllers on one camera seed share
+    them instead of drawing them frame by frame again. Callers copy what they change.
+    """
+    n = int(round(t_final / Ts))
+    rng_jitter, rng_drop, rng = camera_streams(cond.seed)
+    sched = frame_schedule(cond, Ts, t_final, rng_jitter, rng_drop)
+    t, delivered, source = sched.t, sched.delivered, sched.source.astype(np.int64)
+    n_subs, offsets, grid = frame_grids(t, max_substep, substeps)
+    noise, outlier = camera_errors_px(cond, n + 1, rng)
+    before = t < cond.onset_s - 1e-12 * Ts            # exact points before onset_s
+    noise[before] = 0.0
+    outlier[before] = 0.0
+    return (t, delivered, source, n_subs.astype(np.int64), offsets.astype(np.int64), grid,
+            noise, outlier)
+
+
 @dataclass(frozen=True)
 class RunInputs:
     """The arrays of one run of :func:`~ibvt_ctrl.sim.loop.sampled_loop` (see there), and
@@ -227,19 +251,13 @@ def prepare_run(scenario: Scenario, core: ControllerCore, n_sub: int, substeps,
          noise) = frames
         outlier = noise
     else:
-        rng_jitter, rng_drop, rng = camera_streams(cond.seed)
-        sched = frame_schedule(cond, Ts, scenario.t_final, rng_jitter, rng_drop)
-        t, delivered, source = sched.t, sched.delivered, sched.source.astype(np.int64)
-        n_subs, offsets, grid = frame_grids(t, max_substep, substeps)
-        n_subs, offsets = n_subs.astype(np.int64), offsets.astype(np.int64)
+        (t, delivered, source, n_subs, offsets, grid, noise,
+         outlier) = (a.copy() for a in camera_draws(cond, Ts, scenario.t_final, max_substep,
+                                                    substeps))
         dts = np.diff(t)
         elapsed = np.concatenate([[Ts], dts])
         dt_next = np.concatenate([dts, [Ts]])
         keep = np.array([core.memory_keep(dt) for dt in dt_next])
-        noise, outlier = camera_errors_px(cond, n + 1, rng)
-        before = t < cond.onset_s - 1e-12 * Ts            # exact points before onset_s
-        noise[before] = 0.0
-        outlier[before] = 0.0
         grid_key = ("frames", t.tobytes(), n_subs.tobytes())
     key = inputs_key(scenario, grid_key)
     cached = None if inputs_cache is None else inputs_cache.get(key)
