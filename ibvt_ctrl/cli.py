@@ -55,8 +55,9 @@ def build_parser() -> argparse.ArgumentParser:
                           "engine already uses every core); 1 runs them one after the other")
     rep.add_argument("--slow-demos", action="store_true",
                      help="also run the slow demonstrations that the default report leaves "
-                          "out (the paper study's continuous exact-sgn run, about 2 min); "
-                          "the report marks what they add")
+                          "out or shortens (the paper study's continuous exact-sgn run, about "
+                          "2 min; the robust-eso mismatch check's side rows at 200 s and "
+                          "600 s); the reports mark what they add")
 
     sim = sub.add_parser(
         "simulate", help="simulate one controller on one scenario",

@@ -92,11 +92,13 @@ def different_runs(rng):
 
 @pytest.mark.parametrize("backend", BACKENDS)
 @pytest.mark.parametrize("controller", CONTROLLERS)
-def test_batch_of_different_runs_equals_runs_one_by_one(rng, controller, backend):
+def test_batch_of_different_runs_equals_runs_one_by_one(rng, controller, backend,
+                                                        monkeypatch):
     runs = different_runs(rng)
     # Two runs per chunk (a run's traces, 151 samples of 6 + 17 + 3 + 9 values, and its
     # exogenous inputs, 3001 half steps of 8 values), so the runs are split across chunks
-    # and threads.
+    # and threads (the floor of runs per thread lowered to one for this).
+    monkeypatch.setattr(ib.sim.batch, "MIN_RUNS_PER_THREAD", 1)
     b = simulate_batch(runs, controller, keep="traces", backend=backend,
                        chunk_bytes=2 * (151 * 35 + 3001 * 8) * 8 + 1)
     assert b.ok.all(), [str(f) for f in b.failures if f]
@@ -244,3 +246,29 @@ def test_batch_runs_camera_conditions_and_the_kalman_vse_as_the_sampled_engine(b
                     ("theta_hat1",) if controller == "kalman-vse" else ()):
                 np.testing.assert_array_equal(r[name], one[name], err_msg=name)
             assert b.info["frames_lost"][i] == one.info["frames_lost"]
+
+
+def test_long_runs_are_chunked_by_threads_not_by_memory(monkeypatch):
+    """A memory budget smaller than one run still gives each thread MIN_RUNS_PER_THREAD
+    runs per chunk (long horizons ran one run at a time, on one thread, before); the
+    results do not depend on how the runs are chunked."""
+    from ibvt_ctrl.sim import batch as B
+
+    chunks = []
+    real = B._simulate_chunk
+
+    def spy(runs, chunk, *args, **kwargs):
+        chunks.append(len(chunk))
+        return real(runs, chunk, *args, **kwargs)
+
+    monkeypatch.setattr(B, "_simulate_chunk", spy)
+    runs = [ib.paper_scenario(t_final=0.5, s0_px=(50.0 + 10 * k, 100.0)) for k in range(6)]
+    tiny = B.simulate_batch(runs, "adaptive-eso", chunk_bytes=1)
+    threads = B.numba_module().get_num_threads() if B.numba_available() else 1
+    expected = min(6, B.MIN_RUNS_PER_THREAD * threads) if threads > 1 else 1
+    assert chunks[0] == expected
+    chunks.clear()
+    one_chunk = B.simulate_batch(runs, "adaptive-eso")
+    assert chunks == [6]
+    np.testing.assert_array_equal(tiny.metrics["max_abs_error_px_x"],
+                                  one_chunk.metrics["max_abs_error_px_x"])

@@ -284,7 +284,8 @@ def voltage_needed(reference, params, t_from: float = 20.0) -> float:
 def mismatch_check(level: float = 0.3, seeds=MISMATCH_SEEDS, t_final: float = 600.0,
                    limit: float = 12.0, threshold_px: float = 5.0,
                    controllers=("backstepping", "adaptive-eso", "robust-eso"),
-                   baseline_t_final: float = 60.0, omega: float = 25.0) -> dict:
+                   baseline_t_final: float = 60.0, omega: float = 25.0,
+                   ideal_t_final: float | None = None) -> dict:
     """Plant/model mismatch Monte Carlo on the paper scenario (:func:`mismatch_samples`),
     every controller with the voltage ``limit`` [V] and with the ideal supply: per
     controller and supply the share of samples within ``threshold_px`` from
@@ -292,19 +293,22 @@ def mismatch_check(level: float = 0.3, seeds=MISMATCH_SEEDS, t_final: float = 60
     failures, median and worst errors; per sample its factors, its
     :func:`motor_gain_factor` at ``omega``, the :func:`voltage_needed` to track it as
     robust-eso tracks the nominal plant, and the errors; the share within the threshold
-    among the plants that need no more than ``limit``. robust-eso runs ``t_final`` [s],
-    the others ``min(t_final, baseline_t_final)`` (their result is plain well before: they
-    diverge or stay far above the threshold)."""
+    among the plants that need no more than ``limit``. robust-eso runs ``t_final`` [s]
+    (with the ideal supply ``min(t_final, ideal_t_final)`` when that is given), the others
+    ``min(t_final, baseline_t_final)`` (their result is plain well before: they diverge or
+    stay far above the threshold). Each summary row gives its horizon (``t_final_s``)."""
     samples = mismatch_samples(level, seeds, paper_scenario())
     nominal = paper_scenario(t_final=t_final, steady_state_from=min(20.0, 0.25 * t_final))
     reference = simulate(nominal, "robust-eso", options=ControllerOptions(voltage_limit=limit))
     need = [voltage_needed(reference, sc.params, min(20.0, 0.25 * t_final)) for sc, _ in samples]
     summary, per_run = {}, {}
     for c in controllers:
-        T = t_final if c == "robust-eso" else min(t_final, baseline_t_final)
-        scs = [sc.replace(t_final=T, steady_state_from=min(20.0, 0.25 * T))
-               for sc, _ in samples]
         for lim in (limit, None):
+            T = t_final if c == "robust-eso" else min(t_final, baseline_t_final)
+            if c == "robust-eso" and lim is None and ideal_t_final is not None:
+                T = min(t_final, ideal_t_final)
+            scs = [sc.replace(t_final=T, steady_state_from=min(20.0, 0.25 * T))
+                   for sc, _ in samples]
             recs = _batch_records(scs, c, ControllerOptions(voltage_limit=lim))
             key = f"{c}, " + ("ideal supply" if lim is None else f"±{lim:g} V")
             done = [r for r in recs if r["completed"]]

@@ -184,10 +184,12 @@ def _margins_table(rows) -> list:
 
 @register_study("robust-eso", "robust-eso: ablation, robot start grid, starts across the image, "
                               "±30 % mismatch, operating point")
-def run_robust_study(quick: bool = False, progress=None) -> StudyOutput:
+def run_robust_study(quick: bool = False, progress=None, slow_demos: bool = False) -> StudyOutput:
     """The robust-eso study; ``progress(done, total)`` after each of its 11 steps (the
     ablation, its grid, the δ_max sweep, the robot grid, the starts, the mismatch check,
-    three operating points, the Lyapunov check and the robot run)."""
+    three operating points, the Lyapunov check and the robot run). The mismatch check's
+    side rows (the baselines, robust-eso with the ideal supply) run 60 s and 200 s by
+    default, 200 s and the full horizon with ``slow_demos``."""
     t_final = 40.0 if quick else 600.0
     paper = paper_scenario(t_final=t_final, steady_state_from=min(20.0, t_final / 4))
     robot = robot_scenario(2.0, 0.0, t_final=t_final)
@@ -225,8 +227,17 @@ def run_robust_study(quick: bool = False, progress=None) -> StudyOutput:
     slines += [f"| ({p['s0_px'][0]:g}, {p['s0_px'][1]:g}) | {_outcome(p)} |" for p in starts]
     starts_ok = all(p.get("meets_targets") for p in starts)
     seeds = ((20240606, 4),) if quick else lr.MISMATCH_SEEDS
+    long_sides = slow_demos and not quick
+    side_note = "" if long_sides or quick else (
+        "\nThe side rows (the paper's controllers, robust-eso with the ideal supply) run shorter "
+        "horizons in the default report, to keep it within two minutes; `ibvt-ctrl report "
+        "robust-eso --slow-demos` runs them for 200 s and the full horizon (the report of "
+        "2026-12-16 ran them so: the paper's adaptive-eso with the ideal supply diverged on 56 "
+        "of the 102 plants within 200 s).")
     mc = step(lr.mismatch_check(seeds=seeds, t_final=t_final,
-                                baseline_t_final=20.0 if quick else 200.0))
+                                baseline_t_final=20.0 if quick else
+                                (200.0 if long_sides else 60.0),
+                                ideal_t_final=None if long_sides or quick else 200.0))
     mlines = ["| controller, supply | horizon [s] | within 5 px | within 5 px, plants that need ≤ 12 V | failed | median / worst max error [px] |",
               "|---|---|---|---|---|---|"]
     for key, v in mc["summary"].items():
@@ -336,7 +347,7 @@ robust-eso {'meets' if starts_ok else '**misses**'} the targets from every start
 samples, seed 20240606, and others; seeds {', '.join(str(s[0]) for s in mc['seeds'])}), the mismatch
 study's perturbation of M̄, R, K1, K2, r, b, h, controllers on the nominal model, paper scenario.
 The horizon of the paper's controllers is shorter: their result is plain well before (they diverge
-or stay far above 5 px), and "failed" counts the divergences within it.
+or stay far above 5 px), and "failed" counts the divergences within it.{side_note}
 
 {chr(10).join(mlines)}
 

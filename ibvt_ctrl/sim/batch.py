@@ -45,7 +45,8 @@ from .sampling import (
 )
 
 __all__ = ["BATCH_METRICS", "KEEP_MODES", "RUN_STATUSES", "RunFailure", "BatchResult",
-           "simulate_batch", "check_batch_scenarios"]
+           "simulate_batch", "check_batch_scenarios", "DEFAULT_CHUNK_BYTES",
+           "MIN_RUNS_PER_THREAD"]
 
 #: What a batch keeps: per-run metrics only, or metrics and (decimated) traces.
 KEEP_MODES = ("metrics", "traces")
@@ -54,6 +55,9 @@ _PARALLEL_LOCK = threading.Lock()
 
 #: Default memory budget [bytes] of the exogenous samples and traces held at a time.
 DEFAULT_CHUNK_BYTES = 64 * 2**20
+
+#: Least runs per numba thread in one chunk of a parallel batch (above the memory budget).
+MIN_RUNS_PER_THREAD = 4
 
 
 def _distinct(keys):
@@ -299,7 +303,8 @@ def simulate_batch(scenarios: Sequence[Scenario] | Scenario, controller: str = "
         Called from time to time with the number of controller periods simulated.
     chunk_bytes : int
         Memory budget [bytes] of the exogenous samples and the full-rate traces of the
-        runs of one chunk held at a time.
+        runs of one chunk held at a time; a parallel chunk holds at least
+        :data:`MIN_RUNS_PER_THREAD` runs per thread even when they take more.
     backend : {"auto", "compiled", "numpy"}
         ``"compiled"``: the loop compiled by numba, the runs spread over threads;
         ``"numpy"``: the same loop run as Python, one run after the other (slow: a
@@ -370,11 +375,16 @@ def simulate_batch(scenarios: Sequence[Scenario] | Scenario, controller: str = "
                   "outputs": np.full((n_t, N, n_out), np.nan),
                   "measured": np.full((n_t, N, 3), np.nan)}
     per_run_bytes = (n + 1) * (nx + n_out + 3 + 9) * 8 + (2 * n * n_sub + 1) * 8 * 8
-    per_chunk = int(max(1, min(N, chunk_bytes // per_run_bytes)))
     # numba's thread pool takes one caller at a time: a batch that finds it busy (another
     # thread of a thread-pool sweep) or is asked for one thread runs its runs in turn.
     parallel = (backend == "compiled" and threads != 1
                 and _PARALLEL_LOCK.acquire(blocking=False))
+    # A chunk holds at least MIN_RUNS_PER_THREAD runs per thread, whatever the budget: a
+    # long run (600 s: about 100 MB of traces and inputs) would otherwise make chunks of one
+    # run, and the threads would have nothing to share (measured 2026-12-16: a 9-run batch
+    # of 600 s on 2 threads took as long as on one).
+    floor = MIN_RUNS_PER_THREAD * (numba_module().get_num_threads() if parallel else 1)
+    per_chunk = int(max(1, min(N, max(chunk_bytes // per_run_bytes, floor))))
     wall = jit = 0.0
     lost, rejected = [], []
     inputs_cache = {}
