@@ -10,6 +10,7 @@ in numpy (the reference engine's, and the failure reconstruction's).
 """
 from __future__ import annotations
 
+import collections
 import dataclasses
 import functools
 import math
@@ -158,6 +159,14 @@ def frame_grids(t_frames, max_substep, substeps):
     return n_sub, offsets, grid
 
 
+#: The exogenous inputs of the last few single runs (engines that pass no ``inputs_cache``),
+#: by :func:`inputs_key`: runs that compare controllers on one scenario and camera seed
+#: share them. Read only: the loops never write them.
+_RECENT_INPUTS: collections.OrderedDict = collections.OrderedDict()
+_RECENT_INPUTS_SIZE = 8
+_RECENT_INPUTS_MAX_BYTES = 16 * 2**20
+
+
 @functools.lru_cache(maxsize=32)
 def camera_draws(cond: CameraConditions, Ts: float, t_final: float, max_substep: float,
                  substeps) -> tuple:
@@ -260,7 +269,8 @@ def prepare_run(scenario: Scenario, core: ControllerCore, n_sub: int, substeps,
         keep = np.array([core.memory_keep(dt) for dt in dt_next])
         grid_key = ("frames", t.tobytes(), n_subs.tobytes())
     key = inputs_key(scenario, grid_key)
-    cached = None if inputs_cache is None else inputs_cache.get(key)
+    cache = _RECENT_INPUTS if inputs_cache is None else inputs_cache
+    cached = cache.get(key)
     if cached is None:
         exo_half = scenario.exogenous(grid)
         if world:
@@ -270,6 +280,13 @@ def prepare_run(scenario: Scenario, core: ControllerCore, n_sub: int, substeps,
         cached = (exo_half, q_half)
         if inputs_cache is not None:
             inputs_cache[key] = cached
+        elif exo_half.nbytes + q_half.nbytes <= _RECENT_INPUTS_MAX_BYTES:
+            _RECENT_INPUTS[key] = cached
+            while len(_RECENT_INPUTS) > _RECENT_INPUTS_SIZE:
+                _RECENT_INPUTS.popitem(last=False)
+    else:
+        if cache is _RECENT_INPUTS:
+            _RECENT_INPUTS.move_to_end(key)       # most recently used last
     exo_half, q_half = cached
     run = RunInputs(x0=x0, xc0=np.zeros(core.layout.size), t=t, exo_half=exo_half,
                     q_half=q_half, n_sub=n_subs, offsets=offsets, elapsed=elapsed,
