@@ -214,10 +214,8 @@ def _simulate(args) -> int:
         save_figure(summary_figure(res), Path(args.plot), dpi=110)
         print(f"  wrote {args.plot}")
     if args.gif is not None or args.top_view_gif is not None:
-        from matplotlib.animation import PillowWriter
-
         from .plotting.animation import image_plane_animation, top_view_animation
-        from .report.framework import GIF_DPI, GIF_FPS
+        from .report.framework import save_gif
 
         jobs = []
         if args.gif is not None:
@@ -226,7 +224,7 @@ def _simulate(args) -> int:
             jobs.append((args.top_view_gif, top_view_animation(res, f"{sc.name}: top view", n_frames=60)))
         for path, anim in jobs:
             path.parent.mkdir(parents=True, exist_ok=True)
-            anim.save(path, writer=PillowWriter(fps=GIF_FPS), dpi=GIF_DPI)
+            save_gif(anim, path)
             print(f"  wrote {path}")
     return 0
 

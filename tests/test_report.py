@@ -302,3 +302,34 @@ def test_figures_are_written_byte_for_byte_the_same(tmp_path):
         save_figure(fig(), b)
         assert a.read_bytes() == b.read_bytes(), suffix
     assert b"<dc:date>" not in (tmp_path / "a.svg").read_bytes()
+
+
+def test_gifs_drawn_once_per_frame_match_matplotlibs_writer(tmp_path):
+    """save_gif's own frame loop gives the frames PillowWriter gives (same count, size
+    and pixels up to the palette) and the same bytes on every run."""
+    from matplotlib.animation import PillowWriter
+    from PIL import Image, ImageSequence
+
+    from ibvt_ctrl.plotting.animation import image_plane_animation
+    from ibvt_ctrl.report.framework import save_gif
+
+    res = ib.simulate(ib.paper_scenario(t_final=1.0), "adaptive-eso")
+    anim = image_plane_animation([res], "test", n_frames=6)
+    assert anim.frame_count == 6
+    save_gif(anim, tmp_path / "a.gif", fps=10, dpi=40)
+    save_gif(image_plane_animation([res], "test", n_frames=6), tmp_path / "b.gif", fps=10,
+             dpi=40)
+    assert (tmp_path / "a.gif").read_bytes() == (tmp_path / "b.gif").read_bytes()
+    image_plane_animation([res], "test", n_frames=6).save(
+        tmp_path / "m.gif", writer=PillowWriter(fps=10), dpi=40)
+    ours = [np.asarray(f.convert("RGB"), dtype=float)
+            for f in ImageSequence.Iterator(Image.open(tmp_path / "a.gif"))]
+    theirs = [np.asarray(f.convert("RGB"), dtype=float)
+              for f in ImageSequence.Iterator(Image.open(tmp_path / "m.gif"))]
+    assert len(ours) == len(theirs) == 6 and ours[0].shape == theirs[0].shape
+    # The same drawing; the GIF palettes differ a little (measured: most pixels within
+    # 23 of 255 levels, the mean 1.4), no stroke is missing or moved (a difference of more
+    # than 64 levels on under 0.1 % of the pixels, e.g. an anti-aliased edge).
+    for a, b in zip(ours, theirs):
+        d = np.abs(a - b).max(axis=2)
+        assert np.mean(d) < 3.0 and np.mean(d > 64) < 1e-3

@@ -1,7 +1,7 @@
 """Animations of a run: the image-plane trajectory and the top view of robot and target.
 
 Each function returns a :class:`matplotlib.animation.FuncAnimation` on a pyplot-free
-``Figure``; the report and CLI layers save it (``anim.save(path, writer=PillowWriter(...))``).
+``Figure``; the report and CLI layers save it (``report.framework.save_gif``).
 """
 from __future__ import annotations
 
@@ -22,6 +22,15 @@ def _freeze_layout(fig: Figure) -> None:
     if engine is not None:
         engine.execute(fig)
         fig.set_layout_engine("none")
+
+
+def _animation(fig: Figure, update, n_frames: int) -> FuncAnimation:
+    """A FuncAnimation that also carries its figure, frame function and frame count as
+    public attributes (``figure``, ``frame_update``, ``frame_count``), so that a writer can
+    draw each frame once itself (:func:`ibvt_ctrl.report.framework.save_gif`)."""
+    anim = FuncAnimation(fig, update, frames=n_frames, blit=False)
+    anim.figure, anim.frame_update, anim.frame_count = fig, update, n_frames
+    return anim
 
 
 def frame_indices(t, n_frames: int) -> np.ndarray:
@@ -78,7 +87,7 @@ def image_plane_animation(results, title: str, n_frames: int = 80) -> FuncAnimat
         stamp.set_text(f"{title}  t = {t_now:5.2f} s")
         return lines + dots + [stamp]
 
-    return FuncAnimation(fig, update, frames=len(idx), blit=False)
+    return _animation(fig, update, len(idx))
 
 
 def top_view_animation(res, title: str, n_frames: int = 80) -> FuncAnimation:
@@ -130,4 +139,4 @@ def top_view_animation(res, title: str, n_frames: int = 80) -> FuncAnimation:
         stamp.set_text(f"{title}  t = {res.t[j]:5.2f} s")
         return [r_line, t_line, r_dot, t_dot, fov_line, stamp]
 
-    return FuncAnimation(fig, update, frames=len(idx), blit=False)
+    return _animation(fig, update, len(idx))
