@@ -32,7 +32,7 @@ from .progress import eta_text
 
 __all__ = ["StudyOutput", "Study", "STUDIES", "register_study", "write_reports", "split_timing",
            "TIMING_KEYS", "SVG_HASH_SALT", "save_figure", "save_gif", "previous_wall_time",
-           "runs_in_worker"]
+           "runs_in_worker", "schedule"]
 
 
 @dataclass
@@ -68,20 +68,26 @@ class StudyOutput:
 
 @dataclass(frozen=True)
 class Study:
+    """A registered study. ``compiled_start`` False: its first part runs no compiled
+    simulation loop (python-control runs, linear analysis), so a parallel report starts
+    it while another worker compiles the loops (:func:`schedule`)."""
+
     name: str
     title: str
     run: Callable[[bool], StudyOutput]
+    compiled_start: bool = True
 
 
 #: Registered studies, in report order.
 STUDIES: dict = {}
 
 
-def register_study(name: str, title: str):
-    """Decorator registering ``run(quick) -> StudyOutput`` as study ``name``."""
+def register_study(name: str, title: str, *, compiled_start: bool = True):
+    """Decorator registering ``run(quick) -> StudyOutput`` as study ``name``
+    (``compiled_start``: see :class:`Study`)."""
 
     def deco(fn):
-        STUDIES[name] = Study(name, title, fn)
+        STUDIES[name] = Study(name, title, fn, compiled_start)
         return fn
 
     return deco
@@ -338,24 +344,63 @@ def _worker_job(name: str, out_dir: str, quick: bool, slow_demos: bool) -> dict:
     return res
 
 
+def _warm_up_job() -> float:
+    """A worker's first job: compile the simulation loops, or load them from numba's disk
+    cache (the sampled loop, then the parallel batch loop), so that the studies that need
+    them find them compiled; seconds taken (0 without numba)."""
+    from ..kernels import numba_available
+
+    start = time.perf_counter()
+    if numba_available():
+        from ..scenario import paper_scenario
+        from ..sim.engines import simulate
+        from ..sim.sweep import warm_up
+
+        simulate(paper_scenario(t_final=0.02), "adaptive-eso")
+        warm_up(threads=None)
+    return time.perf_counter() - start
+
+
+def schedule(names, expected: dict, jobs: int) -> list:
+    """The order the worker processes take the studies in: the longest first (by the
+    ``expected`` times; unknown ones first of all), except that the first ``jobs - 1``
+    places go to the longest studies registered with ``compiled_start=False``: while one
+    worker compiles the simulation loops (:func:`_warm_up_job`, the first job), the others
+    start studies whose first part does not need them (python-control runs, linear
+    analysis), instead of compiling the loops a second time."""
+    def longest_first(ns):
+        return sorted(ns, key=lambda n: -(expected.get(n) if expected.get(n) is not None
+                                          else float("inf")))
+
+    early = longest_first([n for n in names if not STUDIES[n].compiled_start])[:jobs - 1]
+    return early + longest_first([n for n in names if n not in early])
+
+
 def _run_parallel(names, out_dir: Path, quick: bool, slow_demos: bool, jobs: int,
-                  expected: dict, announce, finish, study_progress) -> dict:
-    """Run studies ``names`` in ``jobs`` spawned worker processes, the longest first (by
-    ``expected``), relaying their progress to this process's callbacks."""
+                  expected: dict, announce, finish, study_progress, note) -> dict:
+    """Run studies ``names`` in ``jobs`` spawned worker processes in the order of
+    :func:`schedule`, after a first job that compiles the simulation loops, relaying
+    their progress to this process's callbacks."""
     import multiprocessing as mp
     import queue as _queue
     from concurrent.futures import ProcessPoolExecutor
 
-    order = sorted(names, key=lambda n: -(expected.get(n) if expected.get(n) is not None
-                                          else float("inf")))
+    order = schedule(names, expected, jobs)
     ctx = mp.get_context("spawn")     # no fork of a process that may hold numba threads
     messages = ctx.Queue()
     results, bars, left = {}, {}, set(order)
     with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_init_worker,
                              initargs=(messages,)) as pool:
-        futures = [pool.submit(_worker_job, n, str(out_dir), quick, slow_demos) for n in order]
+        note("compiling the simulation loops in a worker, or loading them from numba's cache "
+             "(a first run after installing compiles them, about 30 s) ...")
+        warm = pool.submit(_warm_up_job)
+        futures = [warm] + [pool.submit(_worker_job, n, str(out_dir), quick, slow_demos)
+                            for n in order]
         try:
             while left:
+                if warm is not None and warm.done() and warm.exception() is None:
+                    note(f"simulation loops ready in {warm.result():.1f} s")
+                    warm = None
                 try:
                     kind, name, a, b = messages.get(timeout=0.5)
                 except _queue.Empty:
@@ -452,7 +497,7 @@ def write_reports(out_dir, names=None, quick: bool = False, progress=None,
     if in_workers:
         done.update(_run_parallel(in_workers, out_dir, quick, slow_demos,
                                   min(jobs, len(in_workers)), expected, announce, finish,
-                                  study_progress))
+                                  study_progress, progress or (lambda message: None)))
     done = {n: done[n] for n in names}
     entries = []
     for name in STUDIES:

@@ -74,7 +74,8 @@ def _margin_set(sc, controller, omega, latency=0.0, mimo_delay=True):
     return out, blocks
 
 
-@register_study("margins", "Linearized closed loop: poles, loop margins, disk margins, delay")
+@register_study("margins", "Linearized closed loop: poles, loop margins, disk margins, delay",
+                compiled_start=False)   # linear analysis only
 def run_margins_study(quick: bool = False) -> StudyOutput:
     sc = still_scenario()
     omega = np.logspace(-2, 4, 500 if quick else 3000)

@@ -74,7 +74,9 @@ def _verdicts(rows) -> list:
     return out
 
 
-@register_study("paper", "§IV reproduction: proposed adaptive-ESO controller vs standard backstepping")
+# compiled_start=False: the study starts with its python-control runs (reproduction_variants)
+@register_study("paper", "§IV reproduction: proposed adaptive-ESO controller vs standard backstepping",
+                compiled_start=False)
 def run_paper_study(quick: bool = False, progress=None, slow_demos: bool = False) -> StudyOutput:
     base = paper_scenario(t_final=5.0) if quick else paper_scenario()
     listed = reproduction_variants(quick)
