@@ -637,3 +637,24 @@ def test_visual_observer_predicts_open_loop_without_an_image():
         np.testing.assert_array_equal(nxt[j:j + 2], x[j:j + 2])
         _, with_image = core.step(x, meas, image=True)
         assert not np.allclose(with_image[i:i + 2], nxt[i:i + 2])   # an image does correct
+
+
+def test_batch_records_run_a_repeated_batch_once(monkeypatch):
+    """The robust-eso study runs some batches twice (the ablation grid's and the robot
+    grid's robot starts): the second call returns the first's records, as copies, without
+    simulating again; other options are another batch."""
+    import ibvt_ctrl.analysis.long_run as lr
+
+    calls = []
+    real = lr.simulate_batch
+    monkeypatch.setattr(lr, "simulate_batch",
+                        lambda *a, **k: calls.append(1) or real(*a, **k))
+    monkeypatch.setattr(lr, "_RECENT_BATCHES", {})
+    scs = [ib.robot_scenario(2.0, x, t_final=0.5) for x in (-150.0, 0.0)]
+    a = lr._batch_records(scs, "robust-eso")
+    b = lr._batch_records(list(scs), "robust-eso", ib.ControllerOptions(voltage_limit=12.0))
+    assert a == b and len(calls) == 1      # the scenarios' own options are ±12 V
+    a[0]["completed"] = "changed"
+    assert lr._batch_records(scs, "robust-eso")[0]["completed"] is True
+    lr._batch_records(scs, "robust-eso", ib.ControllerOptions(voltage_limit=24.0))
+    assert len(calls) == 2

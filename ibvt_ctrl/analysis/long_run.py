@@ -7,6 +7,8 @@ A run that diverges or loses the target is recorded with when and why, not raise
 """
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 
 from ..errors import IbvtError
@@ -189,8 +191,26 @@ def ablation_grid(t_final: float = 600.0, limit: float = 12.0,
     return out
 
 
+#: Records of the last batches (by scenarios, controller and the options each run gets):
+#: the studies run some batches twice (robust-eso and adaptive-eso on the robot starts in
+#: the ablation grid and in the robot grid); a batch is deterministic, so the second is
+#: the first's records.
+_RECENT_BATCHES: dict = {}
+_RECENT_BATCHES_SIZE = 64
+
+
 def _batch_records(scenarios, controller, options=None) -> list:
-    res = simulate_batch(scenarios, controller, options=options)
+    scenarios = tuple(scenarios)
+    key = (scenarios, controller, tuple(sc.options_for_run(options) for sc in scenarios))
+    if key not in _RECENT_BATCHES:
+        _RECENT_BATCHES[key] = _run_batch_records(scenarios, controller, options)
+        while len(_RECENT_BATCHES) > _RECENT_BATCHES_SIZE:
+            _RECENT_BATCHES.pop(next(iter(_RECENT_BATCHES)))
+    return copy.deepcopy(_RECENT_BATCHES[key])
+
+
+def _run_batch_records(scenarios, controller, options=None) -> list:
+    res = simulate_batch(list(scenarios), controller, options=options)
     out = []
     for i in range(len(scenarios)):
         f = res.failures[i]

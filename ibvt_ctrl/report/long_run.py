@@ -189,10 +189,12 @@ def run_robust_study(quick: bool = False, progress=None, slow_demos: bool = Fals
     ablation, its grid, the δ_max sweep, the robot grid, the starts, the mismatch check,
     three operating points, the Lyapunov check and the robot run). The mismatch check's
     side rows (the baselines, robust-eso with the ideal supply) run 60 s and 200 s by
-    default, 200 s and the full horizon with ``slow_demos``."""
+    default, 200 s and the full horizon with ``slow_demos``; so do the ablation's
+    mismatched plants (100 s, 200 s)."""
     t_final = 40.0 if quick else 600.0
     paper = paper_scenario(t_final=t_final, steady_state_from=min(20.0, t_final / 4))
     robot = robot_scenario(2.0, 0.0, t_final=t_final)
+    long_sides = slow_demos and not quick
     steps = [0]
 
     def step(value):
@@ -204,7 +206,8 @@ def run_robust_study(quick: bool = False, progress=None, slow_demos: bool = Fals
     abl = step(lr.ablation_runs(paper, 12.0))
     abl_grid = lr.ablation_grid(t_final, mismatch_seeds=((20240606, 4),) if quick else
                                 ((20240606, 12), (3, 20)),
-                                mismatch_t_final=20.0 if quick else 200.0)
+                                mismatch_t_final=20.0 if quick else
+                                (200.0 if long_sides else 100.0))
     step(None)
     sweep = step(lr.delta_max_sweep(paper, (1.0, 2.0, 4.0, 8.0)))
     wlines = ["| δ_max [m/s] | " + " | ".join(f"{r['delta_max']:g}" for r in sweep) + " |",
@@ -227,13 +230,13 @@ def run_robust_study(quick: bool = False, progress=None, slow_demos: bool = Fals
     slines += [f"| ({p['s0_px'][0]:g}, {p['s0_px'][1]:g}) | {_outcome(p)} |" for p in starts]
     starts_ok = all(p.get("meets_targets") for p in starts)
     seeds = ((20240606, 4),) if quick else lr.MISMATCH_SEEDS
-    long_sides = slow_demos and not quick
     side_note = "" if long_sides or quick else (
         "\nThe side rows (the paper's controllers, robust-eso with the ideal supply) run shorter "
-        "horizons in the default report, to keep it within two minutes; `ibvt-ctrl report "
-        "robust-eso --slow-demos` runs them for 200 s and the full horizon (the report of "
-        "2026-12-16 ran them so: the paper's adaptive-eso with the ideal supply diverged on 56 "
-        "of the 102 plants within 200 s).")
+        "horizons in the default report (60 s and 200 s), as do the ablation's mismatched "
+        "plants (100 s), to keep the report within two minutes; `ibvt-ctrl report robust-eso "
+        "--slow-demos` runs them for 200 s and the full horizon (the report of 2026-12-16 "
+        "ran them so: the paper's adaptive-eso with the ideal supply diverged on 56 of the "
+        "102 plants within 200 s).")
     mc = step(lr.mismatch_check(seeds=seeds, t_final=t_final,
                                 baseline_t_final=20.0 if quick else
                                 (200.0 if long_sides else 60.0),
