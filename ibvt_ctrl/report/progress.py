@@ -24,6 +24,17 @@ def eta_text(seconds: float | None) -> str:
     return f"about {s // 60} min {s % 60} s left" if s >= 60 else f"about {s} s left"
 
 
+def _terminal_columns(stream) -> int:
+    """Width of the terminal behind ``stream`` (0 when unknown: a pseudo-terminal without a
+    size, where tqdm draws nothing, gets plain lines)."""
+    import os
+
+    try:
+        return os.get_terminal_size(stream.fileno()).columns
+    except (AttributeError, OSError, ValueError):
+        return 0
+
+
 class ProgressDisplay:
     """Status lines and progress counters on ``stream``.
 
@@ -34,8 +45,8 @@ class ProgressDisplay:
     enabled : bool
         False shows nothing (``--no-progress``).
     bars : bool, optional
-        tqdm bars (default: when ``stream`` is a terminal and tqdm is installed);
-        otherwise plain lines.
+        tqdm bars (default: when ``stream`` is a terminal with a known width and tqdm is
+        installed); otherwise plain lines.
     line_interval_s : float
         Least time between two plain lines of one counter [s].
     """
@@ -46,7 +57,7 @@ class ProgressDisplay:
         self.enabled = bool(enabled)
         if bars is None:
             isatty = getattr(self.stream, "isatty", None)
-            bars = bool(isatty and isatty())
+            bars = bool(isatty and isatty()) and _terminal_columns(self.stream) > 0
         if bars:
             try:
                 import tqdm  # noqa: F401
