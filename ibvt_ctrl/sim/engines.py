@@ -50,8 +50,9 @@ from .sampling import (
     sampled_signals,
 )
 
-__all__ = ["ENGINES", "BACKENDS", "PYTHON_CONTROL_METHODS", "register_engine", "simulate", "measurement",
-           "compiled_backend_reason", "resolve_backend", "loop_function", "run_loop"]
+__all__ = ["ENGINES", "BACKENDS", "PYTHON_CONTROL_METHODS", "register_engine", "simulate",
+           "measurement", "compiled_backend_reason", "resolve_backend", "loop_function",
+           "run_loop"]
 
 #: Backends of the sampled and batch engines (``"reference"``: the sampled engine only).
 BACKENDS = ("auto", "compiled", "numpy", "reference")
@@ -60,8 +61,10 @@ ENGINES: dict = {}
 
 #: Default ``solve_ivp`` method of the python-control engine, per controller: the fastest
 #: of LSODA, RK45, RK23, DOP853, BDF and Radau (with and without a Jacobian sparsity) that
-#: keeps the image error within 0.01 px of a tight-tolerance run over the 20 s paper
-#: scenario (measured 2026-12-16 by ``benchmarks/bench_solvers.py``, docs/performance.md).
+#: keeps the image error within 0.01 px of a tight-tolerance run (all of them did), on the
+#: 20 s paper scenario for backstepping and adaptive-eso and on its first 2 s for
+#: robust-eso, where BDF and RK45 tied (measured 2026-12-16 by
+#: ``benchmarks/bench_solvers.py``, docs/performance.md).
 PYTHON_CONTROL_METHODS = {"backstepping": "LSODA", "adaptive-eso": "RK45",
                           "robust-eso": "RK45"}
 

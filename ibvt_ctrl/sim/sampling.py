@@ -284,9 +284,8 @@ def prepare_run(scenario: Scenario, core: ControllerCore, n_sub: int, substeps,
             _RECENT_INPUTS[key] = cached
             while len(_RECENT_INPUTS) > _RECENT_INPUTS_SIZE:
                 _RECENT_INPUTS.popitem(last=False)
-    else:
-        if cache is _RECENT_INPUTS:
-            _RECENT_INPUTS.move_to_end(key)       # most recently used last
+    elif cache is _RECENT_INPUTS:
+        _RECENT_INPUTS.move_to_end(key)           # most recently used last
     exo_half, q_half = cached
     run = RunInputs(x0=x0, xc0=np.zeros(core.layout.size), t=t, exo_half=exo_half,
                     q_half=q_half, n_sub=n_subs, offsets=offsets, elapsed=elapsed,
