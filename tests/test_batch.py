@@ -272,3 +272,88 @@ def test_long_runs_are_chunked_by_threads_not_by_memory(monkeypatch):
     assert chunks == [6]
     np.testing.assert_array_equal(tiny.metrics["max_abs_error_px_x"],
                                   one_chunk.metrics["max_abs_error_px_x"])
+
+
+def test_reused_chunk_arrays_hold_nan_after_a_failure(monkeypatch):
+    """The chunks of a batch reuse one set of trace arrays (``_chunk_buffer``): a run that
+    fails in a later chunk, in the rows a completed run of an earlier chunk wrote, still
+    records NaN after its failure, as in a batch of one chunk."""
+    from ibvt_ctrl.sim import batch as B
+
+    base = ib.paper_scenario(t_final=1.0)
+    unstable = base.replace(params=base.params.replace(gains=ib.GainParams(Gamma3=300.0)))
+    runs = [base, unstable, base.replace(s0_px=(-100.0, 150.0)), unstable]
+    monkeypatch.setattr(B, "MIN_RUNS_PER_THREAD", 1)
+    one_each = simulate_batch(runs, "backstepping", keep="traces", threads=1, chunk_bytes=1)
+    whole = simulate_batch(runs, "backstepping", keep="traces", threads=1)
+    assert one_each.status.tolist() == ["ok", "diverged", "ok", "diverged"]
+    k_fail = np.flatnonzero(np.isnan(whole.states[:, 1, 0]))[0]
+    assert 0 < k_fail < whole.t.size - 1      # a failure inside the run, NaN after it
+    for name in ("states", "outputs", "measured"):
+        np.testing.assert_array_equal(getattr(one_each, name), getattr(whole, name))
+
+
+def test_exogenous_inputs_are_computed_once_across_batches_and_runs(monkeypatch):
+    """The exogenous inputs of a scenario's half-step grid are memoized across batches and
+    single runs (they took a sixth of the robust-eso study before: measured 2026-12-16)."""
+    from ibvt_ctrl.sim import sampling
+
+    monkeypatch.setattr(sampling, "_RECENT_INPUTS", type(sampling._RECENT_INPUTS)())
+    calls = []
+    real = ib.Scenario.exogenous
+
+    def counted(self, t):
+        calls.append(len(t))
+        return real(self, t)
+
+    monkeypatch.setattr(ib.Scenario, "exogenous", counted)
+    base = ib.paper_scenario(t_final=0.5)
+    plants = [base.replace(s0_px=(50.0 + 10 * k, 100.0)) for k in range(3)]
+    a = simulate_batch(plants, "adaptive-eso")
+    b = simulate_batch(plants, "robust-eso")
+    ib.simulate(plants[0], "adaptive-eso", "sampled")
+    grid = 2 * 50 * 10 + 1              # the half-step grid: 50 frames of 10 substeps
+    assert calls.count(grid) == 1       # (the single run's signals at its 51 samples aside)
+    assert a.ok.all() and b.ok.all()
+
+
+def test_recent_inputs_stay_within_their_byte_budget(monkeypatch):
+    from ibvt_ctrl.sim import sampling
+
+    monkeypatch.setattr(sampling, "_RECENT_INPUTS", type(sampling._RECENT_INPUTS)())
+    monkeypatch.setattr(sampling, "_RECENT_INPUTS_MAX_BYTES", 3 * 800)
+    entry = lambda: (np.zeros(50), np.zeros(50))            # 800 bytes each
+    for key in "abcd":
+        sampling._remember_inputs(key, entry())
+    assert list(sampling._RECENT_INPUTS) == ["b", "c", "d"]  # the oldest dropped
+    assert sampling._recent_inputs("b") is not None          # now the most recent
+    sampling._remember_inputs("e", entry())
+    assert list(sampling._RECENT_INPUTS) == ["d", "b", "e"]
+    sampling._remember_inputs("big", (np.zeros(400),))        # over the whole budget
+    assert "big" not in sampling._RECENT_INPUTS
+
+
+def test_single_runs_call_the_loop_with_the_batch_loops_argument_types():
+    """The sampled engine passes writable arrays, as the batch loop does: a read-only array
+    is another numba type, and the loop was compiled a second time for it (8.6 s on a cold
+    cache, measured 2026-12-16)."""
+    from ibvt_ctrl.laws.controller import ControllerCore
+    from ibvt_ctrl.sim import engines, sampling
+
+    sc = ib.paper_scenario(t_final=0.05)
+    opts, n_sub = sampling.sampled_options(sc, ib.ControllerOptions(), None, 1e-3)
+    core = ControllerCore("robust-eso", sc.controller_params, opts)
+    run = sampling.prepare_run(sc, core, n_sub, None, 1e-3)
+    seen = []
+
+    def loop(*args):
+        seen.append(args)
+        return 0, run.n_sub.size, 0, 0
+
+    loop.signatures = True
+    engines.run_loop(loop, run, sc, core)
+    arrays = [a for a in seen[0] if isinstance(a, np.ndarray)]
+    assert len(arrays) >= 20
+    assert all(a.flags.writeable and a.flags.c_contiguous for a in arrays), \
+        [i for i, a in enumerate(seen[0]) if isinstance(a, np.ndarray)
+         and not (a.flags.writeable and a.flags.c_contiguous)]

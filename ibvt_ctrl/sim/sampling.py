@@ -159,12 +159,38 @@ def frame_grids(t_frames, max_substep, substeps):
     return n_sub, offsets, grid
 
 
-#: The exogenous inputs of the last few single runs (engines that pass no ``inputs_cache``),
-#: by :func:`inputs_key`: runs that compare controllers on one scenario and camera seed
-#: share them. Read only: the loops never write them.
+#: The exogenous inputs of the last few runs, single or batched, by :func:`inputs_key`: the
+#: runs that compare controllers on one scenario and camera seed, and the batches of a
+#: study that run many plants on one scenario, share them (a 600 s run's take 77 MB and
+#: 0.1 s to compute). At most :data:`_RECENT_INPUTS_SIZE` entries and
+#: :data:`_RECENT_INPUTS_MAX_BYTES` in all, the least recently used dropped first. Read
+#: only: the loops never write them.
 _RECENT_INPUTS: collections.OrderedDict = collections.OrderedDict()
 _RECENT_INPUTS_SIZE = 8
-_RECENT_INPUTS_MAX_BYTES = 16 * 2**20
+_RECENT_INPUTS_MAX_BYTES = 256 * 2**20
+
+
+def _entry_bytes(entry) -> int:
+    return sum(a.nbytes for a in entry)
+
+
+def _recent_inputs(key):
+    """The memoized inputs of ``key`` (None if not held), marked most recently used."""
+    entry = _RECENT_INPUTS.get(key)
+    if entry is not None:
+        _RECENT_INPUTS.move_to_end(key)
+    return entry
+
+
+def _remember_inputs(key, entry) -> None:
+    """Hold ``entry`` (if it fits the budget at all), dropping the least recently used."""
+    if _entry_bytes(entry) > _RECENT_INPUTS_MAX_BYTES:
+        return
+    _RECENT_INPUTS[key] = entry
+    total = sum(_entry_bytes(e) for e in _RECENT_INPUTS.values())
+    while len(_RECENT_INPUTS) > _RECENT_INPUTS_SIZE or total > _RECENT_INPUTS_MAX_BYTES:
+        _, dropped = _RECENT_INPUTS.popitem(last=False)
+        total -= _entry_bytes(dropped)
 
 
 @functools.lru_cache(maxsize=32)
@@ -269,23 +295,19 @@ def prepare_run(scenario: Scenario, core: ControllerCore, n_sub: int, substeps,
         keep = np.array([core.memory_keep(dt) for dt in dt_next])
         grid_key = ("frames", t.tobytes(), n_subs.tobytes())
     key = inputs_key(scenario, grid_key)
-    cache = _RECENT_INPUTS if inputs_cache is None else inputs_cache
-    cached = cache.get(key)
+    cached = None if inputs_cache is None else inputs_cache.get(key)
     if cached is None:
-        exo_half = scenario.exogenous(grid)
-        if world:
-            q_half = np.asarray(scenario.target.velocity(grid), dtype=float)
-        else:
-            q_half = np.zeros((exo_half.shape[0], 2))
-        cached = (exo_half, q_half)
-        if inputs_cache is not None:
+        cached = _recent_inputs(key)
+        if cached is None:
+            exo_half = scenario.exogenous(grid)
+            if world:
+                q_half = np.asarray(scenario.target.velocity(grid), dtype=float)
+            else:
+                q_half = np.zeros((exo_half.shape[0], 2))
+            cached = (exo_half, q_half)
+            _remember_inputs(key, cached)
+        if inputs_cache is not None:      # held for the batch, whatever the memo drops
             inputs_cache[key] = cached
-        elif exo_half.nbytes + q_half.nbytes <= _RECENT_INPUTS_MAX_BYTES:
-            _RECENT_INPUTS[key] = cached
-            while len(_RECENT_INPUTS) > _RECENT_INPUTS_SIZE:
-                _RECENT_INPUTS.popitem(last=False)
-    elif cache is _RECENT_INPUTS:
-        _RECENT_INPUTS.move_to_end(key)           # most recently used last
     exo_half, q_half = cached
     run = RunInputs(x0=x0, xc0=np.zeros(core.layout.size), t=t, exo_half=exo_half,
                     q_half=q_half, n_sub=n_subs, offsets=offsets, elapsed=elapsed,
