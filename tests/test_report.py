@@ -305,8 +305,9 @@ def test_figures_are_written_byte_for_byte_the_same(tmp_path):
 
 
 def test_gifs_drawn_once_per_frame_match_matplotlibs_writer(tmp_path):
-    """save_gif's own frame loop gives the frames PillowWriter gives (same count, size
-    and pixels up to the palette) and the same bytes on every run."""
+    """save_gif's blitted frames are the frames PillowWriter gives (same count, size and
+    pixels up to the palette and a moving trace drawn over the legend) and the same bytes
+    on every run; the animation's artists are left as they were (not animated)."""
     from matplotlib.animation import PillowWriter
     from PIL import Image, ImageSequence
 
@@ -320,6 +321,7 @@ def test_gifs_drawn_once_per_frame_match_matplotlibs_writer(tmp_path):
     save_gif(image_plane_animation([res], "test", n_frames=6), tmp_path / "b.gif", fps=10,
              dpi=40)
     assert (tmp_path / "a.gif").read_bytes() == (tmp_path / "b.gif").read_bytes()
+    assert not any(a.get_animated() for a in anim.frame_update(0))
     image_plane_animation([res], "test", n_frames=6).save(
         tmp_path / "m.gif", writer=PillowWriter(fps=10), dpi=40)
     ours = [np.asarray(f.convert("RGB"), dtype=float)

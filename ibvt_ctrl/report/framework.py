@@ -149,10 +149,13 @@ def save_gif(anim, path: Path, fps: int | None = None, dpi: int | None = None) -
     """Write an animation as an animated GIF (``fps`` and ``dpi`` default to
     :data:`GIF_FPS` and :data:`GIF_DPI`).
 
-    An animation of :mod:`ibvt_ctrl.plotting.animation` (it carries ``frame_update``) is
-    drawn once per frame on an Agg canvas and handed to Pillow, as matplotlib's
-    ``PillowWriter`` does, which draws every frame twice through ``savefig``: about half
-    the time (2.8 s against 5-7 s for 80 frames, measured 2026-12-16). Any other
+    An animation of :mod:`ibvt_ctrl.plotting.animation` (it carries ``frame_update``, which
+    returns the artists it changes, as FuncAnimation's blitting asks) is drawn by blitting:
+    the figure without those artists once on an Agg canvas, then per frame that background
+    and the changed artists, handed to Pillow. matplotlib's ``PillowWriter`` redraws the
+    whole figure twice per frame through ``savefig``: 0.2 s against 5-7 s for 80 frames
+    (a full redraw per frame took 2.6 s; measured 2026-12-16, the frames differ in a few
+    anti-aliased pixels where a moving trace crosses the legend). Any other
     ``FuncAnimation`` is saved with ``PillowWriter``.
     """
     fps = GIF_FPS if fps is None else fps
@@ -167,12 +170,22 @@ def save_gif(anim, path: Path, fps: int | None = None, dpi: int | None = None) -
     fig = anim.figure
     fig.set_dpi(dpi)
     canvas = FigureCanvasAgg(fig)
-    frames = []
-    for k in range(anim.frame_count):
-        update(k)
-        canvas.draw()
-        frames.append(Image.frombuffer("RGBA", canvas.get_width_height(), canvas.buffer_rgba(),
-                                       "raw", "RGBA", 0, 1).copy())
+    moving = list(update(0))
+    for artist in moving:
+        artist.set_animated(True)
+    try:
+        canvas.draw()                              # the background: all but the moving
+        background = canvas.copy_from_bbox(fig.bbox)
+        frames = []
+        for k in range(anim.frame_count):
+            canvas.restore_region(background)
+            for artist in update(k):
+                fig.draw_artist(artist)
+            frames.append(Image.frombuffer("RGBA", canvas.get_width_height(),
+                                           canvas.buffer_rgba(), "raw", "RGBA", 0, 1).copy())
+    finally:
+        for artist in moving:
+            artist.set_animated(False)
     frames[0].save(path, save_all=True, append_images=frames[1:], duration=int(1000 / fps),
                    loop=0)
 
@@ -392,7 +405,7 @@ def _run_parallel(names, out_dir: Path, quick: bool, slow_demos: bool, jobs: int
     with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_init_worker,
                              initargs=(messages,)) as pool:
         note("compiling the simulation loops in a worker, or loading them from numba's cache "
-             "(a first run after installing compiles them, about 30 s) ...")
+             "(a first run after installing compiles them, about 20 s) ...")
         warm = pool.submit(_warm_up_job)
         futures = [warm] + [pool.submit(_worker_job, n, str(out_dir), quick, slow_demos)
                             for n in order]

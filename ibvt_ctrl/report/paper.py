@@ -74,7 +74,8 @@ def _verdicts(rows) -> list:
     return out
 
 
-# compiled_start=False: the study starts with its python-control runs (reproduction_variants)
+# compiled_start=False: the study starts with its python-control runs (run first, whatever
+# their place in the table), so that a parallel report compiles the loops once, elsewhere
 @register_study("paper", "§IV reproduction: proposed adaptive-ESO controller vs standard backstepping",
                 compiled_start=False)
 def run_paper_study(quick: bool = False, progress=None, slow_demos: bool = False) -> StudyOutput:
@@ -93,7 +94,11 @@ def run_paper_study(quick: bool = False, progress=None, slow_demos: bool = False
             progress(done[0], total)
         return rec
 
-    recs = [run(v, base) for v in variants]
+    # The python-control runs first: another worker compiles the simulation loops meanwhile
+    # (the sampled runs, among them in the table, had made this one compile them too).
+    first = sorted(range(len(variants)), key=lambda i: variants[i].engine != "python-control")
+    done_by_index = {i: run(variants[i], base) for i in first}
+    recs = [done_by_index[i] for i in range(len(variants))]
     rows = [r.row() for r in recs]
     by_key = {r.variant.key: r for r in recs}
 
