@@ -351,3 +351,18 @@ def test_schedule_starts_python_only_studies_while_the_loops_compile(monkeypatch
     assert framework.schedule(list(fake), expected, 3) == \
         ["paper", "margins", "new", "robust", "kalman"]
     assert framework.schedule(["robust", "kalman"], expected, 2) == ["robust", "kalman"]
+
+
+def test_paper_study_runs_python_control_first_and_keeps_the_table_order():
+    """The paper study's python-control runs go first (a parallel report compiles the
+    loops elsewhere meanwhile); each group keeps its place in the listed order."""
+    from ibvt_ctrl.analysis.paper import reproduction_variants
+    from ibvt_ctrl.report.paper import run_order
+
+    variants = reproduction_variants(False)
+    order = run_order(variants)
+    engines = [variants[i].engine for i in order]
+    n_pc = engines.count("python-control")
+    assert n_pc >= 2 and set(engines[:n_pc]) == {"python-control"}
+    assert sorted(order) == list(range(len(variants)))
+    assert order[:n_pc] == sorted(order[:n_pc]) and order[n_pc:] == sorted(order[n_pc:])

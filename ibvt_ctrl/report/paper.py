@@ -21,7 +21,7 @@ from ..plotting.paper import (
 from ..scenario import paper_scenario
 from .framework import StudyOutput, register_study
 
-__all__ = ["run_paper_study"]
+__all__ = ["run_paper_study", "run_order"]
 
 
 def _fmt(v, nd=2):
@@ -74,8 +74,15 @@ def _verdicts(rows) -> list:
     return out
 
 
-# compiled_start=False: the study starts with its python-control runs (run first, whatever
-# their place in the table), so that a parallel report compiles the loops once, elsewhere
+def run_order(variants) -> list:
+    """The order to run ``variants`` in (indices): the python-control runs first, then the
+    others, each group in its listed order. A parallel report compiles the simulation
+    loops in another worker meanwhile; the sampled runs among them in the table had made
+    this worker compile them too (22 s of a cold report's CPU, measured 2026-12-16)."""
+    return sorted(range(len(variants)), key=lambda i: variants[i].engine != "python-control")
+
+
+# compiled_start=False: the study starts with its python-control runs (run_order)
 @register_study("paper", "§IV reproduction: proposed adaptive-ESO controller vs standard backstepping",
                 compiled_start=False)
 def run_paper_study(quick: bool = False, progress=None, slow_demos: bool = False) -> StudyOutput:
@@ -94,10 +101,7 @@ def run_paper_study(quick: bool = False, progress=None, slow_demos: bool = False
             progress(done[0], total)
         return rec
 
-    # The python-control runs first: another worker compiles the simulation loops meanwhile
-    # (the sampled runs, among them in the table, had made this one compile them too).
-    first = sorted(range(len(variants)), key=lambda i: variants[i].engine != "python-control")
-    done_by_index = {i: run(variants[i], base) for i in first}
+    done_by_index = {i: run(variants[i], base) for i in run_order(variants)}
     recs = [done_by_index[i] for i in range(len(variants))]
     rows = [r.row() for r in recs]
     by_key = {r.variant.key: r for r in recs}
