@@ -242,7 +242,7 @@ def run_loop(loop, run, scenario: Scenario, core: ControllerCore):
     fail = np.zeros(9 + core.layout.size + 6)
 
     def call(frames):
-        return loop(run.x0, run.xc0, run.exo_half, run.q_half, run.n_sub[:frames],
+        return loop(run.x0, run.xc0, run.x0, run.exo_half, run.q_half, run.n_sub[:frames],
                     run.offsets, run.elapsed, run.dt_next, run.keep, run.camera_on,
                     run.delivered, run.source, run.noise, run.outlier, run.quantize,
                     run.latency, prm,

@@ -121,7 +121,7 @@ def _fail(fail, x, xc, u, s, fresh):
 
 
 @kernel
-def sampled_loop(x0, xc0, exo_half, q_half, n_sub, offsets, elapsed, dt_next, keep,
+def sampled_loop(x0, xc0, held0, exo_half, q_half, n_sub, offsets, elapsed, dt_next, keep,
                  camera_on, delivered, source, noise, outlier, quantize, latency, prm, pitch,
                  flags, cv, sd, fov, half_x, half_y, factor, world, states, outs, measured,
                  fail):
@@ -133,6 +133,10 @@ def sampled_loop(x0, xc0, exo_half, q_half, n_sub, offsets, elapsed, dt_next, ke
         Initial plant (and pose) state.
     xc0 : ndarray (n_c,)
         Initial controller state (``ControllerCore.initial_state``).
+    held0 : ndarray (2 or more,)
+        The image point [m] the controller holds until a first usable image arrives
+        (entries 0 and 1): the engines pass ``x0`` (the exact first point); a run driven
+        frame by frame (:mod:`ibvt_ctrl.sim.rendered`) passes the last image it detected.
     exo_half, q_half : ndarray (n_half, 6), (n_half, 2)
         Exogenous inputs and (world-frame runs) the target's world velocity on the RK4
         half-step grid; frame k's substeps read from ``offsets[k]`` on.
@@ -177,9 +181,9 @@ def sampled_loop(x0, xc0, exo_half, q_half, n_sub, offsets, elapsed, dt_next, ke
         Out: the image point given to the controller [px] and 1.0 where it was a fresh,
         usable image (0.0: a lost or rejected frame, the last image held).
     fail : ndarray (9 + n_c + 6,)
-        Out: where a run failed, the plant state, controller state, voltages and the
-        image point and depth the controller was given and its fresh-image flag
-        (:func:`_fail`).
+        Out: where the run stopped (failed, or ended), the plant state, controller state,
+        voltages and the image point and depth the controller was given and its
+        fresh-image flag (:func:`_fail`).
 
     Returns
     -------
@@ -206,7 +210,7 @@ def sampled_loop(x0, xc0, exo_half, q_half, n_sub, offsets, elapsed, dt_next, ke
     row = np.empty(n_out)
     lam = prm[PLANT_LAM]
     h_cam = prm[PLANT_H]
-    held = (x0[0], x0[1], depth_of_row(x0[1], lam, h_cam))
+    held = (held0[0], held0[1], depth_of_row(held0[1], lam, h_cam))
     fresh = True
     rejected = 0
     for k in range(n + 1):
@@ -283,7 +287,8 @@ def sampled_loop(x0, xc0, exo_half, q_half, n_sub, offsets, elapsed, dt_next, ke
             _stage(xs, u, exo_half[i0 + 2], q_half[i0 + 2], prm, world, k4)
             for i in range(nx):
                 x[i] = rk4_update(x[i], k1[i], k2[i], k3[i], k4[i], h)
-    return 0, n, 0, rejected
+    _fail(fail, x, xc, u, held, fresh)   # where the run ended (a run driven frame by frame
+    return 0, n, 0, rejected             # resumes from it: ibvt_ctrl.sim.rendered)
 
 
 @kernel
@@ -301,7 +306,7 @@ def batch_loop(x0, xc0, exo_all, exo_idx, q_all, q_idx, n_sub, offsets, elapsed,
         f = frame_idx[r]
         c = camera_idx[r]
         st, kf, jf, rej = sampled_loop(
-            x0[r], xc0[r], exo_all[exo_idx[r]], q_all[q_idx[r]], n_sub[f], offsets[f],
+            x0[r], xc0[r], x0[r], exo_all[exo_idx[r]], q_all[q_idx[r]], n_sub[f], offsets[f],
             elapsed[f], dt_next[f], keep[f], camera_on[r], delivered[c], source[c], noise[c],
             outlier[c], quantize[r], latency[r], prm[r], pitch[r], flags[r], cv[r], sd[r],
             fov[r], half_x[r], half_y[r], factor, world, states[r], outs[r], measured[r],

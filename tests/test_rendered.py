@@ -1,0 +1,133 @@
+"""The sampled engine's rendered camera, driven frame by frame (``ibvt_ctrl.sim.rendered``).
+
+The frame-by-frame driver runs the same compiled loop as every other run, one frame per
+call, resuming from where the previous call stopped. A renderer and detector that hand the
+loop the synthetic camera's own points (true point + that frame's noise and outlier) must
+therefore give the synthetic camera's run, bit for bit up to the round-off of passing the
+detected point as ``detected - true``.
+"""
+from __future__ import annotations
+
+import types
+
+import numpy as np
+import pytest
+
+import ibvt_ctrl as ib
+from ibvt_ctrl.laws.controller import ControllerCore
+from ibvt_ctrl.sensing import CameraConditions
+from ibvt_ctrl.sim import engines, rendered, sampling
+
+PLANT = ("x", "y", "w1", "w2", "tau1", "tau2")
+
+# (controller, scenario, latency frames, rtol): runs that complete under the camera
+# conditions of the test (the paper's controllers on the paper scenario with the ideal
+# supply, robust-eso on the robot scenario it is tuned for; kalman-vse diverges with a
+# frame of latency or jittered frames there, so it runs without). rtol: the detected point reaches the loop
+# as true + (detected - true), about 1e-14 px from the synthetic camera's; measured on
+# 2026-12-16 the runs agree bit for bit, except adaptive-eso with latency, whose
+# boundary layer of 3e-6 m (0.04 px) amplifies that round-off to 2.7e-7 in 2 s.
+HARD = dict(noise_px=0.3, drop_prob=0.05, jitter=0.1, latency_frames=1, seed=3)
+MILD = dict(noise_px=0.3, drop_prob=0.05, seed=3)
+CASES = [("backstepping", "paper", HARD, 1e-12), ("adaptive-eso", "paper", HARD, 1e-5),
+         ("robust-eso", "robot", HARD, 1e-12), ("kalman-vse", "paper", MILD, 1e-12)]
+
+
+def _scenario(kind, cond):
+    base = (ib.paper_scenario(t_final=2.0) if kind == "paper"
+            else ib.robot_scenario(2.0, 40.0, t_final=2.0))
+    return base.replace(camera_conditions=cond)
+
+
+class _Replay:
+    """Renderer and detector in one: the 'image' is the true point; the detection is the
+    synthetic camera's point for the frame that delivers it (frames are looked at in
+    order, one per delivered frame)."""
+
+    def __init__(self, run):
+        self.run = run
+        self.order = iter(np.flatnonzero(run.delivered))
+        self.calls = []
+
+    def render(self, s_px, Z, s_dot, Z_dot, t, k):
+        self.calls.append((k, float(Z), float(t)))
+        return np.asarray(s_px, dtype=float)
+
+    def detect(self, image, prior):
+        k = next(self.order)
+        pt = (image + self.run.noise[k]) + self.run.outlier[k]
+        return types.SimpleNamespace(found=True, point_px=(float(pt[0]), float(pt[1])),
+                                     visible_fraction=1.0, reason="")
+
+
+@pytest.mark.parametrize("backend", ["compiled", "numpy"])
+@pytest.mark.parametrize("controller, kind, camera, rtol", CASES)
+def test_replaying_the_synthetic_camera_gives_the_synthetic_run(controller, kind, camera, rtol,
+                                                                 backend):
+    cond = CameraConditions(**camera)
+    sc = _scenario(kind, cond)
+    ref = ib.simulate(sc, controller, "sampled", backend=backend)
+    opts, n_sub = sampling.sampled_options(sc, sc.options_for_run(None), None, 1e-3)
+    core = ControllerCore(controller, sc.controller_params, opts,
+                          delta_bound=sampling.delta_bound(sc))
+    run = sampling.prepare_run(sc, core, n_sub, None, 1e-3, init=False)
+    replay = _Replay(run)
+    loop = engines.loop_function(engines.sampled_loop, backend)
+    states, outs, measured, rej, wall, jit, frames = rendered.run_rendered(
+        loop, run, sc, core, replay, replay)
+    # the capture frames are the schedule's source frames of the delivered frames
+    assert [c[0] for c in replay.calls] == list(run.source[run.delivered])
+    assert frames.found.sum() == run.delivered.sum() and frames.n_lost == 0
+    np.testing.assert_allclose(states[:, :6], np.column_stack([ref[n] for n in PLANT]),
+                               rtol=rtol, atol=1e-15)
+    np.testing.assert_allclose(outs[:, 0:2], ref.stack(("u1", "u2")), rtol=rtol,
+                               atol=1e-6 if rtol > 1e-12 else 1e-12)
+    assert rej == ref.info["frames_rejected"]
+
+
+def test_a_lost_first_frame_is_reported():
+    sc = ib.paper_scenario(t_final=0.1)
+    opts, n_sub = sampling.sampled_options(sc, ib.ControllerOptions(), None, 1e-3)
+    core = ControllerCore("adaptive-eso", sc.controller_params, opts)
+    run = sampling.prepare_run(sc, core, n_sub, None, 1e-3, init=False)
+    blind = types.SimpleNamespace(
+        render=lambda *a: None,
+        detect=lambda image, prior: types.SimpleNamespace(
+            found=False, point_px=(np.nan, np.nan), visible_fraction=0.0, reason="no blob"))
+    loop = engines.loop_function(engines.sampled_loop, "numpy")
+    with pytest.raises(ib.TargetLostError, match="no target in the first frame: no blob"):
+        rendered.run_rendered(loop, run, sc, core, blind, blind)
+
+
+def test_lost_detections_hold_the_last_image():
+    """Frames the detector loses are lost frames: the controller is given the last
+    detected point, flagged not fresh."""
+    sc = ib.paper_scenario(t_final=0.5)
+    opts, n_sub = sampling.sampled_options(sc, ib.ControllerOptions(), None, 1e-3)
+    core = ControllerCore("adaptive-eso", sc.controller_params, opts)
+    run = sampling.prepare_run(sc, core, n_sub, None, 1e-3, init=False)
+    lose = {5, 6, 7, 20}
+
+    class Every:
+        k = -1
+
+        def render(self, s_px, Z, s_dot, Z_dot, t, k):
+            self.k = k
+            return np.asarray(s_px, dtype=float)
+
+        def detect(self, image, prior):
+            found = self.k not in lose
+            return types.SimpleNamespace(found=found, point_px=(image[0], image[1]) if found
+                                         else (np.nan, np.nan), visible_fraction=1.0,
+                                         reason="" if found else "occluded")
+
+    e = Every()
+    loop = engines.loop_function(engines.sampled_loop, "compiled")
+    states, outs, measured, rej, wall, jit, frames = rendered.run_rendered(
+        loop, run, sc, core, e, e)
+    assert frames.reasons == {"occluded": 4} and frames.n_lost == 4
+    assert list(np.flatnonzero(measured[:, 2] == 0.0)) == sorted(lose)
+    # frames 5-7 hold frame 4's point
+    np.testing.assert_array_equal(measured[5:8, 0:2], np.repeat(measured[4:5, 0:2], 3, 0))
+    np.testing.assert_allclose(measured[4, 0:2], states[4, 0:2] / sc.params.camera.pixel_pitch,
+                               rtol=1e-12)
