@@ -25,7 +25,7 @@ PACKAGE = "ibvt_ctrl"
 PACKAGE_DIR = Path(__file__).resolve().parents[1] / PACKAGE
 
 LAYERS = (
-    ("errors", "validation", "params", "kernels", "signals", "sensing"),
+    ("errors", "validation", "params", "kernels", "signals", "sensing", "vision"),
     ("model",),
     ("laws",),
     ("scenario", "config"),
@@ -47,10 +47,10 @@ may lead back to where it started (:func:`test_no_import_cycle`). The top-level
 import anything and no module of the package may import it. The order, from issue 11,
 agrees with the code as it stands (``docs/layers.md``):
 
-0. ``errors``, ``validation``, ``params``, ``kernels``, ``signals``, ``sensing``: exceptions,
-   the checks of scalar inputs, parameters,
+0. ``errors``, ``validation``, ``params``, ``kernels``, ``signals``, ``sensing``, ``vision``:
+   exceptions, the checks of scalar inputs, parameters,
    the kernel machinery, signals and camera conditions, and the one-line equations they
-   need (``params.depth_of_row``);
+   need (``params.depth_of_row``); the rendered camera and its detector;
 1. ``model``: the plant's equations;
 2. ``laws``: control laws and estimators;
 3. ``scenario``, ``config``: scenarios, and scenarios and studies read from mappings;

@@ -1,7 +1,7 @@
 """The target detector: threshold, connected components, intensity-weighted moments.
 
 From an 8-bit frame: the background level (the median) and its noise (half the 16–84 %
-spread) from the histogram; a threshold between the background and the brightest pixel;
+spread) from the histogram of a 1/16 subsample; a threshold between the background and the brightest pixel;
 the connected components of the pixels above it (OpenCV, on the bounding box of those
 pixels only); the target's component (the largest, or the nearest to the prior point
 within a gate); its intensity-weighted centroid over the component grown by a pixel (the
@@ -90,9 +90,12 @@ class Detector:
             cv2.MORPH_RECT, (2 * options.grow_px + 1, 2 * options.grow_px + 1))
 
     def _levels(self, img):
-        """Background (median) [DN], its noise std [DN] and the brightest pixel [DN]."""
+        """Background (median) [DN], its noise std [DN] and the brightest pixel [DN]. The
+        histogram is taken on every 4th row and column (1/16 of the pixels: the target
+        is a small part of the frame, and a full 512×512 histogram costs 0.6 ms)."""
         cv2 = self._cv2
-        hist = cv2.calcHist([img], [0], None, [256], [0, 256]).ravel()
+        sub = np.ascontiguousarray(img[::4, ::4])
+        hist = cv2.calcHist([sub], [0], None, [256], [0, 256]).ravel()
         cdf = np.cumsum(hist) / hist.sum()
         q16, med, q84 = np.searchsorted(cdf, (0.16, 0.5, 0.84))
         return float(med), 0.5 * float(q84 - q16), float(cv2.minMaxLoc(img)[1])

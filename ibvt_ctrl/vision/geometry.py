@@ -27,17 +27,18 @@ def distort(s_px, k1: float, lam_px: float) -> np.ndarray:
     return s * (1.0 + k1 * r2)
 
 
-def undistort(s_px, k1: float, lam_px: float, iterations: int = 8) -> np.ndarray:
-    """Inverse of :func:`distort` [px] (…, 2), by fixed-point iteration (for
-    ``|k1| <= 0.5`` over a 512-px image, 8 iterations leave < 1e-6 px)."""
+def undistort(s_px, k1: float, lam_px: float, iterations: int = 6) -> np.ndarray:
+    """Inverse of :func:`distort` [px] (…, 2): Newton's method on the normalised radius,
+    ``r + k1 r³ = r_d`` from ``r = r_d`` (for ``|k1| <= 0.5`` over a 512-px image, 6
+    iterations leave < 1e-9 px)."""
     d = np.asarray(s_px, dtype=float)
     if k1 == 0.0:
         return d.copy()
-    u = d.copy()
+    rd = np.sqrt(np.sum(d * d, axis=-1, keepdims=True)) / lam_px
+    r = rd.copy()
     for _ in range(iterations):
-        r2 = np.sum(u * u, axis=-1, keepdims=True) / lam_px**2
-        u = d / (1.0 + k1 * r2)
-    return u
+        r = r - (r + k1 * r**3 - rd) / (1.0 + 3.0 * k1 * r * r)
+    return d / (1.0 + k1 * r * r)
 
 
 def distortion_area_factor(s_px, k1: float, lam_px: float) -> float:

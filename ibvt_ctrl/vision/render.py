@@ -103,7 +103,6 @@ class Renderer:
             var = self._bg_e.copy() if o.shot_noise else np.zeros_like(self._bg_e)
             self._bg_std = np.sqrt(var + self._read_var).astype(np.float32)
         self._frame = np.empty((H, W), dtype=np.float32)
-        self._std = np.empty((H, W), dtype=np.float32)
         self._noise = np.empty((H, W), dtype=np.float32)
         self._out = np.empty((H, W), dtype=np.uint8)
         self._scale = 255.0 / o.full_well_e
@@ -204,6 +203,12 @@ class Renderer:
         return cover, (i0, i1, j0, j1)
 
     # ------------------------------------------------------------------ frame
+    def _noise_of(self, e, i0, i1, j0, j1):
+        """The noise [e-] of the signal ``e`` on rows i0:i1, columns j0:j1: this frame's
+        unit normal draws there times ``sqrt(shot variance + read variance)``."""
+        var = e if self.options.shot_noise else 0.0
+        return self._noise[i0:i1, j0:j1] * np.sqrt(var + self._read_var)
+
     def render(self, s_px, Z: float, s_dot_px=(0.0, 0.0), Z_dot: float = 0.0,
                t: float = 0.0, k: int = 0) -> np.ndarray:
         """The frame the camera captures at time ``t`` [s] (frame index ``k``).
@@ -242,11 +247,15 @@ class Renderer:
                              f"target radius {o.target_radius_m} m")
         s_mid = s - 0.5 * T * v
         frame = self._frame
-        np.copyto(frame, self._bg_e)
-        std = None
-        if self._bg_std is not None:
-            std = self._std
-            np.copyto(std, self._bg_std)
+        noisy = self._bg_std is not None
+        if noisy:                       # frame = background + its noise, in two passes
+            noise = self._noise
+            cv2.setRNGSeed(frame_seed(o.seed, k))
+            cv2.randn(noise, 0.0, 1.0)
+            cv2.multiply(noise, self._bg_std, dst=frame)
+            cv2.add(frame, self._bg_e, dst=frame)
+        else:
+            np.copyto(frame, self._bg_e)
         cover, (i0, i1, j0, j1) = self.target_coverage(s_mid, Z_mid, T * v)
         a0, a1 = max(i0, 0), min(i1, self.height)
         b0, b1 = max(j0, 0), min(j1, self.width)
@@ -254,24 +263,27 @@ class Renderer:
         if a1 > a0 and b1 > b0:
             self.last_roi = (a0, a1, b0, b1)
             cov = cover[a0 - i0:a1 - i0, b0 - j0:b1 - j0]
-            roi = frame[a0:a1, b0:b1]
-            roi += (self._target_e - roi) * cov
-            if std is not None:
-                var = roi if o.shot_noise else 0.0
-                std[a0:a1, b0:b1] = np.sqrt(var + self._read_var)
+            bg = self._bg_e[a0:a1, b0:b1]
+            e = bg + (self._target_e - bg) * cov
+            frame[a0:a1, b0:b1] = e + self._noise_of(e, a0, a1, b0, b1) if noisy else e
         bar = occluder_columns(o.occluder_width_px, o.occluder_period_s, t, self.width)
         if bar is not None:
             cover_bar, jb = bar
-            cols = slice(jb, jb + cover_bar.size)
-            frame[:, cols] *= 1.0 - cover_bar[None, :]
-            if std is not None:
-                var = frame[:, cols] if o.shot_noise else 0.0
-                std[:, cols] = np.sqrt(var + self._read_var)
-        if std is not None:
-            cv2.setRNGSeed(frame_seed(o.seed, k))
-            cv2.randn(self._noise, 0.0, 1.0)
-            cv2.multiply(self._noise, std, dst=self._noise)
-            cv2.add(frame, self._noise, dst=frame)
+            b0, b1 = jb, jb + cover_bar.size
+            if noisy:                   # the signal under the bar, with its own noise
+                e = self._bg_e[:, b0:b1] * (1.0 - cover_bar[None, :])
+                if self.last_roi is not None:
+                    a0, a1, c0, c1 = self.last_roi
+                    lo, hi = max(b0, c0), min(b1, c1)
+                    if hi > lo:
+                        bg = self._bg_e[a0:a1, lo:hi]
+                        cov = cover[a0 - i0:a1 - i0, lo - j0:hi - j0]
+                        e[a0:a1, lo - b0:hi - b0] = (bg + (self._target_e - bg) * cov) * \
+                            (1.0 - cover_bar[None, lo - b0:hi - b0])
+                frame[:, b0:b1] = e + self._noise_of(e, 0, self.height, b0, b1)
+            else:
+                frame[:, b0:b1] *= 1.0 - cover_bar[None, :]
+        if noisy:
             cv2.threshold(frame, 0.0, 0.0, cv2.THRESH_TOZERO, dst=frame)
         cv2.convertScaleAbs(frame, dst=self._out, alpha=self._scale)
         return self._out
