@@ -268,3 +268,38 @@ def test_occluder_columns_cover_the_bar_width():
     cover, j0 = occluder_columns(12.5, 4.0, 2.0, 512)     # mid-period: centred
     assert cover.sum() == pytest.approx(12.5, abs=1e-5)
     assert occluder_columns(12.5, 4.0, 0.0, 512) is None  # just entering: outside
+
+
+# --------------------------------------------------------------------------- error sweeps
+def test_error_statistics_of_a_known_gaussian():
+    from ibvt_ctrl.analysis.detector_errors import error_statistics
+
+    rng = np.random.default_rng(5)
+    e = rng.normal([0.1, -0.2], [0.3, 0.5], (4000, 2))
+    v = rng.normal(0, 100, (4000, 2))
+    e[:, 0] += 0.001 * v[:, 0]                       # error correlated with velocity in x
+    e[:7] = np.nan                                   # lost frames are left out
+    st = error_statistics(e, v)
+    assert st["n"] == 3993 and st["found_fraction"] == pytest.approx(3993 / 4000)
+    # 4000 samples: standard error of the mean ~0.008 px, of the std ~1.1 %
+    np.testing.assert_allclose(st["bias"], [0.1, -0.2], atol=0.04)
+    np.testing.assert_allclose(st["std"], [np.hypot(0.3, 0.1), 0.5], rtol=0.05)
+    np.testing.assert_allclose(st["kurtosis"], 0.0, atol=0.3)     # SE ~0.08
+    assert st["velocity_corr"][0] > 0.2 and abs(st["velocity_corr"][1]) < 0.1
+    assert st["quantiles"][0.5] < st["quantiles"][0.99] <= st["max"]
+
+
+def test_sweeps_small():
+    from ibvt_ctrl.analysis import detector_errors as de
+
+    dep = de.depth_sweep(depths_m=(0.5, 4.0), n=10, seed=1)
+    assert [s["n"] for s in dep["stats"]] == [10, 10]
+    assert max(s["max"] for s in dep["stats"]) < 0.1          # noise-free, as above
+    sp = de.speed_sweep(speeds_px_s=(0.0, 1000.0), n=20, seed=2, exposure_s=0.005)
+    lag = sp["stats"][1]
+    # blur lag −v·T/2 = −2.5 px at most: error strongly anti-correlated with velocity
+    assert np.all(lag["velocity_corr"] < -0.9)
+    assert sp["stats"][0]["max"] < 0.1
+    li = de.light_sweep(lights=(1.0, 0.25), n=20, seed=3)
+    hi, lo = li["stats"]
+    assert hi["found_fraction"] == 1.0 and np.all(lo["std"] > hi["std"])  # darker: noisier
