@@ -201,10 +201,30 @@ def _simulate(args) -> int:
     print(f"  RMS  e1 for t >= {m['steady_state_from_s']:g} s: "
           f"x {m['rms_error_px']['x']:.3f} px, y {m['rms_error_px']['y']:.3f} px")
     print(f"  max |u| {m['max_abs_voltage_V']:.2f} V")
+    import numpy as np
+
+    frames = res.info.get("rendered")
+    camera = None
+    if frames is not None:
+        n_r = max(int(frames.rendered.sum()), 1)
+        err = frames.error_px[frames.found]
+        camera = {"frames_rendered": int(frames.rendered.sum()), "frames_undetected":
+                  frames.n_lost, "lost_reasons": dict(frames.reasons),
+                  "render_ms_per_frame": 1e3 * frames.render_s / n_r,
+                  "detect_ms_per_frame": 1e3 * frames.detect_s / n_r,
+                  "detector_error_rms_px": [float(v) for v in np.sqrt(np.mean(err ** 2, 0))]}
+        print(f"  rendered camera: {camera['frames_rendered']} frames, "
+              f"{frames.n_lost} without a detection"
+              f"{' (' + ', '.join(f'{k}: {v}' for k, v in frames.reasons.items()) + ')' if frames.reasons else ''}; "
+              f"detector error RMS x {camera['detector_error_rms_px'][0]:.3f} px, "
+              f"y {camera['detector_error_rms_px'][1]:.3f} px; render "
+              f"{camera['render_ms_per_frame']:.2f} ms, detect "
+              f"{camera['detect_ms_per_frame']:.2f} ms a frame")
     if args.json is not None:
         _write_json(args.json, {"controller": args.controller, "scenario": sc.name,
                                 "engine": args.engine, "metrics": metrics,
-                                "wall_time_s": res.wall_time_s})
+                                "wall_time_s": res.wall_time_s,
+                                **({"rendered_camera": camera} if camera else {})})
         print(f"  wrote {args.json}")
     if args.plot is not None:
         from .plotting import summary_figure

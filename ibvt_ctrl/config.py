@@ -14,7 +14,7 @@ from .laws.options import ControllerOptions
 from .laws.robust import RobustTuning
 from .params import CameraParams, GainParams, MotorParams, RobotParams
 from .scenario import SCENARIOS, get_scenario
-from .sensing import CameraConditions
+from .sensing import DETECTOR_KEYS, RENDER_KEYS, CameraConditions
 
 __all__ = ["SCENARIO_KEYS", "scenario_from_mapping", "SweepStudySpec", "study_from_mapping"]
 
@@ -37,7 +37,9 @@ def scenario_from_mapping(data: dict, source: str = "scenario file"):
     :data:`SCENARIO_KEYS`, the tables ``[camera]``, ``[robot]``, ``[motor]``, ``[gains]``
     whose keys are the fields of the matching parameter dataclass, and
     ``[camera_conditions]`` with the fields of
-    :class:`~ibvt_ctrl.sensing.CameraConditions` (``occlusions = [[t0, t1], ...]``), and
+    :class:`~ibvt_ctrl.sensing.CameraConditions` (``occlusions = [[t0, t1], ...]``) and,
+    beside ``rendered = true``, those of :class:`~ibvt_ctrl.vision.options.RenderOptions`
+    (but ``seed``: the camera's) and :class:`~ibvt_ctrl.vision.options.DetectorOptions`, and
     ``[controller]`` with the fields of :class:`~ibvt_ctrl.laws.options.ControllerOptions`
     but ``period`` (the scenario's ``dt`` sets it), its sub-tables ``[controller.kalman]``
     (:class:`~ibvt_ctrl.laws.kalman.KalmanVSEParams`), ``[controller.robust]``
@@ -80,8 +82,7 @@ def scenario_from_mapping(data: dict, source: str = "scenario file"):
         except ValueError as exc:
             raise ValueError(f"{source}: {exc}") from None
     if "camera_conditions" in data:
-        table = dict(_checked_table(data["camera_conditions"], CameraConditions,
-                                    "camera_conditions", source))
+        table = _camera_table(data["camera_conditions"], sc.camera_conditions, source)
         if "occlusions" in table:
             occ = table["occlusions"]
             if not isinstance(occ, list):
@@ -96,6 +97,33 @@ def scenario_from_mapping(data: dict, source: str = "scenario file"):
         changes["controller_options"] = _controller_options(
             data["controller"], sc.controller_options or ControllerOptions(), source)
     return sc.replace(params=params, **changes)
+
+
+#: The keys of ``[camera_conditions]``: the fields of CameraConditions but the two option
+#: objects, whose fields sit beside them (RENDER_KEYS, DETECTOR_KEYS).
+CAMERA_KEYS = (tuple(f.name for f in fields(CameraConditions)
+                     if f.name not in ("render", "detector")) + RENDER_KEYS + DETECTOR_KEYS)
+
+
+def _camera_table(table, base: CameraConditions, source: str) -> dict:
+    """The CameraConditions changes of a ``[camera_conditions]`` table: its own fields,
+    and the render and detector options beside them gathered into ``render`` and
+    ``detector``."""
+    if not isinstance(table, dict):
+        raise ValueError(f"{source}: [camera_conditions] must be a table, got {table!r}")
+    for key in table:
+        if key not in CAMERA_KEYS:
+            raise ValueError(f"{source}: unknown key camera_conditions.{key}; allowed: "
+                             f"{sorted(CAMERA_KEYS)}")
+    out = {k: v for k, v in table.items() if k not in RENDER_KEYS + DETECTOR_KEYS}
+    for name, keys in (("render", RENDER_KEYS), ("detector", DETECTOR_KEYS)):
+        part = {k: v for k, v in table.items() if k in keys}
+        if part:
+            try:
+                out[name] = replace(getattr(base, name), **part)
+            except ValueError as exc:
+                raise ValueError(f"{source}: camera_conditions: {exc}") from None
+    return out
 
 
 def _checked_table(table, cls, label: str, source: str) -> dict:
@@ -295,7 +323,9 @@ def study_from_mapping(data: dict, source: str = "study file") -> SweepStudySpec
     for path in parameters:
         section, _, field_name = str(path).partition(".")
         cls = _SWEEP_SECTIONS.get(section)
-        if cls is None or field_name not in {f.name for f in fields(cls)}:
+        names = (set(CAMERA_KEYS) if section == "camera_conditions"
+                 else {f.name for f in fields(cls)} if cls is not None else set())
+        if field_name not in names:
             allowed = sorted(f"{s}.<field of {c.__name__}>" for s, c in _SWEEP_SECTIONS.items())
             raise ValueError(f"{source}: sweep.parameters entry {path!r} is not a field; "
                              f"allowed: {allowed}")

@@ -10,14 +10,23 @@ applies them. Pixels are the natural unit of a camera, so they are used here, at
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
+from .vision.options import DetectorOptions, RenderOptions
+
 __all__ = ["NOISE_KINDS", "CameraConditions", "FrameSchedule", "camera_streams",
-           "frame_schedule", "measured_image_px", "camera_errors_px"]
+           "frame_schedule", "measured_image_px", "camera_errors_px", "RENDER_KEYS",
+           "DETECTOR_KEYS"]
 
 NOISE_KINDS = ("gaussian", "student-t")
+
+#: The options of a rendered camera that a scenario file sets beside ``rendered = true`` in
+#: ``[camera_conditions]``: the fields of :class:`~ibvt_ctrl.vision.options.RenderOptions`
+#: (its ``seed`` is the camera's) and of :class:`~ibvt_ctrl.vision.options.DetectorOptions`.
+RENDER_KEYS = tuple(f.name for f in fields(RenderOptions) if f.name != "seed")
+DETECTOR_KEYS = tuple(f.name for f in fields(DetectorOptions))
 
 
 @dataclass(frozen=True)
@@ -58,6 +67,17 @@ class CameraConditions:
         jitter and dropped frames switch on at ``onset_s``; quantization and the occlusion
         intervals (explicit times) are unaffected. Start-up and steady-state robustness
         are then measured apart (the eso-vs-kalman study).
+    rendered : bool
+        Each frame is rendered from the true state and the target detected in it
+        (:mod:`ibvt_ctrl.vision`, docs/vision.md); the detector's point goes to the
+        controller and a lost detection is a lost frame. The detector's errors replace the
+        synthetic ones: ``noise_px``, ``outlier_prob`` and ``quantize`` must be off. The
+        frame schedule (latency, jitter, drops, occlusions) still applies; ``onset_s`` does
+        not affect the rendering.
+    render : RenderOptions
+        How frames are rendered (``rendered``); its ``seed`` is set to ``seed``.
+    detector : DetectorOptions
+        How the target is detected (``rendered``).
     """
 
     noise_px: float = 0.0
@@ -72,6 +92,9 @@ class CameraConditions:
     occlusions: tuple = ()
     seed: int = 0
     onset_s: float = 0.0
+    rendered: bool = False
+    render: RenderOptions = field(default_factory=RenderOptions)
+    detector: DetectorOptions = field(default_factory=DetectorOptions)
 
     def __post_init__(self):
         o = "CameraConditions"
@@ -117,13 +140,33 @@ class CameraConditions:
                 raise ValueError(f"{o}.occlusions entry {iv!r} must have 0 <= t_start < t_end")
             occ.append((a, b))
         object.__setattr__(self, "occlusions", tuple(occ))
+        if not isinstance(self.rendered, (bool, np.bool_)):
+            raise ValueError(f"{o}.rendered = {self.rendered!r} must be True or False")
+        object.__setattr__(self, "rendered", bool(self.rendered))
+        if not isinstance(self.render, RenderOptions):
+            raise ValueError(f"{o}.render = {self.render!r} must be a RenderOptions")
+        if not isinstance(self.detector, DetectorOptions):
+            raise ValueError(f"{o}.detector = {self.detector!r} must be a DetectorOptions")
+        if self.render.seed != self.seed:         # one seed for the whole camera
+            from dataclasses import replace
+
+            object.__setattr__(self, "render", replace(self.render, seed=int(self.seed)))
+        if self.rendered:
+            synthetic = [f"{name} = {getattr(self, name)!r}" for name, off in
+                         (("noise_px", 0.0), ("outlier_prob", 0.0), ("quantize", False))
+                         if getattr(self, name) != off]
+            if synthetic:
+                raise ValueError(f"{o}: rendered = True with {', '.join(synthetic)}: a "
+                                 f"rendered camera's errors are its detector's; set "
+                                 f"noise_px = 0, outlier_prob = 0 and quantize = False (the "
+                                 f"sensor noise is RenderOptions.shot_noise/read_noise_e)")
 
     @property
     def ideal(self) -> bool:
         """True for the paper's ideal camera (exact points, uniform frames, none lost)."""
         return (self.noise_px == 0.0 and self.outlier_prob == 0.0 and not self.quantize
                 and self.latency_frames == 0 and self.jitter == 0.0 and self.drop_prob == 0.0
-                and not self.occlusions)
+                and not self.occlusions and not self.rendered)
 
     def replace(self, **changes) -> "CameraConditions":
         from dataclasses import replace

@@ -131,3 +131,86 @@ def test_lost_detections_hold_the_last_image():
     np.testing.assert_array_equal(measured[5:8, 0:2], np.repeat(measured[4:5, 0:2], 3, 0))
     np.testing.assert_allclose(measured[4, 0:2], states[4, 0:2] / sc.params.camera.pixel_pitch,
                                rtol=1e-12)
+
+
+# --------------------------------------------------------------------------- integration
+ROBOT_FILE = "analysis/robot_rendered.toml"
+
+
+def _robot_rendered(t_final=2.0):
+    from pathlib import Path
+
+    import tomllib
+
+    from ibvt_ctrl.config import scenario_from_mapping
+
+    path = Path(__file__).resolve().parents[1] / ROBOT_FILE
+    sc = scenario_from_mapping(tomllib.loads(path.read_text()), source=ROBOT_FILE)
+    return sc.replace(t_final=t_final, steady_state_from=t_final / 2)
+
+
+def test_scenario_file_sets_the_render_and_detector_options_beside_rendered():
+    from ibvt_ctrl.config import scenario_from_mapping
+
+    sc = scenario_from_mapping({"base": "robot", "camera_conditions": {
+        "rendered": True, "exposure_s": 0.005, "shot_noise": True, "read_noise_e": 5.0,
+        "min_visible_fraction": 0.7, "seed": 9}})
+    c = sc.camera_conditions
+    assert c.rendered and not c.ideal
+    assert (c.render.exposure_s, c.render.shot_noise, c.render.read_noise_e) == (0.005, True, 5.0)
+    assert c.detector.min_visible_fraction == 0.7
+    assert c.render.seed == 9            # the camera's seed
+    with pytest.raises(ValueError, match="unknown key camera_conditions.exposure"):
+        scenario_from_mapping({"camera_conditions": {"rendered": True, "exposure": 0.005}})
+    with pytest.raises(ValueError, match=r"RenderOptions.exposure_s = -1.0"):
+        scenario_from_mapping({"camera_conditions": {"rendered": True, "exposure_s": -1.0}})
+
+
+def test_a_rendered_camera_has_no_synthetic_noise():
+    with pytest.raises(ValueError, match="rendered = True with noise_px = 0.5.*set noise_px = 0"):
+        CameraConditions(rendered=True, noise_px=0.5)
+    with pytest.raises(ValueError, match="quantize = True"):
+        CameraConditions(rendered=True, quantize=True)
+
+
+def test_batches_and_the_reference_backend_refuse_a_rendered_camera():
+    sc = ib.paper_scenario(t_final=0.1).replace(camera_conditions=CameraConditions(rendered=True))
+    with pytest.raises(ValueError, match="rendered = True: a rendered camera runs frame by frame"):
+        ib.simulate_batch([sc], "adaptive-eso")
+    with pytest.raises(ValueError, match="backend = 'reference' runs the synthetic camera only"):
+        ib.simulate(sc, "adaptive-eso", "sampled", backend="reference")
+
+
+@pytest.mark.parametrize("controller", ["backstepping", "adaptive-eso", "robust-eso",
+                                        "kalman-vse"])
+def test_every_controller_runs_through_rendered_frames(controller):
+    """Short runs of the scenario file: every frame rendered and the target found; the
+    detector's errors are a small fraction of a pixel here (2 m, 5 ms exposure; measured
+    RMS 0.05 px x, 0.01 px y on 2026-12-16), so the point the controller was given is within
+    1 px of the true one."""
+    sc = _robot_rendered(1.0)
+    res = ib.simulate(sc, controller, "sampled")
+    frames = res.info["rendered"]
+    assert frames.rendered.all() and frames.found.all() and frames.reasons == {}
+    err = frames.error_px
+    assert np.all(np.abs(err) < 1.0), np.max(np.abs(err), axis=0)
+    # the controller was given the detected point (plus-minus round-off), every frame fresh
+    given = np.column_stack([res["x_meas_px"], res["y_meas_px"]])
+    np.testing.assert_allclose(given, frames.detected_px, rtol=0, atol=1e-9)
+    assert np.all(res["image_ok"] == 1.0)
+    assert res.info["frames_undetected"] == 0 and res.info["render_s"] > 0.0
+
+
+def test_robust_eso_tracks_through_rendered_frames_near_its_ideal_camera():
+    """The issue's check on a shortened run: no loss, and the steady error within a few
+    pixels of the same controller with the ideal camera (4 s: 0.3 against 0.2 px max
+    |e_x| from 2 s, measured 2026-12-16; 1.5 px allowed)."""
+    from ibvt_ctrl.analysis.metrics import steady_state_metrics
+
+    sc = _robot_rendered(4.0)
+    seen = ib.simulate(sc, "robust-eso", "sampled")
+    ideal = ib.simulate(sc.replace(camera_conditions=CameraConditions()), "robust-eso")
+    m_seen, m_ideal = (steady_state_metrics(r)["max_abs_error_px"] for r in (seen, ideal))
+    assert seen.info["frames_undetected"] == 0
+    for axis in ("x", "y"):
+        assert m_seen[axis] <= m_ideal[axis] + 1.5, (m_seen, m_ideal)

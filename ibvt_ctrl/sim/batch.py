@@ -265,6 +265,11 @@ def check_batch_scenarios(scenarios) -> list:
     for i, sc in enumerate(runs):
         if not isinstance(sc, Scenario):
             raise ValueError(f"scenarios[{i}] = {sc!r} must be a Scenario")
+        if sc.camera_conditions.rendered:
+            raise ValueError(f"scenarios[{i}].camera_conditions.rendered = True: a rendered "
+                             f"camera runs frame by frame in Python (rendering and "
+                             f"detection), so it runs on engine='sampled', one simulate call "
+                             f"per run (a process pool spreads them), not in a batch")
         if sc.camera_conditions.jitter > 0.0:
             raise ValueError(f"scenarios[{i}].camera_conditions.jitter = "
                              f"{sc.camera_conditions.jitter!r}: the runs of a batch share one "

@@ -264,6 +264,9 @@ def _simulate_sampled(scenario: Scenario, controller: str, options: ControllerOp
                       substeps: int | None = None, max_substep: float = 1e-3,
                       backend: str = "auto"):
     backend = resolve_backend(backend, reference=True)
+    if backend == "reference" and scenario.camera_conditions.rendered:
+        raise ValueError("backend = 'reference' runs the synthetic camera only; a rendered "
+                         "camera (camera_conditions.rendered) runs on 'compiled' or 'numpy'")
     if backend == "reference":
         from .reference import simulate_reference
 
@@ -272,15 +275,32 @@ def _simulate_sampled(scenario: Scenario, controller: str, options: ControllerOp
     opts, n_sub = sampled_options(scenario, options, substeps, max_substep)
     core = ControllerCore(controller, scenario.controller_params, opts,
                           delta_bound=delta_bound(scenario))
-    run = prepare_run(scenario, core, n_sub, substeps, max_substep)
+    cond = scenario.camera_conditions
     loop = loop_function(sampled_loop, backend)
-    states, outs, measured, rejected, wall, jit = run_loop(loop, run, scenario, core)
+    frames = None
+    if cond.rendered:
+        from ..vision import Detector, Renderer
+        from .rendered import run_rendered
+
+        cam = scenario.params.camera
+        renderer = Renderer(cam, cond.render)
+        detector = Detector(cam, cond.detector, target_radius_m=cond.render.target_radius_m,
+                            distortion_k1=cond.render.distortion_k1)
+        run = prepare_run(scenario, core, n_sub, substeps, max_substep, init=False)
+        states, outs, measured, rejected, wall, jit, frames = run_rendered(
+            loop, run, scenario, core, renderer, detector)
+    else:
+        run = prepare_run(scenario, core, n_sub, substeps, max_substep)
+        states, outs, measured, rejected, wall, jit = run_loop(loop, run, scenario, core)
     signals = sampled_signals(run.t, states, outs, scenario, core.output_names, measured)
     info = dict(period=scenario.dt, substeps=int(run.n_sub.max()) if run.n_sub.size else 0,
                 derivative=core.derivative_estimate, eso_form=opts.eso_form,
                 camera_ideal=not run.camera_on, frames=len(run.t),
                 frames_lost=run.frames_lost, frames_rejected=rejected, backend=backend,
                 jit_s=jit)
+    if frames is not None:   # the rendered camera: what it saw and the detector found
+        info.update(rendered=frames, frames_undetected=frames.n_lost,
+                    render_s=frames.render_s, detect_s=frames.detect_s)
     return SimulationResult(t=run.t, signals=signals, scenario=scenario, controller=controller,
                             engine="sampled", wall_time_s=wall, info=info)
 

@@ -112,7 +112,9 @@ def run_rendered(loop, run: RunInputs, scenario: Scenario, core: ControllerCore,
     Returns
     -------
     states, outs, measured, rejected, wall, jit, frames
-        As :func:`~ibvt_ctrl.sim.engines.run_loop`, and the :class:`RenderedFrames`.
+        As :func:`~ibvt_ctrl.sim.engines.run_loop` (``wall``: the whole run, rendering and
+        detection included, the loop's one-off compile not), and the
+        :class:`RenderedFrames`.
 
     Raises
     ------
@@ -173,6 +175,7 @@ def run_rendered(loop, run: RunInputs, scenario: Scenario, core: ControllerCore,
         return outs[k - 1, 0:2].copy() if k > 0 else np.zeros(2)
 
     # Frame 0: the controller starts from the first image (always delivered).
+    started = time.perf_counter()
     x = np.array(run.x0, dtype=float)
     s0, det0 = look(0, x, np.zeros(2))
     if not det0.found:
@@ -183,7 +186,7 @@ def run_rendered(loop, run: RunInputs, scenario: Scenario, core: ControllerCore,
     xc = initial_controller_state(scenario, core, dataclasses.replace(run, noise=noise0))
     held = np.array(x[:2])
     rejected = 0
-    wall = jit = 0.0
+    jit = 0.0
     compiles = not getattr(loop, "signatures", True)   # numba: the first call compiles
     for k in range(n + 1):
         states[k] = x
@@ -208,18 +211,15 @@ def run_rendered(loop, run: RunInputs, scenario: Scenario, core: ControllerCore,
                 reasons[det.reason] = reasons.get(det.reason, 0) + 1
         last = k == n
         sl = slice(k, k + 1 if last else k + 2)
-        start = time.perf_counter()
+        call_start = time.perf_counter()
         code, kf, jf, rej = loop(
             x, xc, held, run.exo_half, run.q_half, run.n_sub[k:k + (0 if last else 1)],
             run.offsets[k:k + 1], run.elapsed[sl], run.dt_next[sl], run.keep[sl], True,
             delivered1, source1, noise1, outlier1, False, 0, prm, pitch, flags, cv, sd,
             bool(scenario.fov_check), float(half[0]), float(half[1]),
             DIVERGENCE_IMAGE_FACTOR, world, st1, outs1, meas1, fail)
-        took = time.perf_counter() - start
         if k == 0 and compiles:
-            jit = took          # compiling the loop or loading it from numba's cache
-        else:
-            wall += took
+            jit = time.perf_counter() - call_start   # compiling or loading the loop
         rejected += int(rej)
         if code != 0:
             raise failure_exception(int(code), k + int(kf), int(jf), fail, run, scenario,
@@ -229,6 +229,7 @@ def run_rendered(loop, run: RunInputs, scenario: Scenario, core: ControllerCore,
         x = fail[:nx].copy()
         xc = fail[9:9 + nc].copy()
         held = fail[11 + nc:13 + nc].copy()
+    wall = time.perf_counter() - started - jit
     frames = RenderedFrames(t=np.asarray(run.t), rendered=rendered, found=found,
                             true_px=true_px, detected_px=detected_px, visible_fraction=visible,
                             reasons=reasons, render_s=clock["render"], detect_s=clock["detect"])
