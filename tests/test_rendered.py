@@ -214,3 +214,41 @@ def test_robust_eso_tracks_through_rendered_frames_near_its_ideal_camera():
     assert seen.info["frames_undetected"] == 0
     for axis in ("x", "y"):
         assert m_seen[axis] <= m_ideal[axis] + 1.5, (m_seen, m_ideal)
+
+
+def test_cli_simulate_reports_the_rendered_camera(tmp_path, capsys):
+    import json
+
+    from ibvt_ctrl.cli import main
+
+    scen = tmp_path / "r.toml"
+    scen.write_text('base = "robot"\nt_final = 0.5\nsteady_state_from = 0.2\n'
+                    '[camera_conditions]\nrendered = true\nexposure_s = 0.005\n')
+    out = tmp_path / "r.json"
+    assert main(["simulate", "--controller", "robust-eso", "--scenario", str(scen),
+                 "--json", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "rendered camera: 51 frames, 0 without a detection" in text
+    cam = json.loads(out.read_text())["rendered_camera"]
+    assert cam["frames_rendered"] == 51 and cam["frames_undetected"] == 0
+    assert 0.0 < cam["render_ms_per_frame"] < 1000.0 and cam["detector_error_rms_px"][0] < 1.0
+
+
+def test_rendered_camera_study_quick():
+    """The study's quick run: the detector sweeps say what the study reports (a still
+    target's error far below the synthetic models' 0.5 px; with the exposure on, an error
+    correlated with the velocity, the blur's lag) and each rendered condition has a paired
+    robust-eso / kalman-vse call."""
+    from ibvt_ctrl.report.rendered_camera import run_rendered_camera_study
+
+    out = run_rendered_camera_study(quick=True)
+    sweeps = out.metrics["detector_sweeps"]
+    assert max(max(s) for s in sweeps["depth_std_px"]) < 0.05
+    corr = np.asarray(sweeps["speed_velocity_corr"][-1])
+    assert np.all(corr < -0.9), corr            # measured -1.00 on 2026-12-16
+    assert set(out.metrics["paired"]) >= {"ideal", "clean", "sensor", "occluder"}
+    assert all(p["call"] in ("robust-eso better", "kalman-vse better", "tie", "undecided",
+                             "both fail") for p in out.metrics["paired"].values())
+    assert set(out.figures) == {"detector_errors", "conditions"}
+    assert out.animations["camera_view"].frame_count >= 20
+    assert "robust-eso vs kalman-vse" in out.headline

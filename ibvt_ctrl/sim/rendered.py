@@ -151,7 +151,9 @@ def run_rendered(loop, run: RunInputs, scenario: Scenario, core: ControllerCore,
     visible = np.full(n + 1, np.nan)
     reasons: dict = {}
     clock = {"render": 0.0, "detect": 0.0}
-    prior = None
+    # The detector's track starts on the target (a tracker initialised on it, as a user
+    # picks the target in the first image): its gate is centred on the true first point.
+    prior = (float(run.x0[0]) / pitch, float(run.x0[1]) / pitch)
 
     def look(k_capture, x, u):
         """Render the frame captured at ``k_capture`` from state ``x`` and detect."""
