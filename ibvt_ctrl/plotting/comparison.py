@@ -10,7 +10,8 @@ _COLORS = {"adaptive-eso": "tab:orange", "robust-eso": "tab:green", "kalman-vse"
            "backstepping": "tab:gray"}
 
 
-def condition_bars_figure(summary, cases, controllers, title: str, labels=None) -> Figure:
+def condition_bars_figure(summary, cases, controllers, title: str, labels=None,
+                          t_from: float = 5.0) -> Figure:
     """Worst-case max steady-state |e_x| and mean voltage chatter per condition and
     controller (grouped bars, log scale); a controller that failed in some run is marked
     with its failure count.
@@ -25,13 +26,16 @@ def condition_bars_figure(summary, cases, controllers, title: str, labels=None) 
     title : str
     labels : sequence of str, optional
         The conditions' names shown on the axis (default: ``cases``).
+    t_from : float
+        Start of the steady-state window of the runs [s] (for the axis labels).
     """
     fig = Figure(figsize=(12, 8.5), layout="constrained")
     axes = fig.subplots(2, 1, sharex=True)
     x = np.arange(len(cases))
     width = 0.8 / len(controllers)
-    specs = [("worst_max_error_px", "worst max |e_x|, t ≥ 5 s [px]", lambda v: v["x"]),
-             ("mean_voltage_tv_V", "mean total variation of u, t ≥ 5 s [V]", lambda v: v)]
+    specs = [("worst_max_error_px", f"worst max |e_x|, t ≥ {t_from:g} s [px]", lambda v: v["x"]),
+             ("mean_voltage_tv_V", f"mean total variation of u, t ≥ {t_from:g} s [V]",
+              lambda v: v)]
     for ax, (key, ylabel, get) in zip(axes, specs):
         top = 1.0
         for j, ctrl in enumerate(controllers):
@@ -54,7 +58,9 @@ def condition_bars_figure(summary, cases, controllers, title: str, labels=None) 
         ax.set_yscale("log")
         ax.set_ylabel(ylabel)
         ax.grid(True, axis="y", which="both", alpha=0.3)
-    axes[0].legend(fontsize=9, title="×k/n: failed (diverged or lost) in k of n runs")
+    axes[0].legend(fontsize=9, title="×k/n: failed (diverged or lost) in k of n runs",
+                   loc="lower left", bbox_to_anchor=(0.0, 1.0), ncols=len(controllers),
+                   frameon=False)
     axes[1].set_xticks(x, cases if labels is None else labels, rotation=30, ha="right",
                        fontsize=9)
     fig.suptitle(title)

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 from matplotlib.figure import Figure
+from matplotlib.ticker import NullLocator
 
 from .animation import _animation, _freeze_layout
 
@@ -37,9 +38,11 @@ def detector_error_figure(depth: dict, speed: dict, light: dict, exposure_s: flo
         ax.plot(x, q99, "^--", color="0.4", label="99 % of |e|")
         for v in synthetic_px:
             ax.axhline(v, color="tab:red", lw=0.8, ls=":")
-        ax.text(x[0], synthetic_px[0] * 1.1, "synthetic models (eso-vs-kalman)",
-                color="tab:red", fontsize=7)
+        ax.text(0.02, synthetic_px[0] * 1.1, "synthetic models (eso-vs-kalman)",
+                color="tab:red", fontsize=7, transform=ax.get_yaxis_transform())
         ax.set_xscale("log" if logx else "linear")
+        ax.set_xticks(x, [f"{v:g}" for v in x])
+        ax.xaxis.set_minor_locator(NullLocator())
         ax.set_yscale("log")
         ax.set_xlabel(xlabel)
         ax.set_ylabel("detector error [px]")

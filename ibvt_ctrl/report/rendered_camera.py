@@ -153,7 +153,7 @@ def run_rendered_camera_study(quick: bool = False, progress=None,
         "conditions": condition_bars_figure(
             summary, keys, list(RENDERED_CONTROLLERS),
             f"Through rendered frames: robot scenario, ±12 V, {t_final:g} s, errors from "
-            f"{t_final / 2:g} s", labels=[names[k] for k in keys]),
+            f"{t_final / 2:g} s", labels=[names[k] for k in keys], t_from=t_final / 2),
     }
 
     sens = next(c for c in cases if c.key == "sensor").render
