@@ -115,8 +115,11 @@ def reproduction_variants(quick: bool = False) -> list:
                 "python-control", key="backstepping/python-control"),
         Variant("standard backstepping · sampled 10 ms", "backstepping", "sampled",
                 key="backstepping/sampled-10ms"),
+        # rtol 1e-5: a third fewer right-hand sides than the engine's 1e-6 (the report's
+        # longest run), 9e-5 px from it over 5 s (measured 2026-12-16)
         Variant("proposed, boundary layer 3e-6 m · python-control (continuous)",
-                "adaptive-eso", "python-control", key="proposed/python-control"),
+                "adaptive-eso", "python-control", engine_kwargs=dict(rtol=1e-5),
+                key="proposed/python-control"),
         Variant("proposed, boundary layer 3e-6 m · sampled 10 ms", "adaptive-eso", "sampled",
                 key="proposed/sampled-10ms"),
         Variant("proposed, boundary layer 1e-6 m · sampled 5 ms", "adaptive-eso", "sampled",

@@ -75,8 +75,8 @@ def render_cases() -> list:
                    R(**{**SENSOR, "exposure_s": 0.010})),
         RenderCase("low-light", "light 0.1, read noise 10 e- + 5 ms exposure",
                    R(**{**SENSOR, "light": 0.1, "read_noise_e": 10.0})),
-        RenderCase("occluder", "a 12 px bar sweeping the image every 3 s + sensor noise",
-                   R(**SENSOR, occluder_width_px=12.0, occluder_period_s=3.0)),
+        RenderCase("occluder", "a 12 px bar sweeping the image every 2 s + sensor noise",
+                   R(**SENSOR, occluder_width_px=12.0, occluder_period_s=2.0)),
         RenderCase("clutter", "20 bright distractor blobs, textured background + sensor "
                    "noise", R(**SENSOR, clutter_blobs=20)),
     ]
@@ -100,7 +100,7 @@ def camera_tuning(scenario: Scenario, options: ControllerOptions | None = None):
     return sc, opts
 
 
-def rendered_scenario(case: RenderCase | None, seed: int, t_final: float = 6.0,
+def rendered_scenario(case: RenderCase | None, seed: int, t_final: float = 5.0,
                       distance: float = 2.0, x0_px: float = 100.0) -> Scenario:
     """The robot scenario (target ``distance`` [m] ahead at column ``x0_px``, ±12 V) for
     ``t_final`` [s], errors from half-way, through the rendered camera of ``case`` with
@@ -121,7 +121,7 @@ class RenderedRecord(CaseRecord):
 
 
 def run_render_case(case: RenderCase | None, controller: str, seed: int,
-                    t_final: float = 6.0) -> RenderedRecord:
+                    t_final: float = 5.0) -> RenderedRecord:
     """One controller on one condition and seed, with the camera tuning
     (:func:`camera_tuning`); ``case=None``: the ideal camera."""
     sc, opts = camera_tuning(rendered_scenario(case, seed, t_final))
@@ -155,7 +155,7 @@ def _run_tuple(args):
     return run_render_case(*args)
 
 
-def run_render_cases(cases, seeds, t_final: float = 6.0, controllers=RENDERED_CONTROLLERS,
+def run_render_cases(cases, seeds, t_final: float = 5.0, controllers=RENDERED_CONTROLLERS,
                      executor: Executor | None = None, progress=None, ideal: bool = True,
                      only: dict | None = None) -> list:
     """Every (case, controller, seed): random cases with each seed, the others once; and

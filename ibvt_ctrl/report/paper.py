@@ -217,8 +217,10 @@ Paper (§IV): standard backstepping **{paper_baseline_x} px** (x), **{paper_base
 {chr(10).join(agree_lines) if agree_lines else '- (not compared in quick mode)'}
 
 Wall time of each run is in the table (python-control: `ct.input_output_response` on the
-interconnected continuous loop; sampled: the controller at the camera period with a ZOH and
-RK4 plant steps of at most 1 ms).
+interconnected continuous loop, LSODA for the baseline and RK45 for the proposed controller,
+relative tolerance 1e-6 for the baseline and 1e-5 for the proposed controller, whose run is
+the report's longest: 9e-5 px from a 1e-6 run over 5 s, a third fewer right-hand sides;
+sampled: the controller at the camera period with a ZOH and RK4 plant steps of at most 1 ms).
 
 ## How d̄ enters eq. 14
 

@@ -77,7 +77,7 @@ def run_rendered_camera_study(quick: bool = False, progress=None,
     light = de.light_sweep(n=n, seed=3)
     noise = de.light_sweep(lights=(1.0,), n=n, seed=4)["stats"][0]
 
-    t_final = 3.0 if quick else (10.0 if slow_demos else 6.0)
+    t_final = 3.0 if quick else (10.0 if slow_demos else 5.0)
     seeds = [0] if quick else list(range(5 if slow_demos else 3))
     cases = render_cases()
     if quick:
