@@ -5,7 +5,14 @@ from __future__ import annotations
 import numpy as np
 
 from ..analysis import detector_errors as de
-from ..analysis.comparison import TIE_PX, TIE_RATIO, paired_call, paired_difference, summarize
+from ..analysis.comparison import (
+    FAILED_PX,
+    TIE_PX,
+    TIE_RATIO,
+    paired_call,
+    paired_difference,
+    summarize,
+)
 from ..analysis.rendered_camera import (
     DERIVATIVE_FILTER_TC,
     RENDERED_CONTROLLERS,
@@ -32,6 +39,14 @@ SYNTHETIC = (("Gaussian 0.5 px", 0.5, 0.0), ("Gaussian 2 px", 2.0, 0.0),
 
 def _f(v, nd=2):
     return "—" if v is None or not np.isfinite(v) else f"{v:.{nd}f}"
+
+
+def _bound(v) -> str:
+    """A confidence bound [px]; one that took in a failed run (ranked worst, FAILED_PX) is
+    shown as such."""
+    if abs(v) >= 0.1 * FAILED_PX:
+        return "+failed" if v > 0 else "−failed"
+    return f"{v:.2f}"
 
 
 def _stats_row(label, s):
@@ -117,10 +132,10 @@ def run_rendered_camera_study(quick: bool = False, progress=None,
             continue
         call = paired_call(pd)
         pairs[key] = {**pd, "call": call}
-        lo, hi = pd["ci_px"]
+        lo, hi = (_bound(v) for v in pd["ci_px"])
         pair_lines.append(f"- {names[key]}: robust-eso {_f(pd['median_a_px'])} px, kalman-vse "
                           f"{_f(pd['median_b_px'])} px; difference {_f(pd['median_difference_px'])}"
-                          f" px, 95 % CI [{lo:.2f}, {hi:.2f}] over {pd['seeds']} seeds → "
+                          f" px, 95 % CI [{lo}, {hi}] over {pd['seeds']} seeds → "
                           f"**{call}**")
     calls = [p["call"] for k, p in pairs.items() if k != "ideal"]
     tally = {c: calls.count(c) for c in sorted(set(calls))}
