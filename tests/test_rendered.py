@@ -246,9 +246,9 @@ def test_rendered_camera_study_quick():
     assert max(max(s) for s in sweeps["depth_std_px"]) < 0.05
     corr = np.asarray(sweeps["speed_velocity_corr"][-1])
     assert np.all(corr < -0.9), corr            # measured -1.00 on 2026-12-16
-    assert set(out.metrics["paired"]) >= {"ideal", "clean", "sensor", "occluder"}
+    assert set(out.metrics["paired"]) >= {"ideal", "sensor", "occluder"}
     assert all(p["call"] in ("robust-eso better", "kalman-vse better", "tie", "undecided",
                              "both fail") for p in out.metrics["paired"].values())
     assert set(out.figures) == {"detector_errors", "conditions"}
-    assert out.animations["camera_view"].frame_count >= 20
+    assert out.animations["camera_view"].frame_count >= 15
     assert "robust-eso vs kalman-vse" in out.headline

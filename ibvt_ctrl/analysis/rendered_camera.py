@@ -100,8 +100,8 @@ def camera_tuning(scenario: Scenario, options: ControllerOptions | None = None):
     return sc, opts
 
 
-def rendered_scenario(case: RenderCase | None, seed: int, t_final: float = 5.0,
-                      distance: float = 2.0, x0_px: float = 100.0) -> Scenario:
+def rendered_scenario(case: RenderCase | None, seed: int, t_final: float = 4.0,
+                      distance: float = 2.0, x0_px: float = 60.0) -> Scenario:
     """The robot scenario (target ``distance`` [m] ahead at column ``x0_px``, ±12 V) for
     ``t_final`` [s], errors from half-way, through the rendered camera of ``case`` with
     camera seed ``seed`` (``case=None``: the ideal camera)."""
@@ -121,7 +121,7 @@ class RenderedRecord(CaseRecord):
 
 
 def run_render_case(case: RenderCase | None, controller: str, seed: int,
-                    t_final: float = 5.0) -> RenderedRecord:
+                    t_final: float = 4.0) -> RenderedRecord:
     """One controller on one condition and seed, with the camera tuning
     (:func:`camera_tuning`); ``case=None``: the ideal camera."""
     sc, opts = camera_tuning(rendered_scenario(case, seed, t_final))
@@ -155,7 +155,7 @@ def _run_tuple(args):
     return run_render_case(*args)
 
 
-def run_render_cases(cases, seeds, t_final: float = 5.0, controllers=RENDERED_CONTROLLERS,
+def run_render_cases(cases, seeds, t_final: float = 4.0, controllers=RENDERED_CONTROLLERS,
                      executor: Executor | None = None, progress=None, ideal: bool = True,
                      only: dict | None = None) -> list:
     """Every (case, controller, seed): random cases with each seed, the others once; and

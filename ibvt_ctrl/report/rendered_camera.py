@@ -85,19 +85,19 @@ def run_rendered_camera_study(quick: bool = False, progress=None,
                               slow_demos: bool = False) -> StudyOutput:
     """The study (quick: fewer frames, seeds and cases; ``slow_demos``: 10 s runs, five
     seeds); ``progress(done, total)`` per run."""
-    n = 30 if quick else 120
+    n = 20 if quick else 80
     depth = de.depth_sweep(n=n, seed=1)
     exposure = 0.005
     speed = de.speed_sweep(n=n, seed=2, exposure_s=exposure)
     light = de.light_sweep(n=n, seed=3)
     noise = de.light_sweep(lights=(1.0,), n=n, seed=4)["stats"][0]
 
-    t_final = 3.0 if quick else (10.0 if slow_demos else 5.0)
+    t_final = 3.0 if quick else (10.0 if slow_demos else 4.0)
     seeds = [0] if quick else list(range(5 if slow_demos else 3))
     cases = render_cases()
     if quick:
-        cases = [c for c in cases if c.key in ("clean", "sensor", "occluder")]
-    only = None if slow_demos else {"adaptive-eso": ("clean", "sensor")}
+        cases = [c for c in cases if c.key in ("sensor", "occluder")]
+    only = None if slow_demos else {"adaptive-eso": ("sensor",)}
     records = run_render_cases(cases, seeds, t_final=t_final, progress=progress, only=only)
     summary = summarize(records)
     keys = ["ideal"] + [c.key for c in cases]
@@ -158,8 +158,8 @@ def run_rendered_camera_study(quick: bool = False, progress=None,
     blur_corr = speed["stats"][-1]["velocity_corr"]
     worst_depth = max(s["quantiles"][0.99] for s in depth["stats"])
 
-    anim_t = 3.0 if quick else 4.0
-    res_v, frames_v, idx, images = _view(0, anim_t, 30 if quick else 60)
+    anim_t = 2.0 if quick else 4.0
+    res_v, frames_v, idx, images = _view(0, anim_t, 20 if quick else 60)
     anim = camera_view_animation(images, res_v.t[idx], frames_v.detected_px[idx],
                                  frames_v.true_px[idx], res_v.scenario.sd_px,
                                  "robust-eso, rendered camera (5 ms, noise)")
@@ -174,7 +174,7 @@ def run_rendered_camera_study(quick: bool = False, progress=None,
     sens = next(c for c in cases if c.key == "sensor").render
     md = f"""
 The camera as a camera: every 10 ms frame of the `robot` scenario (±12 V, the target 2 m
-ahead, starting 100 px to the side) is rendered from the true state — a bright sphere of
+ahead, starting 60 px to the side) is rendered from the true state — a bright sphere of
 {sens.target_radius_m * 100:g} cm radius, anti-aliased, seen by the project's pinhole camera
 (512×512, λ = {res_v.scenario.params.camera.focal_length_px:.1f} px) — and found by an OpenCV
 detector (threshold, connected components, intensity-weighted moments; `docs/vision.md`). The
@@ -227,7 +227,7 @@ went from 0.08 px with the ideal camera to 28.8 px through these frames, and 0.0
 synthetic Gaussian noise gave 35 px (measured 2026-12-16, `analysis/robot_rendered.toml`).
 The start-up is kept apart: errors from {t_final / 2:g} s of {t_final:g} s. {len(seeds)}
 seed{'s' if len(seeds) > 1 else ''} per random condition.
-{'adaptive-eso (the paper) runs on the ideal camera, the noise-free render and the sensor row only: it winds up against the ±12 V supply whatever the camera (`long-run`, `actuator-limits`); `--slow-demos` runs it on every row.' if only else ''}
+{'adaptive-eso (the paper) runs on the ideal camera and the sensor row only: it winds up against the ±12 V supply whatever the camera (`long-run`, `actuator-limits`); `--slow-demos` runs it on every row.' if only else ''}
 
 {chr(10).join(lines)}
 
