@@ -227,7 +227,7 @@ went from 0.08 px with the ideal camera to 28.8 px through these frames, and 0.0
 synthetic Gaussian noise gave 35 px (measured 2026-12-16, `analysis/robot_rendered.toml`).
 The start-up is kept apart: errors from {t_final / 2:g} s of {t_final:g} s. {len(seeds)}
 seed{'s' if len(seeds) > 1 else ''} per random condition.
-{'adaptive-eso (the paper) runs on the ideal camera and the sensor row only: it winds up against the ±12 V supply whatever the camera (`long-run`, `actuator-limits`); `--slow-demos` runs it on every row.' if only else ''}
+{'adaptive-eso (the paper) runs on the ideal camera and the sensor row only: over longer runs it winds up against the ±12 V supply whatever the camera (`long-run`, `actuator-limits`); `--slow-demos` runs it on every row.' if only else ''}
 
 {chr(10).join(lines)}
 
