@@ -27,7 +27,7 @@ __all__ = ["COMPARED_CONTROLLERS", "IDEAL_CASE", "ONSET_S", "CameraCase", "CaseR
            "VARIANTS", "variant_options", "run_case", "run_cases", "summarize", "winners",
            "TIE_RATIO", "TIE_PX", "PAPER_CLAIMS",
            "FAILED_PX", "degradation", "degrades", "claim_verdicts", "paired_difference",
-           "paired_call"]
+           "paired_call", "run_jobs"]
 
 COMPARED_CONTROLLERS = ("adaptive-eso", "robust-eso", "kalman-vse", "backstepping")
 #: Key of the ideal-camera case of :func:`camera_cases`, the reference of :func:`degradation`.
@@ -225,10 +225,17 @@ def run_cases(cases, seeds, t_final: float = 20.0, controllers=COMPARED_CONTROLL
     jobs = [(case, ctrl, seed, t_final, None, var)
             for case in cases for ctrl in controllers for var in variants
             for seed in (seeds if case.random else seeds[:1])]
+    return run_jobs(_run_tuple, jobs, executor, progress)
+
+
+def run_jobs(fn, jobs, executor: Executor | None = None, progress=None) -> list:
+    """``[fn(job) for job in jobs]`` on ``executor`` (default: a process pool with one
+    worker per core, shut down after), in the order of ``jobs`` whatever order they finish
+    in; ``progress(done, total)`` after each."""
     own = executor is None
     pool = ProcessPoolExecutor(max_workers=os.cpu_count() or 1) if own else executor
     try:
-        futures = {pool.submit(_run_tuple, job): i for i, job in enumerate(jobs)}
+        futures = {pool.submit(fn, job): i for i, job in enumerate(jobs)}
         out = [None] * len(jobs)
         for n, fut in enumerate(as_completed(futures), 1):
             out[futures[fut]] = fut.result()

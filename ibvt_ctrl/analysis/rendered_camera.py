@@ -15,7 +15,7 @@ failed run ranks worst; paired differences with bootstrap confidence intervals
 from __future__ import annotations
 
 import dataclasses
-from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
+from concurrent.futures import Executor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -26,7 +26,7 @@ from ..scenario import Scenario, robot_scenario
 from ..sensing import CameraConditions
 from ..sim.engines import simulate
 from ..vision import DetectorOptions, RenderOptions
-from .comparison import CaseRecord, _rms
+from .comparison import CaseRecord, _rms, run_jobs
 from .metrics import steady_state_metrics
 
 __all__ = ["RENDERED_CONTROLLERS", "SENSOR", "RenderCase", "RenderedRecord", "render_cases",
@@ -174,23 +174,9 @@ def run_render_cases(cases, seeds, t_final: float = 4.0, controllers=RENDERED_CO
     list of RenderedRecord
         In the order (case, controller, seed).
     """
-    import os
-
     only = only or {}
     jobs = [(None, ctrl, 0, t_final) for ctrl in controllers] if ideal else []
     jobs += [(case, ctrl, seed, t_final) for case in cases for ctrl in controllers
              if ctrl not in only or case.key in only[ctrl]
              for seed in (seeds if case.random else seeds[:1])]
-    own = executor is None
-    pool = ProcessPoolExecutor(max_workers=os.cpu_count() or 1) if own else executor
-    try:
-        futures = {pool.submit(_run_tuple, job): i for i, job in enumerate(jobs)}
-        out = [None] * len(jobs)
-        for n, fut in enumerate(as_completed(futures), 1):
-            out[futures[fut]] = fut.result()
-            if progress is not None:
-                progress(n, len(jobs))
-        return out
-    finally:
-        if own:
-            pool.shutdown()
+    return run_jobs(_run_tuple, jobs, executor, progress)
