@@ -234,6 +234,7 @@ def test_cli_simulate_reports_the_rendered_camera(tmp_path, capsys):
     assert 0.0 < cam["render_ms_per_frame"] < 1000.0 and cam["detector_error_rms_px"][0] < 1.0
 
 
+@pytest.mark.filterwarnings("ignore:Animation was deleted without rendering")
 def test_rendered_camera_study_quick():
     """The study's quick run: the detector sweeps say what the study reports (a still
     target's error far below the synthetic models' 0.5 px; with the exposure on, an error
