@@ -116,6 +116,11 @@ def _camera_table(table, base: CameraConditions, source: str) -> dict:
             raise ValueError(f"{source}: unknown key camera_conditions.{key}; allowed: "
                              f"{sorted(CAMERA_KEYS)}")
     out = {k: v for k, v in table.items() if k not in RENDER_KEYS + DETECTOR_KEYS}
+    options = sorted(k for k in table if k in RENDER_KEYS + DETECTOR_KEYS)
+    if options and not table.get("rendered", base.rendered):
+        raise ValueError(f"{source}: camera_conditions.{options[0]} is an option of the "
+                         f"rendered camera; set rendered = true beside it (or remove "
+                         f"{', '.join(options)})")
     for name, keys in (("render", RENDER_KEYS), ("detector", DETECTOR_KEYS)):
         part = {k: v for k, v in table.items() if k in keys}
         if part:

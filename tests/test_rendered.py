@@ -77,6 +77,11 @@ def test_replaying_the_synthetic_camera_gives_the_synthetic_run(controller, kind
         loop, run, sc, core, replay, replay)
     # the capture frames are the schedule's source frames of the delivered frames
     assert [c[0] for c in replay.calls] == list(run.source[run.delivered])
+    # each frame rendered at its capture frame's depth, Z = λh/y of that state
+    cam = sc.params.camera
+    src = run.source[run.delivered]
+    np.testing.assert_allclose([c[1] for c in replay.calls],
+                               cam.focal_length * cam.height / states[src, 1], rtol=1e-12)
     assert frames.found.sum() == run.delivered.sum() and frames.n_lost == 0
     np.testing.assert_allclose(states[:, :6], np.column_stack([ref[n] for n in PLANT]),
                                rtol=rtol, atol=1e-15)
@@ -164,6 +169,9 @@ def test_scenario_file_sets_the_render_and_detector_options_beside_rendered():
         scenario_from_mapping({"camera_conditions": {"rendered": True, "exposure": 0.005}})
     with pytest.raises(ValueError, match=r"RenderOptions.exposure_s = -1.0"):
         scenario_from_mapping({"camera_conditions": {"rendered": True, "exposure_s": -1.0}})
+    with pytest.raises(ValueError, match="clutter_blobs is an option of the rendered camera; "
+                                         "set rendered = true"):
+        scenario_from_mapping({"camera_conditions": {"clutter_blobs": 20, "noise_px": 1.0}})
 
 
 def test_a_rendered_camera_has_no_synthetic_noise():
@@ -248,8 +256,15 @@ def test_rendered_camera_study_quick():
     corr = np.asarray(sweeps["speed_velocity_corr"][-1])
     assert np.all(corr < -0.9), corr            # measured -1.00 on 2026-12-16
     assert set(out.metrics["paired"]) >= {"ideal", "sensor", "occluder"}
-    assert all(p["call"] in ("robust-eso better", "kalman-vse better", "tie", "undecided",
-                             "both fail") for p in out.metrics["paired"].values())
+    # deterministic ideal runs: the interval has no width and the call is exact
+    ideal = out.metrics["paired"]["ideal"]
+    assert ideal["seeds"] == 1 and ideal["ci_px"][0] == ideal["ci_px"][1]
+    # the sweeping occluder costs both estimators frames (the detector reports them lost),
+    # the sensor row none, and its detector error stays a fraction of a pixel
+    lost = out.metrics["frames_undetected_mean"]
+    assert lost["occluder"]["robust-eso"] > 0 and lost["occluder"]["kalman-vse"] > 0
+    assert lost["sensor"]["robust-eso"] == lost["sensor"]["kalman-vse"] == 0
+    assert "completed runs" in out.markdown
     assert set(out.figures) == {"detector_errors", "conditions"}
     assert out.animations["camera_view"].frame_count >= 15
     assert "robust-eso vs kalman-vse" in out.headline

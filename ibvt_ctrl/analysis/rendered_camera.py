@@ -5,11 +5,13 @@ Each run is the ``robot`` scenario seen by the rendered camera
 frame rendered from the true state and the target found by the OpenCV detector, under one
 of :func:`render_cases` (sensor noise, motion blur, low light, a sweeping occluder,
 clutter). The fairness rules are the ``eso-vs-kalman`` study's
-(:mod:`ibvt_ctrl.analysis.comparison`): every controller gets the same frames (the same
-seeds), the same measurement path (the gated one) and the same knowledge (the camera
-tuning of :func:`camera_tuning`, which is every controller's but for robust-eso's visual
-observer bandwidth); the start-up is kept apart (errors from the middle of the run); a
-failed run ranks worst; paired differences with bootstrap confidence intervals
+(:mod:`ibvt_ctrl.analysis.comparison`): every controller gets the same camera (the same
+seed: sensor noise draws, clutter layout, occluder; the images themselves follow each
+controller's motion), the same measurement path (the gated one) and the command filter of
+:func:`camera_tuning`; the estimators keep their own noise tuning but for robust-eso's
+visual observer, slowed to :data:`VISUAL_BANDWIDTH` (the Kalman VSE keeps its default
+0.5 px of measurement noise); the start-up is kept apart (errors from the middle of the
+run); a failed run ranks worst; paired differences with bootstrap confidence intervals
 (:func:`~ibvt_ctrl.analysis.comparison.paired_difference`).
 """
 from __future__ import annotations
@@ -128,7 +130,9 @@ def run_render_case(case: RenderCase | None, controller: str, seed: int,
     key = "ideal" if case is None else case.key
     try:
         res = simulate(sc, controller, "sampled", options=opts)
-    except IbvtError as exc:
+    except (IbvtError, ValueError, np.linalg.LinAlgError) as exc:
+        # a failed run (ValueError: the renderer's depth check on a diverging run;
+        # LinAlgError: a singular interaction matrix) ranks worst; its frames are not kept
         return RenderedRecord(key, controller, seed, False,
                               f"{type(exc).__name__}: {getattr(exc, 'condition', str(exc))}",
                               getattr(exc, "t", None), variant="raw")
@@ -147,7 +151,7 @@ def run_render_case(case: RenderCase | None, controller: str, seed: int,
         rec.detector_rms_px = tuple(float(v) for v in np.sqrt(np.mean(err ** 2, axis=0)))
         rec.frames_undetected = frames.n_lost
         rec.lost_reasons = dict(frames.reasons)
-        rec.frames_lost = frames.n_lost
+        rec.frames_lost = int(res.info.get("frames_lost", 0))    # the schedule's losses
     return rec
 
 

@@ -23,6 +23,7 @@ from ..analysis.rendered_camera import (
     rendered_scenario,
     run_render_cases,
 )
+from ..laws.kalman import KalmanVSEParams
 from ..plotting.comparison import condition_bars_figure
 from ..plotting.rendered import camera_view_animation, detector_error_figure
 from ..sim.engines import simulate
@@ -59,8 +60,10 @@ def _stats_row(label, s):
 
 
 def _view(seed: int, t_final: float, n_frames: int):
-    """robust-eso on the sensor case; the frames re-rendered at ``n_frames`` times (frame k
-    of a seed is the same image whenever it is rendered)."""
+    """robust-eso on the sensor case; ``n_frames`` of its frames re-rendered from the run's
+    states: the same sensor noise draws (they depend on the seed and the frame only), the
+    blur from the trajectory's central differences (the run used the plant's derivative), so
+    they are the detector's frames up to the blur's exact length and direction."""
     case = next(c for c in render_cases() if c.key == "sensor")
     sc, opts = camera_tuning(rendered_scenario(case, seed, t_final))
     res = simulate(sc, "robust-eso", "sampled", options=opts)
@@ -104,7 +107,8 @@ def run_rendered_camera_study(quick: bool = False, progress=None,
     names = {"ideal": "ideal camera", **{c.key: c.name for c in cases}}
 
     lines = ["| condition | controller | runs | failed | worst max \\|e_x\\| [px] | median max "
-             "\\|e_x\\| [px] | detector RMS x, y [px] | frames undetected (mean) |",
+             "\\|e_x\\| [px] | detector RMS x, y [px] (completed runs) | frames undetected "
+             "(mean, completed runs) |",
              "|---|---|---|---|---|---|---|---|"]
     for key in keys:
         for ctrl in RENDERED_CONTROLLERS:
@@ -134,9 +138,11 @@ def run_rendered_camera_study(quick: bool = False, progress=None,
         pairs[key] = {**pd, "call": call}
         lo, hi = (_bound(v) for v in pd["ci_px"])
         pair_lines.append(f"- {names[key]}: robust-eso {_f(pd['median_a_px'])} px, kalman-vse "
-                          f"{_f(pd['median_b_px'])} px; difference {_f(pd['median_difference_px'])}"
-                          f" px, 95 % CI [{lo}, {hi}] over {pd['seeds']} seeds → "
-                          f"**{call}**")
+                          f"{_f(pd['median_b_px'])} px; difference "
+                          f"{_f(pd['median_difference_px'])} px"
+                          + (f", 95 % CI [{lo}, {hi}] over {pd['seeds']} seeds"
+                             if pd["seeds"] > 1 else " (one deterministic run each)")
+                          + f" → **{call}**")
     calls = [p["call"] for k, p in pairs.items() if k != "ideal"]
     tally = {c: calls.count(c) for c in sorted(set(calls))}
 
@@ -156,6 +162,11 @@ def run_rendered_camera_study(quick: bool = False, progress=None,
     for name, std, kurt in SYNTHETIC:
         syn_lines.append(f"| {name} | {std:.3f} | {'∞' if np.isinf(kurt) else f'{kurt:g}'} | no |")
     blur_corr = speed["stats"][-1]["velocity_corr"]
+    still_rows = (list(depth["stats"]) + [noise] + list(light["stats"][1:])
+                  + [speed["stats"][0]])
+    n_reject = sum(bool(np.any(np.asarray(r["normal_p"]) < 0.01)) for r in still_rows)
+    kurts = np.concatenate([np.asarray(r["kurtosis"], dtype=float) for r in still_rows])
+    kurt_lo, kurt_hi = float(np.nanmin(kurts)), float(np.nanmax(kurts))
     worst_depth = max(s["quantiles"][0.99] for s in depth["stats"])
 
     anim_t = 2.0 if quick else 4.0
@@ -204,24 +215,31 @@ What the sweeps say:
   end-of-exposure point, |ṡ|·T/2, along the motion: its correlation with the image velocity is
   {_f(blur_corr[0], 2)} (x), {_f(blur_corr[1], 2)} (y) at the fastest speed. It behaves as a
   latency of half the exposure, not as white noise; no synthetic model has it.
-- **Close to Gaussian where it is noise** (sensor noise, low light; excess kurtosis and the
-  normality test in the table), but **heavy-tailed and biased where the image is wrong**:
-  an occluder biases the point towards the visible part (up to a third of the target's radius
-  before the detector reports it lost, `docs/vision.md`), and clutter can capture the track
-  (the errors of tens of pixels below), which the outlier model (2 % ±30 px, independent)
-  does not capture either: a captured track stays wrong for many frames.
+- **Near-Gaussian only in part where it is noise**: of the {len(still_rows)} still rows
+  (noise-free renders by depth, sensor noise, light levels, a still 5 ms exposure) the
+  normality test rejects {n_reject} at the 1 % level; their excess kurtosis ranges
+  {kurt_lo:.1f} to {kurt_hi:.1f} (0 for a Gaussian). Small as they are, these errors are a
+  mix of geometry (sub-pixel position) and sensor noise, not one Gaussian.
+- **Biased, and not independent, where the image is wrong**: an occluder biases the point
+  towards the visible part (up to a third of the target's radius before the detector reports
+  it lost, `docs/vision.md`), and distractor blobs near the target bias it and can make a
+  controller lose the target (the clutter row below). The outlier model (2 % ±30 px,
+  independent frames) has neither.
 
 ## The controllers through rendered frames
 
 Conditions (each with the sensor of the "sensor" row unless it says otherwise: 5 ms exposure,
 shot noise, 5 e- read noise): {'; '.join(f'{c.name}' for c in cases)}.
 
-Fairness, as in `eso-vs-kalman`: the same frames for every controller (the same seeds: the
-noise, the clutter and the occluder are the camera's), the same measurement path (the gated
-one) and the same knowledge: the **camera tuning** every controller gets
-(`analysis/rendered_camera.py: camera_tuning`) — the commands' derivatives from a
-{DERIVATIVE_FILTER_TC * 1e3:g} ms filter instead of backward differences, and robust-eso's
-visual observer at {VISUAL_BANDWIDTH:g} rad/s. With the defaults (backward differences taken
+Fairness, as in `eso-vs-kalman`, with what it does not equalise said: every controller gets
+the same camera (the same seed: the sensor noise draws, the clutter layout and the occluder;
+the images themselves follow each controller's own motion), the same measurement path (the
+gated one) and the **camera tuning** (`analysis/rendered_camera.py: camera_tuning`): the
+commands' derivatives from a {DERIVATIVE_FILTER_TC * 1e3:g} ms filter instead of backward
+differences. The estimators keep their own noise tuning, but for robust-eso's visual observer,
+slowed to {VISUAL_BANDWIDTH:g} rad/s; the Kalman VSE keeps its default measurement noise of
+{KalmanVSEParams().pixel_noise_px:g} px, more than the detector's 0.01–0.5 px (it trusts its
+prediction more than it needs to). With the defaults (backward differences taken
 twice at 10 ms, the visual observer at 150 rad/s) a detector's 0.1 px becomes volts: robust-eso
 went from 0.08 px with the ideal camera to 28.8 px through these frames, and 0.01 px of
 synthetic Gaussian noise gave 35 px (measured 2026-12-16, `analysis/robot_rendered.toml`).
@@ -230,6 +248,10 @@ seed{'s' if len(seeds) > 1 else ''} per random condition.
 {'adaptive-eso (the paper) runs on the ideal camera and the sensor row only: over longer runs it winds up against the ±12 V supply whatever the camera (`long-run`, `actuator-limits`); `--slow-demos` runs it on every row.' if only else ''}
 
 {chr(10).join(lines)}
+
+In the hard conditions a run may not have settled by {t_final / 2:g} s: its maximum over the
+window then takes in the end of its start-up swing (the start is 60 px to the side), which
+the clutter row's largest values do. The detector columns count the runs that completed.
 
 ![conditions](conditions.png)
 
@@ -252,7 +274,8 @@ Tally over the rendered conditions: {', '.join(f'{v} {k}' for k, v in tally.item
 
 ![camera view](camera_view.gif)
 
-robust-eso on the sensor condition, {anim_t:g} s, every {max(1, int(idx[1] - idx[0]))}th frame,
+robust-eso on the sensor condition, {anim_t:g} s, every {max(1, int(idx[1] - idx[0]))}th frame
+re-rendered from the run's states (the same noise draws; the blur from the trajectory),
 a 160 px square around the desired point: the rendered frame, the true point (circle) and the
 detected one (cross).
 """
@@ -271,6 +294,12 @@ detected one (cross).
         "summary": {k: {c: {kk: vv for kk, vv in v.items() if kk != "failures_detail"}
                         for c, v in d.items()} for k, d in summary.items()},
         "paired": pairs, "tally": tally,
+        "frames_undetected_mean": {
+            k: {c: float(np.mean([r.frames_undetected for r in records
+                                  if r.case == k and r.controller == c and r.ok]))
+                for c in RENDERED_CONTROLLERS
+                if any(r.case == k and r.controller == c and r.ok for r in records)}
+            for k in keys},
     }
     timing = {"run_wall_time_s": {f"{r.case} · {r.controller} · seed {r.seed}": r.wall_time_s
                                   for r in records}}

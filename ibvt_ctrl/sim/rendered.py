@@ -223,7 +223,11 @@ def run_rendered(loop, run: RunInputs, scenario: Scenario, core: ControllerCore,
         if k == 0 and compiles:
             jit = time.perf_counter() - call_start   # compiling or loading the loop
         rejected += int(rej)
-        if code != 0:
+        # A call also runs the next frame's check and a look-ahead controller step (outputs
+        # only, with the image held); a controller failure there (codes 4, 6, 7) is not
+        # frame k + 1's own, which the next call runs with its image: it resumes from the
+        # record, which holds the state after frame k.
+        if code != 0 and not (int(kf) == 1 and int(code) in (4, 6, 7)):
             raise failure_exception(int(code), k + int(kf), int(jf), fail, run, scenario,
                                     core)
         outs[k] = outs1[0]
