@@ -184,8 +184,13 @@ def matrix_components(A):
     return flat.T if flat.ndim == 2 else np.moveaxis(flat, -1, 0)
 
 
+_SCALARS = (float, np.float64)
+
+
 def stack(*parts):
     """Components (scalars or broadcasting arrays) stacked on a last axis, ``(..., n)``."""
+    if all(type(p) in _SCALARS for p in parts):     # one instant (the python-control blocks)
+        return np.array(parts, dtype=float)
     arrs = [np.asarray(p, dtype=float) for p in parts]
     shape = arrs[0].shape
     if all(a.shape == shape for a in arrs):

@@ -252,6 +252,7 @@ class ControllerCore:
         self._cache_key = None
         self._cache_val = None
         self._vectors = None
+        self._constants = None
 
     @property
     def delta_bound(self):
@@ -344,9 +345,8 @@ class ControllerCore:
             c = blocks["do_cov"]
             cov1 = tuple(components(c[..., 2 * k:2 * k + 2]) for k in range(3))
             cov2 = tuple(components(c[..., 2 * k:2 * k + 2]) for k in range(3, 6))
-        gains1, correction = self._observer_gains(self.observer1)
-        gains2, _ = self._observer_gains(self.observer2)
-        gains_v, vis_correction = self._observer_gains(self.visual_eso)
+        k = self._law_constants()
+        gains1, correction, gains2, gains_v, vis_correction = k["observers"]
         if not image:
             vis_correction = CORRECTION_NONE
         sr, sr_dot = components(sd), (zeros[..., 0], zeros[..., 1])
@@ -357,8 +357,6 @@ class ControllerCore:
                                         cam.from_px(rob.reference_speed_px))
         v1 = components(blocks.get("s_hat", zeros))
         v2 = components(blocks.get("eta_hat", zeros))
-        R, K1, K2 = p.motor.diagonals
-        lim = self.options.voltage_limit
         with np.errstate(divide="ignore", invalid="ignore"):
             r = law_terms(
                 components(s), Z, components(w), components(tau), sr, sr_dot,
@@ -366,14 +364,8 @@ class ControllerCore:
                 components(z1), components(z2), cov1, cov2, components(blocks["w_mem"]),
                 components(blocks["tau_mem"]), self.derivative_gain(elapsed), mode, observers,
                 correction, vis_correction, self.has_visual_compensation,
-                cam.focal_length, g.sgn_boundary_layer,
-                self.options.robust.layer_gain if self.modifications["scaled_layer"] else 0.0,
-                matrix_components(g.matrix("Gamma1")), matrix_components(g.matrix("Gamma2")),
-                matrix_components(self.Gamma3), matrix_components(p.robot.J_bar_matrix),
-                matrix_components(p.robot.M_matrix), p.robot.coriolis_coeff,
-                matrix_components(p.robot.B_matrix), _channels(R), _channels(K1),
-                _channels(K2), _channels(self.rate_gain), g.sigma, gains_v, gains1, gains2,
-                self.wheel_speed_limit, np.inf if lim is None else lim, lim is not None)
+                cam.focal_length, g.sgn_boundary_layer, *k["law"], gains_v, gains1, gains2,
+                *k["limits"])
         (e1, Phi, J, w_d, w_d_dot, e2, x1, x2, cov1, tau_d, tau_d_dot, e3, z1, z2, cov2, u_cmd,
          u, known1, known2, v1, v2) = r
         det = J[0] * J[3] - J[1] * J[2]
@@ -390,6 +382,31 @@ class ControllerCore:
             stack(*v2) if self.has_visual_observer else None,
             stack(*np.broadcast_arrays(*sr_dot)) if self.has_reference else None,
             np.asarray(s, dtype=float) - np.asarray(sd, dtype=float))
+
+    def _law_constants(self) -> dict:
+        """The arguments of :func:`~ibvt_ctrl.laws.step.law_terms` that do not change from
+        one call to the next (gains, model matrices, observer gains, limits), built once:
+        rebuilding them took a third of :meth:`evaluate` on one instant."""
+        if self._constants is None:
+            p, g = self.params, self.params.gains
+            R, K1, K2 = p.motor.diagonals
+            lim = self.options.voltage_limit
+            gains1, correction = self._observer_gains(self.observer1)
+            gains2, _ = self._observer_gains(self.observer2)
+            gains_v, vis_correction = self._observer_gains(self.visual_eso)
+            self._constants = {
+                "observers": (gains1, correction, gains2, gains_v, vis_correction),
+                "law": (self.options.robust.layer_gain if self.modifications["scaled_layer"]
+                        else 0.0,
+                        matrix_components(g.matrix("Gamma1")),
+                        matrix_components(g.matrix("Gamma2")),
+                        matrix_components(self.Gamma3), matrix_components(p.robot.J_bar_matrix),
+                        matrix_components(p.robot.M_matrix), p.robot.coriolis_coeff,
+                        matrix_components(p.robot.B_matrix), _channels(R), _channels(K1),
+                        _channels(K2), _channels(self.rate_gain), g.sigma),
+                "limits": (self.wheel_speed_limit, np.inf if lim is None else lim,
+                           lim is not None)}
+        return self._constants
 
     def evaluate_cached(self, state, meas) -> LawTerms:
         """:meth:`evaluate` with a one-entry cache (python-control evaluates a block's
