@@ -366,3 +366,32 @@ def test_paper_study_runs_python_control_first_and_keeps_the_table_order():
     assert n_pc >= 2 and set(engines[:n_pc]) == {"python-control"}
     assert sorted(order) == list(range(len(variants)))
     assert order[:n_pc] == sorted(order[:n_pc]) and order[n_pc:] == sorted(order[n_pc:])
+
+
+def test_a_worker_holds_a_compiled_study_until_the_loops_are_ready(tmp_path, fake_study,
+                                                                   monkeypatch):
+    """A study that needs the compiled loops (``compiled_start``) waits in its worker for
+    the warm-up job's event instead of compiling them a second time; one that does not
+    starts at once."""
+    import queue
+    import threading
+
+    ready, messages = threading.Event(), queue.Queue()
+    monkeypatch.setattr(framework, "_LOOPS_READY", ready)
+    monkeypatch.setattr(framework, "_WORKER_QUEUE", messages)
+    name = next(iter(framework.STUDIES))
+    study = framework.STUDIES[name]
+    monkeypatch.setitem(framework.STUDIES, name, framework.Study(
+        study.name, study.title, study.run, compiled_start=True))
+    worker = threading.Thread(target=framework._worker_job,
+                              args=(name, str(tmp_path), True, False))
+    worker.start()
+    worker.join(0.3)
+    assert worker.is_alive() and messages.empty()      # held
+    ready.set()
+    worker.join(10.0)
+    assert not worker.is_alive()
+    kinds = []
+    while not messages.empty():
+        kinds.append(messages.get()[0])
+    assert kinds[0] == "start" and kinds[-1] == "done"

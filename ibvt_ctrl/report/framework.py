@@ -338,9 +338,18 @@ def runs_in_worker(study: Study) -> bool:
 _WORKER_QUEUE = None
 
 
-def _init_worker(queue) -> None:
-    global _WORKER_QUEUE
+def _init_worker(queue, loops_ready=None) -> None:
+    global _WORKER_QUEUE, _LOOPS_READY
     _WORKER_QUEUE = queue
+    _LOOPS_READY = loops_ready
+
+
+#: Set by the warm-up job when the simulation loops are compiled (or loaded): a worker
+#: holds a study that needs them until then (``Study.compiled_start``), instead of
+#: compiling them a second time in parallel (a cold report's paper study can end before
+#: the compile does: measured 2026-12-16, the next study compiled again, 83 s instead of
+#: 54 s).
+_LOOPS_READY = None
 
 
 def _worker_job(name: str, out_dir: str, quick: bool, slow_demos: bool) -> dict:
@@ -350,6 +359,8 @@ def _worker_job(name: str, out_dir: str, quick: bool, slow_demos: bool) -> dict:
 
     importlib.import_module(__name__.rsplit(".", 1)[0])   # registers the studies
     queue = _WORKER_QUEUE
+    if STUDIES[name].compiled_start and _LOOPS_READY is not None:
+        _LOOPS_READY.wait()
     queue.put(("start", name, None, None))
     res = _run_and_write(STUDIES[name], Path(out_dir), quick, slow_demos,
                          lambda d, t: queue.put(("progress", name, d, t)))
@@ -360,17 +371,22 @@ def _worker_job(name: str, out_dir: str, quick: bool, slow_demos: bool) -> dict:
 def _warm_up_job() -> float:
     """A worker's first job: compile the simulation loops, or load them from numba's disk
     cache (the sampled loop, then the parallel batch loop), so that the studies that need
-    them find them compiled; seconds taken (0 without numba)."""
+    them find them compiled, and sets ``_LOOPS_READY`` for the workers holding such studies;
+    seconds taken (0 without numba)."""
     from ..kernels import numba_available
 
     start = time.perf_counter()
-    if numba_available():
-        from ..scenario import paper_scenario
-        from ..sim.engines import simulate
-        from ..sim.sweep import warm_up
+    try:
+        if numba_available():
+            from ..scenario import paper_scenario
+            from ..sim.engines import simulate
+            from ..sim.sweep import warm_up
 
-        simulate(paper_scenario(t_final=0.02), "adaptive-eso")
-        warm_up(threads=None)
+            simulate(paper_scenario(t_final=0.02), "adaptive-eso")
+            warm_up(threads=None)
+    finally:        # set even on a failure, which the parent reports: no worker waits on
+        if _LOOPS_READY is not None:
+            _LOOPS_READY.set()
     return time.perf_counter() - start
 
 
@@ -401,9 +417,10 @@ def _run_parallel(names, out_dir: Path, quick: bool, slow_demos: bool, jobs: int
     order = schedule(names, expected, jobs)
     ctx = mp.get_context("spawn")     # no fork of a process that may hold numba threads
     messages = ctx.Queue()
+    loops_ready = ctx.Event()       # set by the warm-up job (_LOOPS_READY)
     results, bars, left = {}, {}, set(order)
     with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_init_worker,
-                             initargs=(messages,)) as pool:
+                             initargs=(messages, loops_ready)) as pool:
         note("compiling the simulation loops in a worker, or loading them from numba's cache "
              "(a first run after installing compiles them, about 20 s) ...")
         warm = pool.submit(_warm_up_job)
