@@ -33,7 +33,7 @@ from .metrics import steady_state_metrics
 
 __all__ = ["RENDERED_CONTROLLERS", "SENSOR", "RenderCase", "RenderedRecord", "render_cases",
            "camera_tuning", "rendered_scenario", "run_render_case", "run_render_cases",
-           "DERIVATIVE_FILTER_TC", "VISUAL_BANDWIDTH"]
+           "DERIVATIVE_FILTER_TC", "VISUAL_BANDWIDTH", "STEADY_FROM_S"]
 
 #: The controllers compared through rendered frames: the paper's ESOs, robust-eso and the
 #: Kalman VSE (backstepping needs no estimator and fails with a ±12 V supply).
@@ -43,6 +43,10 @@ RENDERED_CONTROLLERS = ("adaptive-eso", "robust-eso", "kalman-vse")
 #: place of the backward differences, and robust-eso's visual observer bandwidth [rad/s].
 DERIVATIVE_FILTER_TC = 0.05
 VISUAL_BANDWIDTH = 30.0
+
+#: Start of the steady-state window [s]: the start 60 px to the side has settled by then
+#: (below 0.25 px for robust-eso and kalman-vse with the ideal camera, measured 2026-12-16).
+STEADY_FROM_S = 2.0
 
 #: A real sensor: 5 ms exposure, shot noise and 5 e- of read noise.
 SENSOR = dict(exposure_s=0.005, shot_noise=True, read_noise_e=5.0)
@@ -102,13 +106,14 @@ def camera_tuning(scenario: Scenario, options: ControllerOptions | None = None):
     return sc, opts
 
 
-def rendered_scenario(case: RenderCase | None, seed: int, t_final: float = 4.0,
+def rendered_scenario(case: RenderCase | None, seed: int, t_final: float = 3.5,
                       distance: float = 2.0, x0_px: float = 60.0) -> Scenario:
     """The robot scenario (target ``distance`` [m] ahead at column ``x0_px``, ±12 V) for
-    ``t_final`` [s], errors from half-way, through the rendered camera of ``case`` with
+    ``t_final`` [s], errors from :data:`STEADY_FROM_S` (half-way in a shorter run), through the rendered camera of ``case`` with
     camera seed ``seed`` (``case=None``: the ideal camera)."""
     cond = CameraConditions() if case is None else case.conditions(seed)
-    return robot_scenario(distance, x0_px, t_final=t_final, steady_state_from=t_final / 2,
+    return robot_scenario(distance, x0_px, t_final=t_final,
+                          steady_state_from=min(STEADY_FROM_S, t_final / 2),
                           camera_conditions=cond)
 
 
@@ -123,7 +128,7 @@ class RenderedRecord(CaseRecord):
 
 
 def run_render_case(case: RenderCase | None, controller: str, seed: int,
-                    t_final: float = 4.0) -> RenderedRecord:
+                    t_final: float = 3.5) -> RenderedRecord:
     """One controller on one condition and seed, with the camera tuning
     (:func:`camera_tuning`); ``case=None``: the ideal camera."""
     sc, opts = camera_tuning(rendered_scenario(case, seed, t_final))
@@ -159,7 +164,7 @@ def _run_tuple(args):
     return run_render_case(*args)
 
 
-def run_render_cases(cases, seeds, t_final: float = 4.0, controllers=RENDERED_CONTROLLERS,
+def run_render_cases(cases, seeds, t_final: float = 3.5, controllers=RENDERED_CONTROLLERS,
                      executor: Executor | None = None, progress=None, ideal: bool = True,
                      only: dict | None = None) -> list:
     """Every (case, controller, seed): random cases with each seed, the others once; and

@@ -17,6 +17,7 @@ from ..analysis.rendered_camera import (
     DERIVATIVE_FILTER_TC,
     RENDERED_CONTROLLERS,
     SENSOR,
+    STEADY_FROM_S,
     VISUAL_BANDWIDTH,
     camera_tuning,
     render_cases,
@@ -88,20 +89,21 @@ def run_rendered_camera_study(quick: bool = False, progress=None,
                               slow_demos: bool = False) -> StudyOutput:
     """The study (quick: fewer frames, seeds and cases; ``slow_demos``: 10 s runs, five
     seeds); ``progress(done, total)`` per run."""
-    n = 20 if quick else 80
+    n = 20 if quick else 60
     depth = de.depth_sweep(n=n, seed=1)
     exposure = 0.005
     speed = de.speed_sweep(n=n, seed=2, exposure_s=exposure)
     light = de.light_sweep(n=n, seed=3)
     noise = de.light_sweep(lights=(1.0,), n=n, seed=4)["stats"][0]
 
-    t_final = 3.0 if quick else (10.0 if slow_demos else 4.0)
+    t_final = 3.0 if quick else (10.0 if slow_demos else 3.5)
     seeds = [0] if quick else list(range(5 if slow_demos else 3))
     cases = render_cases()
     if quick:
         cases = [c for c in cases if c.key in ("sensor", "occluder")]
     only = None if slow_demos else {"adaptive-eso": ("sensor",)}
     records = run_render_cases(cases, seeds, t_final=t_final, progress=progress, only=only)
+    t_from = min(STEADY_FROM_S, t_final / 2)
     summary = summarize(records)
     keys = ["ideal"] + [c.key for c in cases]
     names = {"ideal": "ideal camera", **{c.key: c.name for c in cases}}
@@ -179,7 +181,7 @@ def run_rendered_camera_study(quick: bool = False, progress=None,
         "conditions": condition_bars_figure(
             summary, keys, list(RENDERED_CONTROLLERS),
             f"Through rendered frames: robot scenario, ±12 V, {t_final:g} s, errors from "
-            f"{t_final / 2:g} s", labels=[names[k] for k in keys], t_from=t_final / 2),
+            f"{t_from:g} s", labels=[names[k] for k in keys], t_from=t_from),
     }
 
     sens = next(c for c in cases if c.key == "sensor").render
@@ -243,13 +245,13 @@ prediction more than it needs to). With the defaults (backward differences taken
 twice at 10 ms, the visual observer at 150 rad/s) a detector's 0.1 px becomes volts: robust-eso
 went from 0.08 px with the ideal camera to 28.8 px through these frames, and 0.01 px of
 synthetic Gaussian noise gave 35 px (measured 2026-12-16, `analysis/robot_rendered.toml`).
-The start-up is kept apart: errors from {t_final / 2:g} s of {t_final:g} s. {len(seeds)}
+The start-up is kept apart: errors from {t_from:g} s of {t_final:g} s. {len(seeds)}
 seed{'s' if len(seeds) > 1 else ''} per random condition.
 {'adaptive-eso (the paper) runs on the ideal camera and the sensor row only: over longer runs it winds up against the ±12 V supply whatever the camera (`long-run`, `actuator-limits`); `--slow-demos` runs it on every row.' if only else ''}
 
 {chr(10).join(lines)}
 
-In the hard conditions a run may not have settled by {t_final / 2:g} s: its maximum over the
+In the hard conditions a run may not have settled by {t_from:g} s: its maximum over the
 window then takes in the end of its start-up swing (the start is 60 px to the side), which
 the clutter row's largest values do. The detector columns count the runs that completed.
 
