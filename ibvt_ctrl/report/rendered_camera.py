@@ -217,11 +217,11 @@ What the sweeps say:
   end-of-exposure point, |ṡ|·T/2, along the motion: its correlation with the image velocity is
   {_f(blur_corr[0], 2)} (x), {_f(blur_corr[1], 2)} (y) at the fastest speed. It behaves as a
   latency of half the exposure, not as white noise; no synthetic model has it.
-- **Near-Gaussian only in part where it is noise**: of the {len(still_rows)} still rows
-  (noise-free renders by depth, sensor noise, light levels, a still 5 ms exposure) the
-  normality test rejects {n_reject} at the 1 % level; their excess kurtosis ranges
-  {kurt_lo:.1f} to {kurt_hi:.1f} (0 for a Gaussian). Small as they are, these errors are a
-  mix of geometry (sub-pixel position) and sensor noise, not one Gaussian.
+- **{'Near-Gaussian where it is noise' if n_reject == 0 else 'Near-Gaussian only in part where it is noise'}**:
+  of the {len(still_rows)} still rows (noise-free renders by depth, sensor noise, light
+  levels, a still 5 ms exposure; {n} frames each) the normality test rejects {n_reject} at
+  the 1 % level; their excess kurtosis ranges {kurt_lo:.1f} to {kurt_hi:.1f} (0 for a
+  Gaussian). The errors are a mix of geometry (sub-pixel position) and sensor noise.
 - **Biased, and not independent, where the image is wrong**: an occluder biases the point
   towards the visible part (up to a third of the target's radius before the detector reports
   it lost, `docs/vision.md`), and distractor blobs near the target bias it and can make a
