@@ -25,6 +25,7 @@ from ..analysis.rendered_camera import (
     run_render_cases,
 )
 from ..laws.kalman import KalmanVSEParams
+from ..model.camera import depth_of_row
 from ..plotting.comparison import condition_bars_figure
 from ..plotting.rendered import camera_view_animation, detector_error_figure
 from ..sim.engines import simulate
@@ -76,7 +77,7 @@ def _view(seed: int, t_final: float, n_frames: int):
     images = []
     for k in idx:     # the state the frame was captured in (no latency here: frame k)
         s = np.array([res["x"][k], res["y"][k]]) / pitch
-        Z = cam.focal_length * cam.height / res["y"][k]
+        Z = depth_of_row(res["y"][k], cam.focal_length, cam.height)
         v = (frames.true_px[min(k + 1, len(res.t) - 1)] - frames.true_px[max(k - 1, 0)]) / (
             res.t[min(k + 1, len(res.t) - 1)] - res.t[max(k - 1, 0)])
         images.append(renderer.render(s, Z, v, 0.0, float(res.t[k]), int(k)).copy())

@@ -34,16 +34,15 @@ from ..blocks.world import WORLD_STATES, make_world_plant
 from ..errors import DivergenceError, SimulationError
 from ..kernels import compiled, numba_available
 from ..laws.controller import ControllerCore, ControllerOptions
-from ..model.plant import plant_vector
 from ..scenario import EXOGENOUS_SIGNALS, Scenario
 from .checks import check_trajectory
 from .loop import sampled_loop
 from .result import SimulationResult
 from .sampling import (
-    DIVERGENCE_IMAGE_FACTOR,
     delta_bound,
     failure_exception,
     jit_warm_up,
+    loop_constants,
     measurement,
     prepare_run,
     sampled_options,
@@ -228,14 +227,7 @@ def run_loop(loop, run, scenario: Scenario, core: ControllerCore):
     states, outputs and measured points, the rejected frames, the wall and compile times.
     Raises the engines' exception for a run that fails."""
     n = run.n_sub.size
-    # Writable copies of the read-only cached vectors: the loop is then called with the
-    # argument types the batch loop calls it with, so that either engine's compile (or
-    # cache load) serves the other (a read-only array is another numba type: measured
-    # 2026-12-16, 8.6 s of compiling saved on a cold cache).
-    flags, cv = (np.array(v) for v in core.kernel_vectors())
-    prm = np.array(plant_vector(scenario.params))
-    cam = scenario.params.camera
-    half = cam.half_extent
+    fixed = loop_constants(scenario, core)
     states = np.empty((n + 1, run.x0.size))
     outs = np.empty((n + 1, len(core.output_names)))
     measured = np.empty((n + 1, 3))
@@ -245,11 +237,7 @@ def run_loop(loop, run, scenario: Scenario, core: ControllerCore):
         return loop(run.x0, run.xc0, run.x0, run.exo_half, run.q_half, run.n_sub[:frames],
                     run.offsets, run.elapsed, run.dt_next, run.keep, run.camera_on,
                     run.delivered, run.source, run.noise, run.outlier, run.quantize,
-                    run.latency, prm,
-                    float(cam.pixel_pitch), flags, cv, np.asarray(scenario.sd, dtype=float),
-                    bool(scenario.fov_check), float(half[0]), float(half[1]),
-                    DIVERGENCE_IMAGE_FACTOR, scenario.target is not None, states, outs,
-                    measured, fail)
+                    run.latency, *fixed, states, outs, measured, fail)
 
     jit = jit_warm_up(loop, lambda: call(0))
     start = time.perf_counter()

@@ -25,13 +25,14 @@ import numpy as np
 
 from ..errors import TargetLostError
 from ..laws.controller import ControllerCore
-from ..model.plant import plant_derivative, plant_vector, world_plant_derivative
+from ..model.camera import depth_of_row
+from ..model.plant import plant_derivative, world_plant_derivative
 from ..scenario import Scenario
 from .sampling import (
-    DIVERGENCE_IMAGE_FACTOR,
     RunInputs,
     failure_exception,
     initial_controller_state,
+    loop_constants,
 )
 
 __all__ = ["RenderedFrames", "frame_view", "run_rendered"]
@@ -91,8 +92,8 @@ def frame_view(x, u, exo, q, prm, world: bool, pitch: float, focal_length: float
     else:
         d = plant_derivative(x, u, exo, prm)
     s_px = (x[0] / pitch, x[1] / pitch)
-    Z = focal_length * height / x[1]
-    return s_px, Z, (d[0] / pitch, d[1] / pitch), -focal_length * height * d[1] / x[1] ** 2
+    Z = depth_of_row(x[1], focal_length, height)
+    return s_px, Z, (d[0] / pitch, d[1] / pitch), -Z * d[1] / x[1]
 
 
 def run_rendered(loop, run: RunInputs, scenario: Scenario, core: ControllerCore, renderer,
@@ -123,14 +124,9 @@ def run_rendered(loop, run: RunInputs, scenario: Scenario, core: ControllerCore,
     SimulationError
         The run fails, as in the other engines.
     """
-    p = scenario.params
-    cam = p.camera
-    pitch = float(cam.pixel_pitch)
-    half = cam.half_extent
-    world = scenario.target is not None
-    prm = np.array(plant_vector(p))
-    flags, cv = (np.array(v) for v in core.kernel_vectors())
-    sd = np.asarray(scenario.sd, dtype=float)
+    cam = scenario.params.camera
+    fixed = loop_constants(scenario, core)
+    prm, pitch, world = fixed[0], fixed[1], fixed[-1]
     n = run.n_sub.size
     nx = run.x0.size
     nc = core.layout.size
@@ -217,9 +213,7 @@ def run_rendered(loop, run: RunInputs, scenario: Scenario, core: ControllerCore,
         code, kf, jf, rej = loop(
             x, xc, held, run.exo_half, run.q_half, run.n_sub[k:k + (0 if last else 1)],
             run.offsets[k:k + 1], run.elapsed[sl], run.dt_next[sl], run.keep[sl], True,
-            delivered1, source1, noise1, outlier1, False, 0, prm, pitch, flags, cv, sd,
-            bool(scenario.fov_check), float(half[0]), float(half[1]),
-            DIVERGENCE_IMAGE_FACTOR, world, st1, outs1, meas1, fail)
+            delivered1, source1, noise1, outlier1, False, 0, *fixed, st1, outs1, meas1, fail)
         if k == 0 and compiles:
             jit = time.perf_counter() - call_start   # compiling or loading the loop
         rejected += int(rej)

@@ -14,6 +14,7 @@ import collections
 import dataclasses
 import functools
 import math
+import threading
 import time
 from dataclasses import dataclass
 
@@ -36,7 +37,7 @@ from .loop import STATUS_NAMES, camera_point, sample_status, usable_point
 __all__ = ["DIVERGENCE_IMAGE_FACTOR", "RunInputs", "delta_bound", "measurement", "world_rhs",
            "check_sample", "check_controller_state", "between_samples", "sampled_options",
            "frame_grids", "camera_draws", "inputs_key", "prepare_run", "initial_controller_state", "sampled_signals", "failure_exception",
-           "controller_failure", "jit_warm_up"]
+           "controller_failure", "jit_warm_up", "loop_constants"]
 
 #: With the field-of-view check off, an image point this many image half-widths from the
 #: centre counts as diverged.
@@ -168,6 +169,8 @@ def frame_grids(t_frames, max_substep, substeps):
 _RECENT_INPUTS: collections.OrderedDict = collections.OrderedDict()
 _RECENT_INPUTS_SIZE = 8
 _RECENT_INPUTS_MAX_BYTES = 256 * 2**20
+#: Single runs of the sampled engine release the GIL and may run in a thread pool.
+_RECENT_INPUTS_LOCK = threading.Lock()
 
 
 def _entry_bytes(entry) -> int:
@@ -176,9 +179,10 @@ def _entry_bytes(entry) -> int:
 
 def _recent_inputs(key):
     """The memoized inputs of ``key`` (None if not held), marked most recently used."""
-    entry = _RECENT_INPUTS.get(key)
-    if entry is not None:
-        _RECENT_INPUTS.move_to_end(key)
+    with _RECENT_INPUTS_LOCK:
+        entry = _RECENT_INPUTS.get(key)
+        if entry is not None:
+            _RECENT_INPUTS.move_to_end(key)
     return entry
 
 
@@ -186,11 +190,27 @@ def _remember_inputs(key, entry) -> None:
     """Hold ``entry`` (if it fits the budget at all), dropping the least recently used."""
     if _entry_bytes(entry) > _RECENT_INPUTS_MAX_BYTES:
         return
-    _RECENT_INPUTS[key] = entry
-    total = sum(_entry_bytes(e) for e in _RECENT_INPUTS.values())
-    while len(_RECENT_INPUTS) > _RECENT_INPUTS_SIZE or total > _RECENT_INPUTS_MAX_BYTES:
-        _, dropped = _RECENT_INPUTS.popitem(last=False)
-        total -= _entry_bytes(dropped)
+    with _RECENT_INPUTS_LOCK:
+        _RECENT_INPUTS[key] = entry
+        total = sum(_entry_bytes(e) for e in _RECENT_INPUTS.values())
+        while len(_RECENT_INPUTS) > _RECENT_INPUTS_SIZE or total > _RECENT_INPUTS_MAX_BYTES:
+            _, dropped = _RECENT_INPUTS.popitem(last=False)
+            total -= _entry_bytes(dropped)
+
+
+def loop_constants(scenario: Scenario, core: ControllerCore) -> tuple:
+    """The arguments of :func:`~ibvt_ctrl.sim.loop.sampled_loop` that a run holds fixed, in
+    its order from ``prm`` to ``world``: plant vector, pixel pitch, the controller's flags
+    and vector, s_d, the field-of-view check, the image half extent, the divergence factor,
+    world-frame or not. The cached vectors are passed as writable copies: a read-only array
+    is another numba type, and the loop was compiled again for the single-run engine than
+    for the batch loop (8.6 s of a cold cache, measured 2026-12-16)."""
+    flags, cv = (np.array(v) for v in core.kernel_vectors())
+    cam = scenario.params.camera
+    half = cam.half_extent
+    return (np.array(plant_vector(scenario.params)), float(cam.pixel_pitch), flags, cv,
+            np.asarray(scenario.sd, dtype=float), bool(scenario.fov_check), float(half[0]),
+            float(half[1]), DIVERGENCE_IMAGE_FACTOR, scenario.target is not None)
 
 
 @functools.lru_cache(maxsize=32)
