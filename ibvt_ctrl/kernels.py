@@ -19,15 +19,15 @@ front (:func:`components`) and stack the returned components back (:func:`stack`
 from __future__ import annotations
 
 import hashlib
-import marshal
 import os
 import threading
 import types
 
 import numpy as np
 
-__all__ = ["kernel", "is_kernel", "compiled", "numba_available", "numba_module", "code_digest", "layout_offsets",
-           "components", "matrix_components", "stack", "prange", "NUMBA_DISABLE_ENV"]
+__all__ = ["kernel", "is_kernel", "KernelSlot", "compiled", "numba_available", "numba_module",
+           "code_digest", "layout_offsets", "components", "matrix_components", "stack", "prange",
+           "NUMBA_DISABLE_ENV"]
 
 #: ``range`` in a kernel run as Python; ``numba.prange`` (threads) in a kernel compiled
 #: with ``parallel=True``.
@@ -38,7 +38,11 @@ prange = range
 NUMBA_DISABLE_ENV = "IBVT_CTRL_NO_NUMBA"
 
 _COMPILED: dict = {}
+_DIGESTS: dict = {}
 _LOCK = threading.RLock()
+#: Bumped whenever a :class:`KernelSlot` is given another kernel: the memo of
+#: :func:`code_digest` (and so of :func:`compiled`) is per generation.
+_GENERATION = [0]
 
 
 def kernel(fn):
@@ -50,6 +54,51 @@ def kernel(fn):
 def is_kernel(obj) -> bool:
     """True for a function marked with :func:`kernel`."""
     return bool(getattr(obj, "__ibvt_kernel__", False))
+
+
+class KernelSlot:
+    """A named place for a kernel that a registry fills, and may fill again.
+
+    A kernel calls the slot like a kernel (a module global of its own). Run as Python the
+    call goes to the slot's kernel; :func:`compiled` compiles in the slot's kernel of the
+    moment, and :func:`code_digest` covers it, so a kernel that calls a slot is compiled
+    anew (or taken from the disk cache) after :meth:`set` gives it other code. This is
+    how a part registered after the import reaches a compiled step without an edit to it
+    (:mod:`ibvt_ctrl.laws.parts`).
+
+    Parameters
+    ----------
+    name : str
+        What the slot is for (messages).
+    fn : function
+        Its first kernel.
+    """
+
+    def __init__(self, name: str, fn):
+        self.name = name
+        self.fn = None
+        self.set(fn)
+
+    def set(self, fn) -> None:
+        """Give the slot the kernel ``fn`` (a new compilation generation)."""
+        if not is_kernel(fn):
+            raise ValueError(f"slot {self.name!r}: {fn!r} is not a kernel")
+        with _LOCK:
+            self.fn = fn
+            _GENERATION[0] += 1
+
+    def __call__(self, *args):
+        return self.fn(*args)
+
+    def __repr__(self) -> str:
+        return f"KernelSlot({self.name!r}, {self.fn.__qualname__})"
+
+
+def _callee(obj):
+    """The kernel a module global stands for (a slot's current kernel), or None."""
+    if isinstance(obj, KernelSlot):
+        return obj.fn
+    return obj if is_kernel(obj) else None
 
 
 def numba_available() -> bool:
@@ -101,16 +150,18 @@ def compiled(fn, *, parallel: bool = False):
     """
     if not is_kernel(fn):
         raise ValueError(f"{fn!r} is not a kernel (decorate it with ibvt_ctrl.kernels.kernel)")
-    key = (fn, bool(parallel))
     with _LOCK:
+        digest = code_digest(fn)
+        key = (fn, bool(parallel), digest)
         if key in _COMPILED:
             return _COMPILED[key]
         numba = numba_module()
         namespace = dict(fn.__globals__)
         for name in fn.__code__.co_names:
             obj = namespace.get(name)
-            if is_kernel(obj):
-                namespace[name] = compiled(obj)
+            callee = _callee(obj)
+            if callee is not None:
+                namespace[name] = compiled(callee)
             elif obj is prange:
                 namespace[name] = numba.prange
         clone = types.FunctionType(fn.__code__, namespace, fn.__name__, fn.__defaults__,
@@ -120,7 +171,7 @@ def compiled(fn, *, parallel: bool = False):
         # not tell parallel=True from False (numba issue 6845): both go into the name it
         # files the cache under.
         variant = "par" if parallel else "ser"
-        clone.__qualname__ = f"{fn.__qualname__}_{variant}{code_digest(fn)}"
+        clone.__qualname__ = f"{fn.__qualname__}_{variant}{digest}"
         clone.__module__ = fn.__module__
         clone.__doc__ = fn.__doc__
         jit = numba.njit(cache=True, error_model="numpy", parallel=parallel, nogil=True)(clone)
@@ -129,29 +180,53 @@ def compiled(fn, *, parallel: bool = False):
 
 
 def _kernel_closure(fn, seen) -> set:
-    """``fn`` and every kernel it calls, transitively (through module globals)."""
+    """``fn`` and every kernel it calls, transitively (through module globals and the
+    current kernels of the :class:`KernelSlot` among them)."""
     seen.add(fn)
     for name in fn.__code__.co_names:
-        obj = fn.__globals__.get(name)
-        if is_kernel(obj) and obj not in seen:
+        obj = _callee(fn.__globals__.get(name))
+        if obj is not None and obj not in seen:
             _kernel_closure(obj, seen)
     return seen
+
+
+def _hash_code(h, code) -> None:
+    """Feed ``code`` to the hash ``h`` by what it is: its bytecode, names and constants
+    (nested code objects alike). Not ``marshal.dumps``: its bytes depend on the reference
+    counts of the names (a name referenced elsewhere is written as a back-reference), which
+    a compilation changes, so the digest of the same code moved after numba had read it."""
+    h.update(code.co_code)
+    h.update(repr((code.co_argcount, code.co_posonlyargcount, code.co_kwonlyargcount,
+                   code.co_flags, code.co_names, code.co_varnames, code.co_freevars,
+                   code.co_cellvars)).encode())
+    for c in code.co_consts:
+        if isinstance(c, types.CodeType):
+            _hash_code(h, c)
+        else:
+            h.update(f"{type(c).__name__}:{c!r};".encode())
 
 
 def code_digest(fn) -> str:
     """Short digest of the code the compiled ``fn`` is made of: the code objects of ``fn``
     and of every kernel it calls (transitively), and the values of the constant globals
     they read (numba freezes those into the machine code). It is what is loaded, not
-    what is on disk, so an edit made after the import cannot be filed under this code."""
+    what is on disk, so an edit made after the import cannot be filed under this code.
+    Memoized per :class:`KernelSlot` generation."""
+    key = (fn, _GENERATION[0])
+    hit = _DIGESTS.get(key)
+    if hit is not None and hit[0] is fn.__code__:
+        return hit[1]
     h = hashlib.sha1()
     for k in sorted(_kernel_closure(fn, set()), key=lambda f: (f.__module__, f.__qualname__)):
         h.update(f"{k.__module__}.{k.__qualname__}".encode())
-        h.update(marshal.dumps(k.__code__))
+        _hash_code(h, k.__code__)
         for name in k.__code__.co_names:
             value = k.__globals__.get(name)
             if isinstance(value, (bool, int, float, str, tuple)):
                 h.update(f"{name}={value!r}".encode())
-    return h.hexdigest()[:12]
+    digest = h.hexdigest()[:12]
+    _DIGESTS[key] = (fn.__code__, digest)
+    return digest
 
 
 def layout_offsets(layout) -> tuple:

@@ -35,7 +35,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..kernels import components, matrix_components, stack
-from ..model.camera import check_image_point, depth_of_row
+from ..model.camera import check_image_point
 from ..params import Parameters
 from .backstepping import (
     COMPENSATION_NONE,
@@ -46,7 +46,7 @@ from .backstepping import (
     motor_zoh_rate_gain,
 )
 from .eso import DiscreteESO, eso_rhs
-from .kalman import KalmanDisturbanceObserver, vse_dim, vse_initial, vse_update
+from .kalman import KalmanDisturbanceObserver, vse_dim
 from .layout import ControllerLayout
 from .options import (
     CONTROLLER_INPUTS,
@@ -57,15 +57,20 @@ from .options import (
     ControllerKind,
     ControllerOptions,
 )
+from .parts.base import (
+    F_VISUAL_ESTIMATOR,
+    F_WORK_SIZE,
+    flag_names,
+    parts,
+    vector_offsets,
+    vector_size,
+    visual_estimator,
+)
 from .robust import bounded_rate, reference_velocity
 from .step import (
-    CONTROLLER_FLAGS,
-    CONTROLLER_VECTOR,
     CORRECTION_ESO,
     CORRECTION_KALMAN,
     CORRECTION_NONE,
-    VECTOR_OFFSETS,
-    VECTOR_SIZE,
     bound_estimate_step,
     command_rate,
     controller_step,
@@ -188,7 +193,9 @@ class ControllerCore:
         self.has_visual_observer = self.has_visual_compensation
         #: The gated path's own predictor of the image point (an ESO on ṡ = Jϖ + η): the
         #: same measurement path for every ESO controller (the Kalman VSE gates on its own).
-        self.has_gate_predictor = self.gated and not kind.visual_kalman
+        self.has_gate_predictor = self.gated and not (
+            kind.visual_kalman or (kind.visual_estimator is not None
+                                   and visual_estimator(kind.visual_estimator).gates_itself))
         Ts = self.options.period
         self.sampled = Ts is not None
         if self.has_visual_kalman and not self.sampled:
@@ -235,7 +242,12 @@ class ControllerCore:
             else:
                 self.observer1 = DiscreteESO(g.rho1, Ts, self.options.eso_form)
                 self.observer2 = DiscreteESO(g.rho2, Ts, self.options.eso_form)
-        parts = {part for part, on in (
+        #: The visual estimator (:mod:`~ibvt_ctrl.laws.parts`): the Kalman VSE, robust-eso's
+        #: visual ESO, one the controller kind names, or none.
+        self.visual = visual_estimator(
+            "kalman-vse" if self.has_visual_kalman else
+            "visual-eso" if self.has_visual_observer else kind.visual_estimator or "none")
+        subparts = {part for part, on in (
             ("bound_estimator", self.has_bound_estimator),
             ("reference_trajectory", self.has_reference),
             ("visual_observer", self.has_visual_observer),
@@ -245,10 +257,12 @@ class ControllerCore:
             ("disturbance_observers", self.has_disturbance_observers),
             ("visual_kalman", self.has_visual_kalman),
             ("kalman_observers", self.has_kalman_observers)) if on}
-        self.layout = ControllerLayout(parts, vse_dim(self.options.kalman.model),
+        if self.visual.needs is not None:
+            subparts.add(self.visual.needs)
+        self.layout = ControllerLayout(subparts, vse_dim(self.options.kalman.model),
                                        self.latency_frames)
         self.state_names = self.layout.state_names
-        self.output_names = CONTROLLER_OUTPUTS + (VSE_OUTPUTS if self.has_visual_kalman else ())
+        self.output_names = CONTROLLER_OUTPUTS + tuple(self.visual.outputs)
         self._cache_key = None
         self._cache_val = None
         self._vectors = None
@@ -319,21 +333,14 @@ class ControllerCore:
         zeros = np.zeros(np.shape(state)[:-1] + (2,))
         delta = blocks.get("delta_hat", zeros)
         s, Z, w, tau, sd = self._unpack(meas)
-        vse_x = vse_P = None
+        cam = p.camera
+        vis = self.visual.evaluate(self, blocks, s, Z, image)
+        s, Z = vis.s, vis.Z
         theta_hat = (0.0, 0.0)
         mode = COMPENSATION_SGN if self.has_bound_estimator else COMPENSATION_NONE
-        cam = p.camera
-        if self.has_visual_kalman:
-            if np.ndim(s) != 1:
-                raise ValueError("kalman-vse runs one filter at a time (no batch axis)")
-            vse_x, vse_P = vse_update(blocks["vse_x"], blocks["vse_P"], s if image else None,
-                                      cam, self.options.kalman)
-            s = vse_x[0:2]
-            check_image_point(s, cam)
-            Z = depth_of_row(s[1], cam.focal_length, cam.height)
-            theta_hat, mode = components(vse_x[2:4]), COMPENSATION_THETA
-        else:
-            check_image_point(s, cam)
+        if vis.theta_hat is not None:
+            theta_hat, mode = vis.theta_hat, COMPENSATION_THETA
+        eta, eta_on = (vis.eta, True) if vis.eta is not None else ((0.0, 0.0), False)
         observers = self.has_disturbance_observers
         x1 = blocks.get("x1_hat", zeros)
         x2 = blocks.get("eps_hat", zeros)
@@ -346,28 +353,23 @@ class ControllerCore:
             cov1 = tuple(components(c[..., 2 * k:2 * k + 2]) for k in range(3))
             cov2 = tuple(components(c[..., 2 * k:2 * k + 2]) for k in range(3, 6))
         k = self._law_constants()
-        gains1, correction, gains2, gains_v, vis_correction = k["observers"]
-        if not image:
-            vis_correction = CORRECTION_NONE
+        gains1, correction, gains2 = k["observers"]
         sr, sr_dot = components(sd), (zeros[..., 0], zeros[..., 1])
         if self.has_reference:
             sr = components(blocks["s_ref"])
             rob = self.options.robust
             sr_dot = reference_velocity(sr, components(sd), rob.reference_gain,
                                         cam.from_px(rob.reference_speed_px))
-        v1 = components(blocks.get("s_hat", zeros))
-        v2 = components(blocks.get("eta_hat", zeros))
         with np.errstate(divide="ignore", invalid="ignore"):
             r = law_terms(
                 components(s), Z, components(w), components(tau), sr, sr_dot,
-                components(delta), theta_hat, v1, v2, components(x1), components(x2),
+                components(delta), theta_hat, eta, eta_on, components(x1), components(x2),
                 components(z1), components(z2), cov1, cov2, components(blocks["w_mem"]),
                 components(blocks["tau_mem"]), self.derivative_gain(elapsed), mode, observers,
-                correction, vis_correction, self.has_visual_compensation,
-                cam.focal_length, g.sgn_boundary_layer, *k["law"], gains_v, gains1, gains2,
+                correction, cam.focal_length, g.sgn_boundary_layer, *k["law"], gains1, gains2,
                 *k["limits"])
         (e1, Phi, J, w_d, w_d_dot, e2, x1, x2, cov1, tau_d, tau_d_dot, e3, z1, z2, cov2, u_cmd,
-         u, known1, known2, v1, v2) = r
+         u, known1, known2) = r
         det = J[0] * J[3] - J[1] * J[2]
         if np.any(det == 0.0):
             raise np.linalg.LinAlgError("Singular matrix")   # numpy's words, as solve() said
@@ -376,12 +378,10 @@ class ControllerCore:
             stack(*e1), _matrix(stack(*Phi)), _matrix(stack(*J)), stack(*w_d), stack(*w_d_dot),
             stack(*e2), stack(*x2), stack(*x1), stack(*tau_d), stack(*tau_d_dot), stack(*e3),
             stack(*z2), stack(*z1), stack(*u_cmd), stack(*u), stack(*known1), stack(*known2),
-            vse_x, vse_P, tuple(stack(*c) for c in cov1) if kalman else None,
-            tuple(stack(*c) for c in cov2) if kalman else None,
-            stack(*v1) if self.has_visual_observer else None,
-            stack(*v2) if self.has_visual_observer else None,
-            stack(*np.broadcast_arrays(*sr_dot)) if self.has_reference else None,
-            np.asarray(s, dtype=float) - np.asarray(sd, dtype=float))
+            cov1=tuple(stack(*c) for c in cov1) if kalman else None,
+            cov2=tuple(stack(*c) for c in cov2) if kalman else None,
+            s_ref_dot=stack(*np.broadcast_arrays(*sr_dot)) if self.has_reference else None,
+            image_error=np.asarray(s, dtype=float) - np.asarray(sd, dtype=float), **vis.extras)
 
     def _law_constants(self) -> dict:
         """The arguments of :func:`~ibvt_ctrl.laws.step.law_terms` that do not change from
@@ -393,9 +393,8 @@ class ControllerCore:
             lim = self.options.voltage_limit
             gains1, correction = self._observer_gains(self.observer1)
             gains2, _ = self._observer_gains(self.observer2)
-            gains_v, vis_correction = self._observer_gains(self.visual_eso)
             self._constants = {
-                "observers": (gains1, correction, gains2, gains_v, vis_correction),
+                "observers": (gains1, correction, gains2),
                 "law": (self.options.robust.layer_gain if self.modifications["scaled_layer"]
                         else 0.0,
                         matrix_components(g.matrix("Gamma1")),
@@ -424,18 +423,13 @@ class ControllerCore:
         observers at their steady-state covariance."""
         meas = np.asarray(meas, dtype=float)
         batch = meas.shape[:-1]
-        fixed = {}
-        if self.has_visual_kalman:
-            fixed["vse_x"], fixed["vse_P"] = vse_initial(meas[0:2], self.params.camera,
-                                                         self.options.kalman)
+        fixed = dict(self.visual.initial(self, meas)) if self.visual.initial else {}
         if self.has_kalman_observers:
             cov = (self.observer1.initial_covariance(batch + (2,))
                    + self.observer2.initial_covariance(batch + (2,)))
             fixed["do_cov"] = np.concatenate(cov, axis=-1)
         if self.has_reference:          # the reference starts at the first image point
             fixed["s_ref"] = meas[..., 0:2]
-        if self.has_visual_observer:    # ŝ at the first image point, η̂ = 0
-            fixed["s_hat"] = meas[..., 0:2]
         if self.has_gate_predictor:     # the gate's predictor at the first image point
             fixed["g_hat"] = meas[..., 0:2]
         if self.gated:                  # no rejection yet, a wide gate for the transient
@@ -503,88 +497,28 @@ class ControllerCore:
                              f"a sampled controller (ControllerOptions(period=...))")
         if self._vectors is not None:
             return self._vectors
-        p, g, o = self.params, self.params.gains, self.options
-        flag = {name: 0 for name in CONTROLLER_FLAGS}
-        flag.update(bound_estimator=self.has_bound_estimator,
-                    disturbance_observers=self.has_disturbance_observers,
-                    visual_kalman=self.has_visual_kalman,
-                    kalman_observers=self.has_kalman_observers,
-                    eso_linear=(isinstance(self.observer1, DiscreteESO)
-                                and self.observer1.form != "current"),
-                    derivative_filter=self.derivative_estimate == "filter",
-                    voltage_limited=o.voltage_limit is not None,
-                    lyapunov_with_delta=self.has_bound_estimator and self.delta_bound is not None,
-                    vse_dim=self.layout.vse_dim, **self.modifications)
-        flag.update(visual_observer=self.has_visual_observer,
-                    visual_compensation=self.has_visual_compensation, gated=self.gated,
-                    gate_predictor=self.has_gate_predictor,
-                    latency_frames=self.latency_frames,
-                    gate_max_rejects=o.gate.max_rejects)
-        for b in self.layout.blocks:
-            flag[f"at_{b.name}"] = b.offset
-        for name in CONTROLLER_FLAGS:
-            if name.startswith("at_") and not self.layout.has(name[3:]):
-                flag[name] = -1
-        flags = np.array([int(flag[n]) for n in CONTROLLER_FLAGS], dtype=np.int64)
-        v = np.zeros(VECTOR_SIZE)
-        sizes = dict(CONTROLLER_VECTOR)
+        names = flag_names()
+        flag = {name: 0 for name in names}
+        offsets, sizes = vector_offsets(), dict(r for p in parts() for r in p.vector)
+        v = np.zeros(vector_size())
 
         def put(name, value):
             a = np.ravel(np.asarray(value, dtype=float))
-            v[VECTOR_OFFSETS[name]:VECTOR_OFFSETS[name] + sizes[name]] = (
+            v[offsets[name]:offsets[name] + sizes[name]] = (
                 np.broadcast_to(a, (sizes[name],)) if a.size == 1 else a)
 
-        put("lam", p.camera.focal_length)
-        put("h", p.camera.height)
-        put("pixel_pitch", p.camera.pixel_pitch)
-        put("J_bar", p.robot.J_bar_matrix)
-        put("M", p.robot.M_matrix)
-        put("B", p.robot.B_matrix)
-        put("c", p.robot.coriolis_coeff)
-        R, K1, K2 = p.motor.diagonals
-        put("R", R)
-        put("K1", K1)
-        put("K2", K2)
-        for name in ("Gamma1", "Gamma2", "W"):
-            put(name, g.matrix(name))
-        put("Gamma3", self.Gamma3)
-        put("W_inv", self.W_inv)
-        put("sigma", g.sigma)
-        put("sgn_width", g.sgn_boundary_layer)
-        put("kappa", self.rate_gain)
-        for k, obs in ((1, self.observer1), (2, self.observer2)):
-            if isinstance(obs, DiscreteESO):
-                put(f"eso{k}_gains", (obs.l1, obs.l2 / obs.period))
-                put(f"eso{k}_Ad", obs.Ad)
-                put(f"eso{k}_Bd", obs.Bd)
-            elif isinstance(obs, KalmanDisturbanceObserver):
-                put(f"do{k}", (obs.r / obs.period,) + tuple(obs.q))
-        if self.has_visual_kalman:
-            vp = o.kalman
-            put("vse_q", vp.q_theta)
-            put("vse_r", (vp.pixel_noise_px * p.camera.pixel_pitch) ** 2)
-        put("filter_rate", 1.0 / self.filter_tc)
-        put("voltage_limit", np.inf if o.voltage_limit is None else o.voltage_limit)
-        if self.delta_bound is not None:
-            put("delta_bound", self.delta_bound)
-        rob = o.robust
-        if self.visual_eso is not None:
-            put("vis_gains", (self.visual_eso.l1, self.visual_eso.l2 / self.visual_eso.period))
-            put("vis_Ad", self.visual_eso.Ad)
-            put("vis_Bd", self.visual_eso.Bd)
-        put("delta_max", rob.delta_max)
-        put("leakage", rob.leakage)
-        put("dead_zone", p.camera.from_px(rob.dead_zone_px))
-        put("ref_gain", rob.reference_gain)
-        put("ref_speed", p.camera.from_px(rob.reference_speed_px))
-        put("w_max", self.wheel_speed_limit)
-        put("layer_gain", rob.layer_gain)
-        put("gate", p.camera.from_px(o.gate.gate_px))
-        put("gate_chi2", o.gate.chi2)
-        put("gate_sigmas", o.gate.gate_sigmas)
-        if self.gate_eso is not None:
-            put("gate_gains", (self.gate_eso.l1, self.gate_eso.l2 / self.gate_eso.period))
-        put("gate_forget", min(1.0, o.period / o.gate.scale_time_s))
+        for part in parts():                # each part's flags and numbers
+            if part.configure is not None:
+                part.configure(self, flag, put)
+        flag["work_size"] = 1
+        if self.visual.configure is not None:   # the visual estimator's, for its controllers
+            self.visual.configure(self, flag, put)
+        flag["visual_estimator"] = self.visual.index
+        for name in names:                  # the offsets of the blocks (-1: absent)
+            if name.startswith("at_"):
+                flag[name] = self.layout.offset(name[3:])
+        flags = np.array([int(flag[n]) for n in names], dtype=np.int64)
+        assert flags[F_VISUAL_ESTIMATOR] == self.visual.index and flags[F_WORK_SIZE] >= 1
         flags.setflags(write=False)
         v.setflags(write=False)
         self._vectors = (flags, v)

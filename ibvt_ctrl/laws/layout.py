@@ -14,60 +14,23 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .parts.base import state_blocks
+from .parts.kalman_vse import VSE_STATE_LABELS
+
 __all__ = ["STATE_BLOCKS", "VSE_STATE_LABELS", "StateBlock", "ControllerLayout"]
 
-#: Names of the Kalman VSE's state entries (the first 4 or 6 are used).
-VSE_STATE_LABELS = ("x", "y", "theta1", "theta2", "theta_dot1", "theta_dot2")
-
-
-def _vse_x_names(dims):
-    return tuple(f"vse_{a}" for a in VSE_STATE_LABELS[:dims["vse"]])
-
-
-def _vse_P_names(dims):
-    n = dims["vse"]
-    return tuple(f"vse_P{i}{j}" for i in range(n) for j in range(n))
-
-
-def _w_hist_names(dims):
-    return tuple(f"{a}_lag{i + 1}" for i in range(dims["latency"]) for a in ("w1", "w2", "dt"))
-
-
-def _do_cov_names(dims):
-    return tuple(f"{o}_{c}{k}" for o in ("eso1", "eso2") for c in ("p11", "p12", "p22")
-                 for k in (1, 2))
-
-
-#: The blocks of a controller state, in order: (block, the part that needs it, names of
-#: its entries as a tuple or as a function of the Kalman VSE's state dimension n).
-#: Parts: ``bound_estimator`` (δ̂, eq. 19), ``reference_trajectory`` (s_r) and
-#: ``visual_observer`` (ŝ, η̂ of the visual ESO) of :mod:`.robust`,
-#: ``visual_kalman`` (the Kalman VSE),
+#: The blocks of a controller state of the built-in parts, in order: (block, the sub-part
+#: that needs it, names of its entries as a tuple or as a function of ``dims``). Each part
+#: of :mod:`ibvt_ctrl.laws.parts` owns its rows (:func:`~ibvt_ctrl.laws.parts.base.
+#: state_blocks` is the table with the parts registered since). Sub-parts:
+#: ``bound_estimator`` (δ̂, eq. 19), ``reference_trajectory`` (s_r), ``visual_observer``
+#: (ŝ, η̂ of robust-eso's visual ESO), ``visual_kalman`` (the Kalman VSE),
 #: ``disturbance_observers`` (ESOs 25, 34 or Kalman observers), ``kalman_observers``
 #: (their covariances), ``None`` (every controller: the derivative-estimate memories),
-#: ``measurement_gate`` (the rejections in a row of the gated measurement path) and
-#: ``latency_compensation`` (the wheel speeds and intervals of the last N frames) of
-#: :mod:`.measurement`. A block of sizes that depend on the options takes ``dims``:
-#: ``{"vse": n, "latency": N}``.
-STATE_BLOCKS = (
-    ("delta_hat", "bound_estimator", ("delta_hat1", "delta_hat2")),
-    ("s_ref", "reference_trajectory", ("s_ref1", "s_ref2")),
-    ("s_hat", "visual_observer", ("s_hat1", "s_hat2")),
-    ("eta_hat", "visual_observer", ("eta_hat1", "eta_hat2")),
-    ("vse_x", "visual_kalman", _vse_x_names),
-    ("vse_P", "visual_kalman", _vse_P_names),
-    ("x1_hat", "disturbance_observers", ("x1_hat1", "x1_hat2")),
-    ("eps_hat", "disturbance_observers", ("eps_hat1", "eps_hat2")),
-    ("z1_hat", "disturbance_observers", ("z1_hat1", "z1_hat2")),
-    ("d_hat", "disturbance_observers", ("d_hat1", "d_hat2")),
-    ("do_cov", "kalman_observers", _do_cov_names),
-    ("w_mem", None, ("w_mem1", "w_mem2")),
-    ("tau_mem", None, ("tau_mem1", "tau_mem2")),
-    ("gate_count", "measurement_gate", ("gate_rejects", "gate_scale", "gate_gap")),
-    ("g_hat", "gate_predictor", ("g_hat1", "g_hat2")),
-    ("g_eta", "gate_predictor", ("g_eta1", "g_eta2")),
-    ("w_hist", "latency_compensation", _w_hist_names),
-)
+#: ``measurement_gate`` (the gate's statistics), ``gate_predictor`` and
+#: ``latency_compensation`` (the wheel speeds and intervals of the last N frames). A block
+#: of sizes that depend on the options takes ``dims``: ``{"vse": n, "latency": N}``.
+STATE_BLOCKS = state_blocks()
 
 #: Block names in table order.
 STATE_BLOCK_NAMES = tuple(b[0] for b in STATE_BLOCKS)
@@ -103,13 +66,14 @@ class ControllerLayout:
     """
 
     def __init__(self, parts, vse_dim: int = 4, latency_frames: int = 0):
-        known = {needs for _, needs, _ in STATE_BLOCKS if needs is not None}
+        table = state_blocks()
+        known = {needs for _, needs, _ in table if needs is not None}
         unknown = set(parts) - known
         if unknown:
             raise ValueError(f"controller parts {sorted(unknown)} are not among "
                              f"{sorted(known)}")
         blocks, offset = [], 0
-        for name, needs, names in STATE_BLOCKS:
+        for name, needs, names in table:
             if needs is not None and needs not in parts:
                 continue
             labels = tuple(names({"vse": vse_dim, "latency": latency_frames})

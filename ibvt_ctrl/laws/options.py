@@ -30,12 +30,17 @@ class ControllerKind:
     robust : bool
         The modifications of :mod:`.robust` are on by default (each ``ControllerOptions``
         field of :data:`~ibvt_ctrl.laws.robust.MODIFICATIONS` left at None).
+    visual_estimator : str or None
+        A registered visual estimator (:func:`~ibvt_ctrl.laws.parts.register_visual_estimator`)
+        for the law's image point, for a kind without the Kalman VSE and the visual
+        observer (None: those decide, or none).
     """
 
     bound_estimator: bool
     disturbance_observers: bool
     visual_kalman: bool
     robust: bool = False
+    visual_estimator: str | None = None
 
 
 #: name -> what the controller is made of.

@@ -1,0 +1,261 @@
+"""The law: one evaluation of eqs. 15–41 (:func:`law_terms`), its sampled call and outputs.
+
+:func:`law_terms` is one evaluation of the law: the virtual wheel-speed command, the
+torque command, the voltage law, the voltage limit and the known terms the observers are
+told, with the sampled torque-loop observers' corrections where they belong in that order
+(:func:`observer_correction`). :class:`~ibvt_ctrl.laws.controller.ControllerCore` calls it
+with numpy arrays (continuous blocks, linearization, batch axes); the sampled step calls it
+on one run through :func:`law_sampled`, which reads the controller's model and gains from
+the float vector. The part owns those rows of the vector (the controller's model of the
+camera, robot and motor, its gains, the voltage limit) and the law's flags.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ...kernels import kernel
+from ..backstepping import (
+    error_feedback,
+    lyapunov_components,
+    observer_known_terms,
+    torque_command,
+    transposed_product,
+    voltage_command,
+    wheel_speed_command,
+)
+from ..eso import eso_correct
+from ..kalman import do_correct
+from ..options import CONTROLLER_OUTPUTS
+from ..robust import command_scale
+from .base import Part, register_part
+
+__all__ = ["PART", "CORRECTION_NONE", "CORRECTION_ESO", "CORRECTION_KALMAN", "N_LAW_OUTPUTS",
+           "command_rate", "saturate", "observer_correction", "law_terms", "law_sampled",
+           "law_outputs", "pair", "quad"]
+
+def _configure(core, flag, put):
+    p, g, o = core.params, core.params.gains, core.options
+    flag.update(voltage_limited=o.voltage_limit is not None,
+                lyapunov_with_delta=core.has_bound_estimator and core.delta_bound is not None,
+                scaled_layer=core.modifications["scaled_layer"],
+                command_limits=core.modifications["command_limits"])
+    put("lam", p.camera.focal_length)
+    put("h", p.camera.height)
+    put("pixel_pitch", p.camera.pixel_pitch)
+    put("J_bar", p.robot.J_bar_matrix)
+    put("M", p.robot.M_matrix)
+    put("B", p.robot.B_matrix)
+    put("c", p.robot.coriolis_coeff)
+    R, K1, K2 = p.motor.diagonals
+    put("R", R)
+    put("K1", K1)
+    put("K2", K2)
+    for name in ("Gamma1", "Gamma2", "W"):
+        put(name, g.matrix(name))
+    put("Gamma3", core.Gamma3)
+    put("W_inv", core.W_inv)
+    put("sigma", g.sigma)
+    put("sgn_width", g.sgn_boundary_layer)
+    put("kappa", core.rate_gain)
+    put("voltage_limit", np.inf if o.voltage_limit is None else o.voltage_limit)
+    if core.delta_bound is not None:
+        put("delta_bound", core.delta_bound)
+    put("w_max", core.wheel_speed_limit)
+    put("layer_gain", o.robust.layer_gain)
+
+
+#: The law's flags and float entries: the controller's model (camera, robot, motor), its
+#: gains (W⁻¹ and κ derived), the voltage limit, the true δ bound of the diagnostic V,
+#: robust-eso's command limit and scaled layer.
+PART = Part(
+    "law",
+    flags=("voltage_limited", "lyapunov_with_delta", "scaled_layer", "command_limits"),
+    vector=(("lam", 1), ("h", 1), ("pixel_pitch", 1), ("J_bar", 4), ("M", 4), ("B", 4),
+            ("c", 1), ("R", 2), ("K1", 2), ("K2", 2), ("Gamma1", 4), ("Gamma2", 4),
+            ("Gamma3", 4), ("W", 4), ("W_inv", 4), ("sigma", 1), ("sgn_width", 1),
+            ("kappa", 2), ("voltage_limit", 1), ("delta_bound", 2), ("w_max", 1),
+            ("layer_gain", 1)),
+    configure=_configure)
+_AT = register_part(PART)
+F_LIMITED = _AT.flags["voltage_limited"]
+F_WITH_DELTA = _AT.flags["lyapunov_with_delta"]
+F_SCALED_LAYER = _AT.flags["scaled_layer"]
+F_CMD_LIMITS = _AT.flags["command_limits"]
+(V_LAM, V_H, V_PITCH, V_JBAR, V_M, V_B, V_C, V_R, V_K1, V_K2, V_GAMMA1, V_GAMMA2, V_GAMMA3,
+ V_W, V_W_INV, V_SIGMA, V_SGN_WIDTH, V_KAPPA, V_LIMIT, V_DELTA, V_W_MAX,
+ V_LAYER_GAIN) = (_AT.vector[name] for name, _ in PART.vector)
+
+#: Outputs of every controller (``CONTROLLER_OUTPUTS``); a visual estimator may add some.
+N_LAW_OUTPUTS = len(CONTROLLER_OUTPUTS)
+
+#: Observer corrections inside :func:`law_terms`: none (continuous time, or the ESOs'
+#: predictor forms), the ESO current form, the Kalman disturbance observer.
+CORRECTION_NONE, CORRECTION_ESO, CORRECTION_KALMAN = 0, 1, 2
+
+
+@kernel
+def pair(v, i):
+    """``(v[i], v[i + 1])`` (a kernel)."""
+    return (v[i], v[i + 1])
+
+
+@kernel
+def quad(v, i):
+    """``(v[i], …, v[i + 3])``, a row-major 2 × 2 matrix (a kernel)."""
+    return (v[i], v[i + 1], v[i + 2], v[i + 3])
+
+
+@kernel
+def command_rate(command, memory, gain):
+    """Estimate of ϖ̇_d or τ̇_d, ``(c - m)·gain`` (a kernel, elementwise): the command
+    filter ``ṁ = (c - m)/T_f`` (gain 1/T_f) or the backward difference (memory: the last
+    command, gain 1/Δt)."""
+    return (command - memory) * gain
+
+
+@kernel
+def saturate(u, limit):
+    """The symmetric voltage limit, ``min(max(u, -limit), limit)`` (a kernel, elementwise)."""
+    return np.minimum(np.maximum(u, -limit), limit)
+
+
+@kernel
+def observer_correction(x1, x2, y, cov, gains, correction):
+    """A sampled observer's correction with this frame's measurement ``y`` of x1 (a
+    kernel, both channels): none, the ESO current form (``gains = (l1, l2/Ts)``) or the
+    Kalman disturbance observer (``gains = (r/Ts, -)``, covariance ``cov`` = ``(p11,
+    p12, p22)`` per channel). Returns the posterior ``x̂1, x̂2, cov``."""
+    if correction == CORRECTION_ESO:
+        a1, b1 = eso_correct(x1[0], x2[0], y[0], gains[0], gains[1])
+        a2, b2 = eso_correct(x1[1], x2[1], y[1], gains[0], gains[1])
+        return (a1, a2), (b1, b2), cov
+    if correction == CORRECTION_KALMAN:
+        a1, b1, p11a, p12a, p22a = do_correct(x1[0], x2[0], y[0], cov[0][0], cov[1][0],
+                                              cov[2][0], gains[0])
+        a2, b2, p11b, p12b, p22b = do_correct(x1[1], x2[1], y[1], cov[0][1], cov[1][1],
+                                              cov[2][1], gains[0])
+        return (a1, a2), (b1, b2), ((p11a, p11b), (p12a, p12b), (p22a, p22b))
+    return x1, x2, cov
+
+
+@kernel
+def law_terms(s, Z, w, tau, sr, sr_dot, delta_hat, theta_hat, eta, eta_on, x1, x2, z1, z2,
+              cov1, cov2, w_mem, tau_mem, gain, compensation, observers, correction, lam,
+              sgn_width, layer_gain, Gamma1, Gamma2, Gamma3, J_bar, M, c, B, R, K1, K2, kappa,
+              sigma, eso1, eso2, w_max, limit, limited):
+    """One evaluation of the law, in components (a kernel; arrays broadcast).
+
+    Parameters
+    ----------
+    s : 2 components
+        Image point used by the law (measured, or a visual estimator's ŝ) [m].
+    sr, sr_dot : 2 components
+        The point the law tracks [m] (s_d, or robust-eso's reference s_r) and its
+        velocity ṡ_r fed forward [m/s] (zero for s_d).
+    Z : float
+        Depth used by the law [m].
+    w, tau : 2 components
+        Measured wheel speeds [rad/s] and torques [N·m].
+    delta_hat, theta_hat : 2 components
+        δ̂ (eq. 18) and θ̂ (the VSE's feed-forward) [m/s]; ``compensation`` picks one.
+    eta, eta_on : 2 components, bool
+        A visual estimator's estimate η̂ of the target's image velocity [m/s], fed forward
+        when ``eta_on`` (robust-eso's visual observer).
+    x1, x2, z1, z2 : 2 components
+        Observer states (priors in sampled time; ignored without ``observers``).
+    cov1, cov2 : 3 × 2 components
+        Kalman disturbance observers' ``(p11, p12, p22)`` per channel.
+    w_mem, tau_mem : 2 components
+        Memories of the derivative estimates; ``gain`` turns ``command - memory`` into
+        the derivative (:func:`command_rate`).
+    compensation : int
+        ``COMPENSATION_NONE``, ``_SGN`` (eq. 18) or ``_THETA``.
+    observers : bool
+        ESOs' estimates and the σ terms in the law (eqs. 27, 29, 37).
+    correction : int
+        :data:`CORRECTION_NONE`, ``_ESO`` (current form: ``eso1``/``eso2`` = ``(l1,
+        l2/Ts)``) or ``_KALMAN`` (``eso1``/``eso2`` = ``(r/Ts, ...)``).
+    lam, sgn_width, Gamma1..3, J_bar, M, c, B, R, K1, K2, kappa, sigma
+        The controller's model and gains (matrices row-major, motor values per channel).
+    w_max : float
+        robust-eso's cap on ϖ_d [rad/s] (inf without it).
+    limit, limited : float, bool
+        The voltage limit [V] and whether it applies.
+
+    Returns
+    -------
+    tuple
+        ``(e1, Φ, J, ϖ_d, ϖ̇_d, e2, x̂1, x̂2, cov1, τ_d, τ̇_d, e3, ẑ1, ẑ2, cov2, u_cmd, u,
+        known1, known2)``, the observer entries posterior where corrected; e1 is
+        ``s - sr``. J is not checked: a caller tests ``det J = 0``.
+    """
+    ff = (-sr_dot[0], -sr_dot[1])
+    if eta_on:
+        ff = (eta[0] - sr_dot[0], eta[1] - sr_dot[1])
+    e1, Phi, J, w_d = wheel_speed_command(s, sr, Z, lam, compensation, delta_hat, theta_hat,
+                                          sgn_width, Gamma1, J_bar, ff, layer_gain)
+    scale = command_scale(w_d, w_max)    # robust-eso's command limits (1 without them)
+    w_d = (w_d[0] * scale, w_d[1] * scale)
+    e2 = (w[0] - w_d[0], w[1] - w_d[1])
+    w_d_dot = (command_rate(w_d[0], w_mem[0], gain), command_rate(w_d[1], w_mem[1], gain))
+    x1, x2, cov1 = observer_correction(x1, x2, e2, cov1, eso1, correction)
+    feedback2 = error_feedback(e2, Gamma2, transposed_product(J, e1), x2, observers, sigma)
+    tau_d = torque_command(w, w_d_dot, feedback2, M, c)
+    e3 = (tau[0] - tau_d[0], tau[1] - tau_d[1])
+    tau_d_dot = (command_rate(tau_d[0], tau_mem[0], gain),
+                 command_rate(tau_d[1], tau_mem[1], gain))
+    z1, z2, cov2 = observer_correction(z1, z2, e3, cov2, eso2, correction)
+    feedback3 = error_feedback(e3, Gamma3, transposed_product(B, e2), z2, observers, sigma)
+    u_cmd = voltage_command(tau, w, tau_d_dot, feedback3, R, K1, K2, kappa)
+    if limited:
+        u = (saturate(u_cmd[0], limit), saturate(u_cmd[1], limit))
+    else:
+        u = u_cmd
+    known1, known2 = observer_known_terms(feedback2, feedback3, e3, B, u, u_cmd, K2, kappa)
+    return (e1, Phi, J, w_d, w_d_dot, e2, x1, x2, cov1, tau_d, tau_d_dot, e3, z1, z2, cov2,
+            u_cmd, u, known1, known2)
+
+
+@kernel
+def law_sampled(flags, cv, s, Z, w, tau, sr, sr_dot, delta_hat, theta_hat, compensation, eta,
+                eta_on, obs, mem):
+    """:func:`law_terms` on one run of the sampled step (a kernel): the model and gains
+    from the float vector ``cv``, the observers' priors and gains ``obs`` (from
+    :func:`~ibvt_ctrl.laws.parts.observers.observer_priors`) and the memories ``mem``
+    (:func:`~ibvt_ctrl.laws.parts.memories.memory_priors`)."""
+    observers, correction, x1, x2, z1, z2, cov1, cov2, gains1, gains2 = obs
+    w_mem, tau_mem, gain = mem
+    w_max = np.inf
+    if flags[F_CMD_LIMITS] == 1:
+        w_max = cv[V_W_MAX]
+    layer_gain = 0.0
+    if flags[F_SCALED_LAYER] == 1:
+        layer_gain = cv[V_LAYER_GAIN]
+    return law_terms(
+        s, Z, w, tau, sr, sr_dot, delta_hat, theta_hat, eta, eta_on, x1, x2, z1, z2, cov1,
+        cov2, w_mem, tau_mem, gain, compensation, observers, correction, cv[V_LAM],
+        cv[V_SGN_WIDTH], layer_gain, quad(cv, V_GAMMA1), quad(cv, V_GAMMA2),
+        quad(cv, V_GAMMA3), quad(cv, V_JBAR), quad(cv, V_M), cv[V_C], quad(cv, V_B),
+        pair(cv, V_R), pair(cv, V_K1), pair(cv, V_K2), pair(cv, V_KAPPA), cv[V_SIGMA],
+        gains1, gains2, w_max, cv[V_LIMIT], flags[F_LIMITED] == 1)
+
+
+@kernel
+def law_outputs(out, flags, cv, terms, s_law, sd, delta_hat):
+    """The output row of ``CONTROLLER_OUTPUTS`` into ``out[:N_LAW_OUTPUTS]`` (a kernel):
+    u, the tracking error s - s_d [px] (e1 of the law is s - s_r under a reference
+    trajectory), e2, e3, δ̂, ε̂, d̂ = κẑ2, V (eq. 42) and u_cmd."""
+    (e1, Phi, J, w_d, w_d_dot, e2, x1, x2, cov1, tau_d, tau_d_dot, e3, z1, z2, cov2, u_cmd, u,
+     known1, known2) = terms
+    dtil = (0.0, 0.0)
+    with_delta = flags[F_WITH_DELTA] == 1
+    if with_delta:
+        dtil = (cv[V_DELTA] - delta_hat[0], cv[V_DELTA + 1] - delta_hat[1])
+    V = lyapunov_components(e1, e2, e3, dtil, quad(cv, V_W), with_delta)
+    pitch = cv[V_PITCH]
+    kappa = pair(cv, V_KAPPA)
+    row = (u[0], u[1], (s_law[0] - sd[0]) / pitch, (s_law[1] - sd[1]) / pitch, e2[0], e2[1],
+           e3[0], e3[1], delta_hat[0], delta_hat[1], x2[0], x2[1], kappa[0] * z2[0],
+           kappa[1] * z2[1], V, u_cmd[0], u_cmd[1])
+    for i in range(N_LAW_OUTPUTS):
+        out[i] = row[i]
