@@ -45,9 +45,18 @@ _LOCK = threading.RLock()
 _GENERATION = [0]
 
 
-def kernel(fn):
-    """Mark ``fn`` as a kernel (see the module docstring); returns ``fn`` itself."""
+def kernel(fn=None, *, inline: bool = False):
+    """Mark ``fn`` as a kernel (see the module docstring); returns ``fn`` itself.
+
+    ``@kernel(inline=True)`` marks a kernel that :func:`compiled` inlines into its callers
+    at numba's IR level (``inline="always"``) instead of compiling it as a function of its
+    own: for the thin wrappers that only sequence other kernels (the parts of the sampled
+    step and their dispatch), whose separate compilation would cost more than their code.
+    The arithmetic is the same either way."""
+    if fn is None:
+        return lambda f: kernel(f, inline=inline)
     fn.__ibvt_kernel__ = True
+    fn.__ibvt_inline__ = bool(inline)
     return fn
 
 
@@ -174,7 +183,9 @@ def compiled(fn, *, parallel: bool = False):
         clone.__qualname__ = f"{fn.__qualname__}_{variant}{digest}"
         clone.__module__ = fn.__module__
         clone.__doc__ = fn.__doc__
-        jit = numba.njit(cache=True, error_model="numpy", parallel=parallel, nogil=True)(clone)
+        inline = "always" if getattr(fn, "__ibvt_inline__", False) else "never"
+        jit = numba.njit(cache=True, error_model="numpy", parallel=parallel, nogil=True,
+                         inline=inline)(clone)
         _COMPILED[key] = jit
         return jit
 

@@ -3,10 +3,10 @@
 :class:`ControllerCore` strings the steps of :mod:`.backstepping` together with the bound
 estimator (eq. 19), the two ESOs (eqs. 25, 34) and the derivative estimates of ϖ_d and τ_d.
 The python-control blocks, the sampled engines (compiled or run as Python) and the
-analyses all call it; its evaluation is :func:`~ibvt_ctrl.laws.step.law_terms` and its
+analyses all call it; its evaluation is :func:`~ibvt_ctrl.laws.parts.law.law_terms` and its
 sampled step :func:`~ibvt_ctrl.laws.step.controller_step` (kernels), so each equation and
 the order of the steps live in one place. Its state layout comes from the table
-:data:`~ibvt_ctrl.laws.layout.STATE_BLOCKS`.
+:func:`~ibvt_ctrl.laws.parts.base.state_blocks`.
 
 Controllers (``CONTROLLERS``):
 
@@ -34,18 +34,17 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..kernels import components, matrix_components, stack
+from ..kernels import components, stack
 from ..model.camera import check_image_point
 from ..params import Parameters
 from .backstepping import (
     COMPENSATION_NONE,
     COMPENSATION_SGN,
     COMPENSATION_THETA,
-    bound_rate,
     lyapunov,
     motor_zoh_rate_gain,
 )
-from .eso import DiscreteESO, eso_rhs
+from .eso import DiscreteESO
 from .kalman import KalmanDisturbanceObserver, vse_dim
 from .layout import ControllerLayout
 from .options import (
@@ -66,11 +65,9 @@ from .parts.base import (
     vector_size,
     visual_estimator,
 )
-from .robust import bounded_rate, reference_velocity
+from .parts.law import law_constants
+from .robust import reference_velocity
 from .step import (
-    CORRECTION_ESO,
-    CORRECTION_KALMAN,
-    CORRECTION_NONE,
     bound_estimate_step,
     command_rate,
     controller_step,
@@ -150,7 +147,7 @@ class ControllerCore:
         The controller's parts (:class:`ControllerKind`; Kalman observers: the
         ``"kalman-vse"`` controller with ``kalman.disturbance_observer = "kalman"``).
     layout : ControllerLayout
-        Its state blocks (:data:`~ibvt_ctrl.laws.layout.STATE_BLOCKS`); ``state_names``.
+        Its state blocks (:func:`~ibvt_ctrl.laws.parts.base.state_blocks`); ``state_names``.
     sampled : bool
         A sampled controller (``options.period``), else continuous.
 
@@ -297,20 +294,10 @@ class ControllerCore:
             return float(np.exp(-dt / self.filter_tc))
         return 0.0
 
-    def _observer_gains(self, observer):
-        """``(gain pair for law_terms, correction kind)`` of a sampled observer."""
-        if observer is None:
-            return (0.0, 0.0), CORRECTION_NONE
-        if isinstance(observer, KalmanDisturbanceObserver):
-            return (observer.r / observer.period, 0.0), CORRECTION_KALMAN
-        if observer.form == "current":
-            return (observer.l1, observer.l2 / observer.period), CORRECTION_ESO
-        return (0.0, 0.0), CORRECTION_NONE
-
     # ----------------------------------------------------------------- evaluation
     def evaluate(self, state, meas, *, elapsed: float | None = None,
                  image: bool = True) -> LawTerms:
-        """All terms of the law at one instant (:func:`~ibvt_ctrl.laws.step.law_terms`),
+        """All terms of the law at one instant (:func:`~ibvt_ctrl.laws.parts.law.law_terms`),
         from the controller state and the measurement vector (``CONTROLLER_INPUTS``); a
         sampled controller's observers corrected with this frame's measurement.
 
@@ -384,27 +371,11 @@ class ControllerCore:
             image_error=np.asarray(s, dtype=float) - np.asarray(sd, dtype=float), **vis.extras)
 
     def _law_constants(self) -> dict:
-        """The arguments of :func:`~ibvt_ctrl.laws.step.law_terms` that do not change from
-        one call to the next (gains, model matrices, observer gains, limits), built once:
-        rebuilding them took a third of :meth:`evaluate` on one instant."""
+        """The arguments of :func:`~ibvt_ctrl.laws.parts.law.law_terms` that do not change
+        from one call to the next, built once (:func:`~ibvt_ctrl.laws.parts.law.
+        law_constants`)."""
         if self._constants is None:
-            p, g = self.params, self.params.gains
-            R, K1, K2 = p.motor.diagonals
-            lim = self.options.voltage_limit
-            gains1, correction = self._observer_gains(self.observer1)
-            gains2, _ = self._observer_gains(self.observer2)
-            self._constants = {
-                "observers": (gains1, correction, gains2),
-                "law": (self.options.robust.layer_gain if self.modifications["scaled_layer"]
-                        else 0.0,
-                        matrix_components(g.matrix("Gamma1")),
-                        matrix_components(g.matrix("Gamma2")),
-                        matrix_components(self.Gamma3), matrix_components(p.robot.J_bar_matrix),
-                        matrix_components(p.robot.M_matrix), p.robot.coriolis_coeff,
-                        matrix_components(p.robot.B_matrix), _channels(R), _channels(K1),
-                        _channels(K2), _channels(self.rate_gain), g.sigma),
-                "limits": (self.wheel_speed_limit, np.inf if lim is None else lim,
-                           lim is not None)}
+            self._constants = law_constants(self)
         return self._constants
 
     def evaluate_cached(self, state, meas) -> LawTerms:
@@ -423,21 +394,12 @@ class ControllerCore:
         observers at their steady-state covariance."""
         meas = np.asarray(meas, dtype=float)
         batch = meas.shape[:-1]
-        fixed = dict(self.visual.initial(self, meas)) if self.visual.initial else {}
-        if self.has_kalman_observers:
-            cov = (self.observer1.initial_covariance(batch + (2,))
-                   + self.observer2.initial_covariance(batch + (2,)))
-            fixed["do_cov"] = np.concatenate(cov, axis=-1)
-        if self.has_reference:          # the reference starts at the first image point
-            fixed["s_ref"] = meas[..., 0:2]
-        if self.has_gate_predictor:     # the gate's predictor at the first image point
-            fixed["g_hat"] = meas[..., 0:2]
-        if self.gated:                  # no rejection yet, a wide gate for the transient
-            if self.has_visual_kalman:  # the mean NIS per degree of freedom, started wide
-                wide = (self.options.gate.initial_scale_px / self.options.kalman.pixel_noise_px) ** 2
-            else:                       # σ̂² of the innovations [m²], started wide
-                wide = self.params.camera.from_px(self.options.gate.initial_scale_px) ** 2
-            fixed["gate_count"] = np.broadcast_to([0.0, wide, 0.0], batch + (3,))
+        fixed = {}
+        for part in parts():
+            if part.initial is not None:
+                fixed.update(part.initial(self, meas))
+        if self.visual.initial is not None:
+            fixed.update(self.visual.initial(self, meas))
         join = self.layout.join
         state = join(fixed, batch)
         # Two passes: the first finds ϖ_d (independent of the memories), the second τ_d.
@@ -456,36 +418,20 @@ class ControllerCore:
                              f"use step")
         t = self.evaluate(state, meas) if terms is None else terms
         blocks = self.layout.split(state)
-        gain = self.derivative_gain()
-        rates = dict(w_mem=command_rate(t.w_d, blocks["w_mem"], gain),
-                     tau_mem=command_rate(t.tau_d, blocks["tau_mem"], gain))
-        g = self.params.gains
-        if self.has_bound_estimator:
-            rates["delta_hat"] = bound_rate(t.Phi, t.e1, self.W_inv)
-            if self.modifications["bounded_adaptation"]:
-                rob = self.options.robust
-                rates["delta_hat"] = stack(*bounded_rate(
-                    components(blocks["delta_hat"]), components(rates["delta_hat"]),
-                    components(t.e1), self.params.camera.from_px(rob.dead_zone_px),
-                    rob.leakage, rob.delta_max))
-        if self.has_reference:
-            rates["s_ref"] = t.s_ref_dot
-        if self.has_visual_observer:
-            s = np.asarray(meas, dtype=float)[..., 0:2]
-            known = np.einsum("...ij,...j->...i", t.J, np.asarray(meas, dtype=float)[..., 3:5])
-            rates["s_hat"], rates["eta_hat"] = eso_rhs(t.s_hat, t.eta_hat, s, known,
-                                                       self.options.robust.visual_bandwidth)
-        if self.has_disturbance_observers:
-            rates["x1_hat"], rates["eps_hat"] = eso_rhs(t.x1_hat, t.eps_hat, t.e2, t.known1,
-                                                        g.rho1)
-            rates["z1_hat"], rates["d_hat"] = eso_rhs(t.z1_hat, t.d_hat, t.e3, t.known2,
-                                                      g.rho2)
+        rates = {}
+        for part in parts():                # each part's rates (eqs. 19, 25, 34, filters)
+            if part.rates is not None:
+                rates.update(part.rates(self, t, blocks, meas))
+        if self.visual.rates is not None:
+            rates.update(self.visual.rates(self, t, blocks, meas))
         return self.layout.join(rates)
 
     def kernel_vectors(self):
         """The controller as the flat vectors of the step kernel: integer flags and block
-        offsets (:data:`~ibvt_ctrl.laws.step.CONTROLLER_FLAGS`) and floats
-        (:data:`~ibvt_ctrl.laws.step.CONTROLLER_VECTOR`). Read-only, built once.
+        offsets (:func:`~ibvt_ctrl.laws.parts.base.flag_names`) and floats
+        (:func:`~ibvt_ctrl.laws.parts.base.vector_rows`), each part filling its own rows
+        (``Part.configure``; the visual estimator's only for its controllers). Read-only,
+        built once.
 
         Raises
         ------
@@ -590,8 +536,8 @@ class ControllerCore:
         d_hat = self.rate_gain * terms.d_hat
         parts = [terms.u, e1_px, terms.e2, terms.e3, delta, terms.eps_hat, d_hat,
                  V[..., None], terms.u_cmd]
-        if self.has_visual_kalman:
-            parts += [terms.vse_x[2:4], cam.to_px(terms.vse_x[0:2])]
+        if self.visual.output_values is not None:
+            parts += self.visual.output_values(self, terms)
         return np.concatenate(parts, axis=-1)
 
     def measurement_is_valid(self, meas) -> bool:
@@ -599,12 +545,6 @@ class ControllerCore:
         meas = np.asarray(meas, dtype=float)
         return bool(np.all(np.isfinite(meas)) and np.all(meas[..., 1] > 0.0)
                     and np.all(meas[..., 2] > 0.0))
-
-
-def _channels(a):
-    """A per-channel value (scalar or ``(2,)``) as two components."""
-    a = np.asarray(a, dtype=float)
-    return (a, a) if a.ndim == 0 else (a[..., 0], a[..., 1])
 
 
 def step_failure(core: ControllerCore, code: int, state, meas, image: bool = True):

@@ -76,7 +76,7 @@ def step_work_arrays(flags):
     return np.zeros(n), np.zeros((n, n))
 
 
-@kernel
+@kernel(inline=True)
 def state_is_finite(xc):
     """True if every entry of the controller state is finite (a kernel)."""
     for i in range(xc.shape[0]):

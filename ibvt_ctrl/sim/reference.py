@@ -7,7 +7,7 @@ controller through its numpy evaluation
 (:meth:`~ibvt_ctrl.laws.controller.ControllerCore.evaluate`, filterpy's Kalman filter for
 the VSE) and the state update of :func:`reference_next_state`, and the plant by the
 numpy right-hand side (:func:`~ibvt_ctrl.model.plant.plant_rhs`). It shares the law's
-kernels with the loop (:func:`~ibvt_ctrl.laws.step.law_terms` through ``evaluate``), so it
+kernels with the loop (:func:`~ibvt_ctrl.laws.parts.law.law_terms` through ``evaluate``), so it
 checks the loop's step order, camera, state update, Kalman VSE (filterpy's) and plant
 integration, not the law's equations (those are tested on their own, against the paper's
 formulas, in ``tests/test_laws.py``). It is slow (1.7–1.8 s for a 20 s run) and exists to

@@ -7,8 +7,8 @@ and the bounded adaptation's entries of the float vector.
 """
 from __future__ import annotations
 
-from ...kernels import kernel
-from ..backstepping import bound_rate_components
+from ...kernels import components, kernel, stack
+from ..backstepping import bound_rate, bound_rate_components
 from ..robust import bounded_bound_step, bounded_rate
 from .base import Part, register_part
 from .law import V_W_INV, pair, quad
@@ -24,12 +24,24 @@ def _configure(core, flag, put):
     put("dead_zone", core.params.camera.from_px(rob.dead_zone_px))
 
 
+def _rates(core, t, blocks, meas):
+    if not core.has_bound_estimator:
+        return {}
+    rate = bound_rate(t.Phi, t.e1, core.W_inv)
+    if core.modifications["bounded_adaptation"]:
+        rob = core.options.robust
+        rate = stack(*bounded_rate(
+            components(blocks["delta_hat"]), components(rate), components(t.e1),
+            core.params.camera.from_px(rob.dead_zone_px), rob.leakage, rob.delta_max))
+    return {"delta_hat": rate}
+
+
 PART = Part(
     "adaptation",
     blocks=(("delta_hat", "bound_estimator", ("delta_hat1", "delta_hat2")),),
     flags=("bound_estimator", "bounded_adaptation"),
     vector=(("delta_max", 2), ("leakage", 1), ("dead_zone", 1)),
-    configure=_configure)
+    configure=_configure, rates=_rates)
 _AT = register_part(PART)
 F_BOUND = _AT.flags["bound_estimator"]
 F_BOUNDED = _AT.flags["bounded_adaptation"]
@@ -45,7 +57,7 @@ def bound_estimate_step(delta_hat, rate, dt):
     return delta_hat + dt * rate
 
 
-@kernel
+@kernel(inline=True)
 def bound_prior(xc, flags):
     """``(on, δ̂)``: whether the controller adapts a bound, and δ̂ at this frame [m/s]
     (zero without it; a kernel)."""
@@ -54,7 +66,7 @@ def bound_prior(xc, flags):
     return False, (0.0, 0.0)
 
 
-@kernel
+@kernel(inline=True)
 def bound_update(xc, flags, cv, delta_hat, Phi, e1, dt):
     """δ̂ at the next frame into ``xc`` (a kernel): eq. 19, or with the bounded
     adaptation's dead zone, leakage and projection."""

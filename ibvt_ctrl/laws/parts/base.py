@@ -59,6 +59,12 @@ class Part:
         (:class:`~ibvt_ctrl.laws.controller.ControllerCore`); the flags it leaves are 0,
         the entries 0 and the offsets of blocks the controller lacks -1. A visual
         estimator's part is configured only for the controllers that have it.
+    initial : callable or None
+        ``initial(core, meas) -> dict``: its state blocks at t = 0 that are not zero, from
+        the first measurement (``(..., 9)``, ``CONTROLLER_INPUTS``).
+    rates : callable or None
+        ``rates(core, terms, blocks, meas) -> dict``: the continuous-time derivative of
+        its blocks (continuous controllers; ``terms`` of ``ControllerCore.evaluate``).
     """
 
     name: str
@@ -66,6 +72,8 @@ class Part:
     flags: tuple = ()
     vector: tuple = ()
     configure: Callable | None = field(default=None, compare=False)
+    initial: Callable | None = field(default=None, compare=False)
+    rates: Callable | None = field(default=None, compare=False)
 
 
 @dataclass(frozen=True)
@@ -119,8 +127,14 @@ class VisualEstimator:
     evaluate : callable
         ``evaluate(core, blocks, s, Z, image) -> VisualTerms``: its correction in numpy
         (the continuous blocks, the initial state, the failure messages).
+    rates : callable or None
+        ``rates(core, terms, blocks, meas) -> dict``: the continuous-time derivative of
+        its blocks (for an estimator that runs in continuous time too).
+    output_values : callable or None
+        ``output_values(core, terms) -> list of arrays``: its extra outputs in numpy
+        (``ControllerCore.outputs``), in the order of ``outputs``.
     gates_itself : bool
-        The gated measurement path takes its :func:`gate` test (no predictor of its own).
+        The gated measurement path takes its ``gate`` test (no predictor of its own).
     needs : str or None
         The sub-part name of its state blocks (None: it has none).
     """
@@ -132,6 +146,8 @@ class VisualEstimator:
     configure: Callable | None = None
     initial: Callable | None = None
     evaluate: Callable | None = None
+    rates: Callable | None = None
+    output_values: Callable | None = None
     gates_itself: bool = False
     needs: str | None = None
     index: int = field(default=-1, compare=False)
@@ -269,7 +285,7 @@ def _generate(kernel_name: str):
     src = dispatch_source(kernel_name, max(len(_ESTIMATORS), 1))
     # Compiled under this file's name: numba's disk cache needs a source file to stamp.
     exec(compile(src, __file__, "exec"), namespace)     # noqa: S102 - generated above
-    fn = kernel(namespace[f"visual_{kernel_name}"])
+    fn = kernel(namespace[f"visual_{kernel_name}"], inline=True)
     fn.__module__ = __name__
     fn.__qualname__ = f"visual_{kernel_name}_{len(_ESTIMATORS)}"
     return fn
@@ -380,32 +396,32 @@ class VisualTerms(NamedTuple):
 
 
 # --------------------------------------------------------------------------- none
-@kernel
+@kernel(inline=True)
 def _none_load(xc, flags, cv, wx, wP):
     return None
 
 
-@kernel
+@kernel(inline=True)
 def _none_motion(xc, flags, cv, wx, wP, s, Z):
     return (0.0, 0.0)
 
 
-@kernel
+@kernel(inline=True)
 def _none_gate(xc, flags, cv, wx, wP, sm):
     return False, 0.0
 
 
-@kernel
+@kernel(inline=True)
 def _none_correct(xc, flags, cv, wx, wP, sm, Zm, image):
     return 0, (sm[0], sm[1]), Zm, (0.0, 0.0), False, (0.0, 0.0), False
 
 
-@kernel
+@kernel(inline=True)
 def _none_predict(xc, flags, cv, wx, wP, s, J, w, dt, image):
     return None
 
 
-@kernel
+@kernel(inline=True)
 def _none_outputs(out, i0, flags, cv, wx, wP):
     return None
 

@@ -43,7 +43,7 @@ _PART = Part(
     vector=(("vse_q", 1), ("vse_r", 1)))
 
 
-@kernel
+@kernel(inline=True)
 def _load(xc, flags, cv, wx, wP):
     """The prior x, P from the controller state into the work arrays."""
     n = flags[F_VSE_DIM]
@@ -55,19 +55,19 @@ def _load(xc, flags, cv, wx, wP):
             wP[i, j] = xc[b + n * i + j]
 
 
-@kernel
+@kernel(inline=True)
 def _motion(xc, flags, cv, wx, wP, s, Z):
     """The prior θ̂ as an image velocity, Φ(s)θ̂ [m/s]."""
     pm = jacobian_entries(s[0], s[1], Z, cv[V_LAM], quad(cv, V_JBAR))
     return (pm[0] * wx[2] + pm[1] * wx[3], pm[2] * wx[2])
 
 
-@kernel
+@kernel(inline=True)
 def _gate(xc, flags, cv, wx, wP, sm):
     return True, vse_innovation_distance(wx, wP, sm[0], sm[1], cv[V_VSE_R])
 
 
-@kernel
+@kernel(inline=True)
 def _correct(xc, flags, cv, wx, wP, sm, Zm, image):
     """The Joseph-form correction with a fresh point; status 7 for an estimate at or above
     the horizon."""
@@ -79,7 +79,7 @@ def _correct(xc, flags, cv, wx, wP, sm, Zm, image):
             (0.0, 0.0), False)
 
 
-@kernel
+@kernel(inline=True)
 def _predict(xc, flags, cv, wx, wP, s, J, w, dt, image):
     """The prediction over the interval, back into the controller state."""
     vse_predict_entries(wx, wP, w[0], w[1], dt, cv[V_VSE_Q], cv[V_LAM], cv[V_H],
@@ -93,7 +93,7 @@ def _predict(xc, flags, cv, wx, wP, s, J, w, dt, image):
             xc[b + n * i + j] = wP[i, j]
 
 
-@kernel
+@kernel(inline=True)
 def _outputs(out, i0, flags, cv, wx, wP):
     """``VSE_OUTPUTS``: θ̂ [m/s] and ŝ [px] (posterior)."""
     pitch = cv[V_PITCH]
@@ -130,12 +130,16 @@ def _evaluate(core, blocks, s, Z, image):
                        extras={"vse_x": vse_x, "vse_P": vse_P})
 
 
+def _output_values(core, t):
+    return [t.vse_x[2:4], core.params.camera.to_px(t.vse_x[0:2])]
+
+
 ESTIMATOR = VisualEstimator(
     "kalman-vse", _PART,
     kernels={"load": _load, "motion": _motion, "gate": _gate, "correct": _correct,
              "predict": _predict, "outputs": _outputs},
     outputs=VSE_OUTPUTS, configure=_configure, initial=_initial, evaluate=_evaluate,
-    gates_itself=True, needs="visual_kalman")
+    output_values=_output_values, gates_itself=True, needs="visual_kalman")
 _AT = register_visual_estimator(ESTIMATOR)
 F_VSE_DIM = _AT.flags["vse_dim"]
 AT_VSE_X = _AT.flags["at_vse_x"]

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ...kernels import kernel
+from ...kernels import kernel, matrix_components
 from ..backstepping import (
     error_feedback,
     lyapunov_components,
@@ -24,14 +24,14 @@ from ..backstepping import (
     wheel_speed_command,
 )
 from ..eso import eso_correct
-from ..kalman import do_correct
+from ..kalman import KalmanDisturbanceObserver, do_correct
 from ..options import CONTROLLER_OUTPUTS
 from ..robust import command_scale
 from .base import Part, register_part
 
 __all__ = ["PART", "CORRECTION_NONE", "CORRECTION_ESO", "CORRECTION_KALMAN", "N_LAW_OUTPUTS",
            "command_rate", "saturate", "observer_correction", "law_terms", "law_sampled",
-           "law_outputs", "pair", "quad"]
+           "law_outputs", "pair", "quad", "observer_gains", "law_constants"]
 
 def _configure(core, flag, put):
     p, g, o = core.params, core.params.gains, core.options
@@ -93,13 +93,13 @@ N_LAW_OUTPUTS = len(CONTROLLER_OUTPUTS)
 CORRECTION_NONE, CORRECTION_ESO, CORRECTION_KALMAN = 0, 1, 2
 
 
-@kernel
+@kernel(inline=True)
 def pair(v, i):
     """``(v[i], v[i + 1])`` (a kernel)."""
     return (v[i], v[i + 1])
 
 
-@kernel
+@kernel(inline=True)
 def quad(v, i):
     """``(v[i], …, v[i + 3])``, a row-major 2 × 2 matrix (a kernel)."""
     return (v[i], v[i + 1], v[i + 2], v[i + 3])
@@ -216,7 +216,7 @@ def law_terms(s, Z, w, tau, sr, sr_dot, delta_hat, theta_hat, eta, eta_on, x1, x
             u_cmd, u, known1, known2)
 
 
-@kernel
+@kernel(inline=True)
 def law_sampled(flags, cv, s, Z, w, tau, sr, sr_dot, delta_hat, theta_hat, compensation, eta,
                 eta_on, obs, mem):
     """:func:`law_terms` on one run of the sampled step (a kernel): the model and gains
@@ -240,7 +240,7 @@ def law_sampled(flags, cv, s, Z, w, tau, sr, sr_dot, delta_hat, theta_hat, compe
         gains1, gains2, w_max, cv[V_LIMIT], flags[F_LIMITED] == 1)
 
 
-@kernel
+@kernel(inline=True)
 def law_outputs(out, flags, cv, terms, s_law, sd, delta_hat):
     """The output row of ``CONTROLLER_OUTPUTS`` into ``out[:N_LAW_OUTPUTS]`` (a kernel):
     u, the tracking error s - s_d [px] (e1 of the law is s - s_r under a reference
@@ -259,3 +259,43 @@ def law_outputs(out, flags, cv, terms, s_law, sd, delta_hat):
            kappa[1] * z2[1], V, u_cmd[0], u_cmd[1])
     for i in range(N_LAW_OUTPUTS):
         out[i] = row[i]
+
+
+# --------------------------------------------------------------------------- numpy side
+def _channels(a):
+    """A per-channel value (scalar or ``(2,)``) as two components."""
+    a = np.asarray(a, dtype=float)
+    return (a, a) if a.ndim == 0 else (a[..., 0], a[..., 1])
+
+
+def observer_gains(observer):
+    """``(gain pair for law_terms, correction kind)`` of a sampled torque-loop observer
+    (a :class:`~ibvt_ctrl.laws.eso.DiscreteESO` or a
+    :class:`~ibvt_ctrl.laws.kalman.KalmanDisturbanceObserver`; None: none)."""
+    if observer is None:
+        return (0.0, 0.0), CORRECTION_NONE
+    if isinstance(observer, KalmanDisturbanceObserver):
+        return (observer.r / observer.period, 0.0), CORRECTION_KALMAN
+    if observer.form == "current":
+        return (observer.l1, observer.l2 / observer.period), CORRECTION_ESO
+    return (0.0, 0.0), CORRECTION_NONE
+
+
+def law_constants(core) -> dict:
+    """The arguments of :func:`law_terms` for the controller ``core`` that do not change
+    from one call to the next (gains, model matrices, observer gains, limits), in numpy:
+    rebuilding them took a third of ``ControllerCore.evaluate`` on one instant."""
+    p, g = core.params, core.params.gains
+    R, K1, K2 = p.motor.diagonals
+    lim = core.options.voltage_limit
+    gains1, correction = observer_gains(core.observer1)
+    gains2, _ = observer_gains(core.observer2)
+    return {
+        "observers": (gains1, correction, gains2),
+        "law": (core.options.robust.layer_gain if core.modifications["scaled_layer"] else 0.0,
+                matrix_components(g.matrix("Gamma1")), matrix_components(g.matrix("Gamma2")),
+                matrix_components(core.Gamma3), matrix_components(p.robot.J_bar_matrix),
+                matrix_components(p.robot.M_matrix), p.robot.coriolis_coeff,
+                matrix_components(p.robot.B_matrix), _channels(R), _channels(K1),
+                _channels(K2), _channels(core.rate_gain), g.sigma),
+        "limits": (core.wheel_speed_limit, np.inf if lim is None else lim, lim is not None)}

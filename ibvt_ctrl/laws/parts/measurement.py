@@ -38,6 +38,21 @@ def _configure(core, flag, put):
     put("gate_forget", min(1.0, o.period / o.gate.scale_time_s))
 
 
+def _initial(core, meas):
+    meas = np.asarray(meas, dtype=float)
+    fixed = {}
+    if core.has_gate_predictor:         # the gate's predictor at the first image point
+        fixed["g_hat"] = meas[..., 0:2]
+    if core.gated:                      # no rejection yet, a wide gate for the transient
+        o = core.options
+        if core.visual.gates_itself:    # the mean NIS per degree of freedom, started wide
+            wide = (o.gate.initial_scale_px / o.kalman.pixel_noise_px) ** 2
+        else:                           # σ̂² of the innovations [m²], started wide
+            wide = core.params.camera.from_px(o.gate.initial_scale_px) ** 2
+        fixed["gate_count"] = np.broadcast_to([0.0, wide, 0.0], meas.shape[:-1] + (3,))
+    return fixed
+
+
 PART = Part(
     "measurement",
     blocks=(("gate_count", "measurement_gate", ("gate_rejects", "gate_scale", "gate_gap")),
@@ -47,7 +62,7 @@ PART = Part(
     flags=("gated", "latency_frames", "gate_max_rejects", "gate_predictor"),
     vector=(("gate", 1), ("gate_chi2", 1), ("gate_sigmas", 1), ("gate_forget", 1),
             ("gate_gains", 2)),
-    configure=_configure)
+    configure=_configure, initial=_initial)
 _AT = register_part(PART)
 F_GATED = _AT.flags["gated"]
 F_LATENCY = _AT.flags["latency_frames"]
@@ -64,7 +79,7 @@ V_GATE_FORGET = _AT.vector["gate_forget"]
 V_GATE_GAINS = _AT.vector["gate_gains"]
 
 
-@kernel
+@kernel(inline=True)
 def measurement_path(xc, flags, cv, wx, wP, s, Z, image):
     """The point [m] and depth [m] the visual estimate gets, from the delivered ``s``,
     ``Z`` (a kernel; the visual estimator's prior loaded).
@@ -147,7 +162,7 @@ def measurement_path(xc, flags, cv, wx, wP, s, Z, image):
     return sm, Zm, image, (count, scale2, gap, g1, g2)
 
 
-@kernel
+@kernel(inline=True)
 def measurement_update(xc, flags, gate, image, J, w, dt):
     """The gate's statistics, its predictor and the last N frames' wheel speeds at the
     next frame into ``xc`` (a kernel; ``gate`` from :func:`measurement_path`, ``image``

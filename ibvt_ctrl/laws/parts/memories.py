@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from ...kernels import kernel
 from .base import Part, register_part
-from .law import pair
+from .law import command_rate, pair
 
 __all__ = ["PART", "next_command_memory", "memory_priors", "memories_update"]
 
@@ -18,12 +18,18 @@ def _configure(core, flag, put):
     put("filter_rate", 1.0 / core.filter_tc)
 
 
+def _rates(core, t, blocks, meas):
+    gain = core.derivative_gain()
+    return dict(w_mem=command_rate(t.w_d, blocks["w_mem"], gain),
+                tau_mem=command_rate(t.tau_d, blocks["tau_mem"], gain))
+
+
 PART = Part(
     "memories",
     blocks=(("w_mem", None, ("w_mem1", "w_mem2")), ("tau_mem", None, ("tau_mem1", "tau_mem2"))),
     flags=("derivative_filter",),
     vector=(("filter_rate", 1),),
-    configure=_configure)
+    configure=_configure, rates=_rates)
 _AT = register_part(PART)
 F_FILTER = _AT.flags["derivative_filter"]
 AT_W_MEM = _AT.flags["at_w_mem"]
@@ -41,7 +47,7 @@ def next_command_memory(command, memory, keep, filtered):
     return command
 
 
-@kernel
+@kernel(inline=True)
 def memory_priors(xc, flags, cv, elapsed):
     """``(ϖ_d memory, τ_d memory, gain)`` of this frame (a kernel): the gain turns
     ``command - memory`` into the derivative, 1/T_f or 1/Δt (``elapsed`` [s])."""
@@ -49,7 +55,7 @@ def memory_priors(xc, flags, cv, elapsed):
     return pair(xc, flags[AT_W_MEM]), pair(xc, flags[AT_TAU_MEM]), gain
 
 
-@kernel
+@kernel(inline=True)
 def memories_update(xc, flags, w_d, tau_d, mem, keep):
     """The memories at the next frame into ``xc`` (a kernel; ``keep`` = exp(-Δt/T_f))."""
     w_mem, tau_mem, _ = mem

@@ -10,8 +10,10 @@ law needs the posterior; :func:`observer_priors` hands the law their priors and 
 """
 from __future__ import annotations
 
+import numpy as np
+
 from ...kernels import kernel
-from ..eso import DiscreteESO, eso_predict_current, eso_predict_linear
+from ..eso import DiscreteESO, eso_predict_current, eso_predict_linear, eso_rhs
 from ..kalman import KalmanDisturbanceObserver, do_predict
 from .base import Part, register_part
 from .law import CORRECTION_ESO, CORRECTION_KALMAN, CORRECTION_NONE, pair, quad
@@ -38,6 +40,25 @@ def _configure(core, flag, put):
             put(f"do{k}", (obs.r / obs.period,) + tuple(obs.q))
 
 
+def _initial(core, meas):
+    if not core.has_kalman_observers:       # (the ESOs start at the errors: the core's pass)
+        return {}
+    batch = np.shape(meas)[:-1]             # at their steady-state covariance
+    cov = (core.observer1.initial_covariance(batch + (2,))
+           + core.observer2.initial_covariance(batch + (2,)))
+    return {"do_cov": np.concatenate(cov, axis=-1)}
+
+
+def _rates(core, t, blocks, meas):
+    if not core.has_disturbance_observers:
+        return {}
+    g = core.params.gains
+    rates = {}
+    rates["x1_hat"], rates["eps_hat"] = eso_rhs(t.x1_hat, t.eps_hat, t.e2, t.known1, g.rho1)
+    rates["z1_hat"], rates["d_hat"] = eso_rhs(t.z1_hat, t.d_hat, t.e3, t.known2, g.rho2)
+    return rates
+
+
 PART = Part(
     "observers",
     blocks=(("x1_hat", "disturbance_observers", ("x1_hat1", "x1_hat2")),
@@ -48,7 +69,7 @@ PART = Part(
     flags=("disturbance_observers", "kalman_observers", "eso_linear"),
     vector=(("eso1_gains", 2), ("eso2_gains", 2), ("eso1_Ad", 4), ("eso1_Bd", 4),
             ("eso2_Ad", 4), ("eso2_Bd", 4), ("do1", 3), ("do2", 3)),
-    configure=_configure)
+    configure=_configure, initial=_initial, rates=_rates)
 _AT = register_part(PART)
 F_OBSERVERS = _AT.flags["disturbance_observers"]
 F_KALMAN = _AT.flags["kalman_observers"]
@@ -62,7 +83,7 @@ AT_DO_COV = _AT.flags["at_do_cov"]
  V_DO2) = (_AT.vector[name] for name, _ in PART.vector)
 
 
-@kernel
+@kernel(inline=True)
 def observer_priors(xc, flags, cv):
     """What the law needs of the observers (a kernel): ``(on, correction, x̂1, x̂2, ẑ1, ẑ2,
     cov1, cov2, gains1, gains2)``, the priors, the correction kind of
@@ -93,7 +114,7 @@ def observer_priors(xc, flags, cv):
     return observers, correction, x1, x2, z1, z2, cov1, cov2, gains1, gains2
 
 
-@kernel
+@kernel(inline=True)
 def observers_update(xc, flags, cv, terms, dt):
     """The observers at the next frame into ``xc`` (a kernel): the current form's
     prediction ``x̂1 += Δt(F + x̂2)`` from the posterior, the ``"zoh"``/``"euler"`` forms'

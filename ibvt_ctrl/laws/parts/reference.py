@@ -6,6 +6,8 @@ reference_velocity`) and its velocity is fed forward. The part owns the state bl
 """
 from __future__ import annotations
 
+import numpy as np
+
 from ...kernels import kernel
 from ..robust import reference_step, reference_velocity
 from .base import Part, register_part
@@ -20,12 +22,22 @@ def _configure(core, flag, put):
     put("ref_speed", core.params.camera.from_px(rob.reference_speed_px))
 
 
+def _initial(core, meas):
+    if not core.has_reference:
+        return {}
+    return {"s_ref": np.asarray(meas, dtype=float)[..., 0:2]}   # at the first image point
+
+
+def _rates(core, t, blocks, meas):
+    return {"s_ref": t.s_ref_dot} if core.has_reference else {}
+
+
 PART = Part(
     "reference",
     blocks=(("s_ref", "reference_trajectory", ("s_ref1", "s_ref2")),),
     flags=("reference_trajectory",),
     vector=(("ref_gain", 1), ("ref_speed", 1)),
-    configure=_configure)
+    configure=_configure, initial=_initial, rates=_rates)
 _AT = register_part(PART)
 F_REFERENCE = _AT.flags["reference_trajectory"]
 AT_S_REF = _AT.flags["at_s_ref"]
@@ -33,7 +45,7 @@ V_REF_GAIN = _AT.vector["ref_gain"]
 V_REF_SPEED = _AT.vector["ref_speed"]
 
 
-@kernel
+@kernel(inline=True)
 def reference_point(xc, flags, cv, sd):
     """``(s_r, ṡ_r)`` at this frame [m], [m/s] (a kernel): s_d and zero, or the
     reference trajectory's point and velocity."""
@@ -43,7 +55,7 @@ def reference_point(xc, flags, cv, sd):
     return (sd[0], sd[1]), (0.0, 0.0)
 
 
-@kernel
+@kernel(inline=True)
 def reference_update(xc, flags, sr, sr_dot, dt):
     """s_r at the next frame into ``xc`` (a kernel; nothing without the reference)."""
     if flags[F_REFERENCE] == 1:

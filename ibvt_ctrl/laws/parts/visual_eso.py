@@ -12,7 +12,7 @@ import numpy as np
 
 from ...kernels import components, kernel, stack
 from ...model.camera import check_image_point
-from ..eso import eso_correct, eso_predict_current, eso_predict_linear
+from ..eso import eso_correct, eso_predict_current, eso_predict_linear, eso_rhs
 from .base import Part, VisualEstimator, VisualTerms, register_visual_estimator
 from .law import CORRECTION_ESO, CORRECTION_NONE, observer_correction, pair, quad
 
@@ -26,22 +26,22 @@ _PART = Part(
     vector=(("vis_gains", 2), ("vis_Ad", 4), ("vis_Bd", 4)))
 
 
-@kernel
+@kernel(inline=True)
 def _load(xc, flags, cv, wx, wP):
     return None
 
 
-@kernel
+@kernel(inline=True)
 def _motion(xc, flags, cv, wx, wP, s, Z):
     return pair(xc, flags[AT_ETA_HAT])
 
 
-@kernel
+@kernel(inline=True)
 def _gate(xc, flags, cv, wx, wP, sm):
     return False, 0.0
 
 
-@kernel
+@kernel(inline=True)
 def _correct(xc, flags, cv, wx, wP, sm, Zm, image):
     """The current form's correction with the frame's point (none without an image or in
     the other forms); the posterior ŝ, η̂ kept in ``wx[0:4]`` for the prediction."""
@@ -59,7 +59,7 @@ def _correct(xc, flags, cv, wx, wP, sm, Zm, image):
     return 0, (sm[0], sm[1]), Zm, (0.0, 0.0), False, v2, flags[F_FEED] == 1
 
 
-@kernel
+@kernel(inline=True)
 def _predict(xc, flags, cv, wx, wP, s, J, w, dt, image):
     """ŝ, η̂ at the next frame: ``ŝ += Δt(Jϖ + η̂)``, η̂ held (current form, or a frame
     without an image: open loop), or ``Ad x̂ + Bd [Jϖ, s]`` (the other forms)."""
@@ -80,7 +80,7 @@ def _predict(xc, flags, cv, wx, wP, s, J, w, dt, image):
     xc[b + 1] = q2
 
 
-@kernel
+@kernel(inline=True)
 def _outputs(out, i0, flags, cv, wx, wP):
     return None
 
@@ -113,11 +113,20 @@ def _evaluate(core, blocks, s, Z, image):
                        extras={"s_hat": stack(*v1), "eta_hat": stack(*v2)})
 
 
+def _rates(core, t, blocks, meas):
+    meas = np.asarray(meas, dtype=float)
+    known = np.einsum("...ij,...j->...i", t.J, meas[..., 3:5])     # Jϖ (eq. 7)
+    s_hat, eta_hat = eso_rhs(t.s_hat, t.eta_hat, meas[..., 0:2], known,
+                             core.options.robust.visual_bandwidth)
+    return {"s_hat": s_hat, "eta_hat": eta_hat}
+
+
 ESTIMATOR = VisualEstimator(
     "visual-eso", _PART,
     kernels={"load": _load, "motion": _motion, "gate": _gate, "correct": _correct,
              "predict": _predict, "outputs": _outputs},
-    configure=_configure, initial=_initial, evaluate=_evaluate, needs="visual_observer")
+    configure=_configure, initial=_initial, evaluate=_evaluate, rates=_rates,
+    needs="visual_observer")
 _AT = register_visual_estimator(ESTIMATOR)
 F_FEED = _AT.flags["visual_compensation"]
 F_LINEAR = _AT.flags["visual_linear"]
