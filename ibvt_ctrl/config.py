@@ -6,7 +6,7 @@ turns a mapping into a :class:`~ibvt_ctrl.scenario.Scenario`.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, fields, replace
+from dataclasses import MISSING, dataclass, fields, replace
 
 from .laws.kalman import KalmanVSEParams
 from .laws.measurement import GateTuning
@@ -16,11 +16,22 @@ from .params import CameraParams, GainParams, MotorParams, RobotParams
 from .scenario import SCENARIOS, get_scenario
 from .sensing import DETECTOR_KEYS, RENDER_KEYS, CameraConditions
 
-__all__ = ["SCENARIO_KEYS", "scenario_from_mapping", "SweepStudySpec", "study_from_mapping"]
+__all__ = ["SCENARIO_KEYS", "BASE_KEYS", "scenario_from_mapping", "SweepStudySpec",
+           "study_from_mapping"]
 
 #: Top-level scalar keys a scenario file may set (fields of Scenario).
 SCENARIO_KEYS = ("name", "t_final", "dt", "s0_px", "sd_px", "d_reading", "w0", "tau0",
                  "steady_state_from", "fov_check")
+#: Keys of one base only: the arguments of its factory that are not Scenario fields (a
+#: start given as a distance and an image column, the manoeuvre's step times), with the
+#: type(s) a file gives them.
+BASE_KEYS = {"robot": {"distance": (int, float), "x0_px": (int, float)},
+             "maneuver": {"step_times": list}}
+#: Scenario keys a base refuses, and what to set instead.
+_REFUSED_KEYS = {"robot": {"s0_px": "the robot scenario starts from a world pose: set "
+                                    "distance [m] and x0_px [px] instead"},
+                 "world-line": {"s0_px": "the world-line scenario starts from a world pose "
+                                         "(its target's path)"}}
 #: Parameter tables a scenario file may have, and the dataclass each one sets.
 _PARAMETER_SECTIONS = {"camera": CameraParams, "robot": RobotParams, "motor": MotorParams,
                        "gains": GainParams}
@@ -49,19 +60,28 @@ def scenario_from_mapping(data: dict, source: str = "scenario file"):
     """
     if not isinstance(data, dict):
         raise ValueError(f"{source}: expected a table of keys, got {type(data).__name__}")
-    allowed = {"base", *SCENARIO_KEYS, *_PARAMETER_SECTIONS, "camera_conditions",
+    base = data.get("base", "paper")
+    if not isinstance(base, str) or base not in SCENARIOS:
+        raise ValueError(f"{source}: base = {base!r} is not one of {sorted(SCENARIOS)}")
+    own = BASE_KEYS.get(base, {})
+    allowed = {"base", *SCENARIO_KEYS, *own, *_PARAMETER_SECTIONS, "camera_conditions",
                "controller"}
     for key in data:
+        refused = _REFUSED_KEYS.get(base, {}).get(key)
+        if refused:
+            raise ValueError(f"{source}: {key} does not apply to base = {base!r}: {refused}")
         if key not in allowed:
+            owners = sorted(b for b, keys in BASE_KEYS.items() if key in keys)
+            if owners:
+                raise ValueError(f"{source}: {key} applies to base = "
+                                 f"{' or '.join(repr(b) for b in owners)} only, not to "
+                                 f"base = {base!r}")
             raise ValueError(f"{source}: unknown key {key!r}; allowed: {sorted(allowed)}")
-    base = data.get("base", "paper")
-    if base not in SCENARIOS:
-        raise ValueError(f"{source}: base = {base!r} is not one of {sorted(SCENARIOS)}")
     changes = {}
-    for key in SCENARIO_KEYS:
+    for key in (*SCENARIO_KEYS, *own):
         if key in data:
             value = data[key]
-            typ = _SCENARIO_KEY_TYPES[key]
+            typ = own.get(key) or _SCENARIO_KEY_TYPES[key]
             if isinstance(value, bool) and typ is not bool:
                 ok = False
             else:
@@ -80,7 +100,7 @@ def scenario_from_mapping(data: dict, source: str = "scenario file"):
         try:
             params = params.replace(**{section: replace(getattr(params, section), **table)})
         except ValueError as exc:
-            raise ValueError(f"{source}: {exc}") from None
+            raise _file_error(source, exc) from None
     if "camera_conditions" in data:
         table = _camera_table(data["camera_conditions"], sc.camera_conditions, source)
         if "occlusions" in table:
@@ -92,11 +112,17 @@ def scenario_from_mapping(data: dict, source: str = "scenario file"):
         try:
             changes["camera_conditions"] = replace(sc.camera_conditions, **table)
         except ValueError as exc:
-            raise ValueError(f"{source}: {exc}") from None
+            raise _file_error(source, exc) from None
     if "controller" in data:
         changes["controller_options"] = _controller_options(
             data["controller"], sc.controller_options or ControllerOptions(), source)
-    return sc.replace(params=params, **changes)
+    # The base's factory builds the scenario from the file's own values, so that what it
+    # derives from them (the robot scenario's pose from distance and x0_px with the file's
+    # camera, its steady-state window from t_final) follows the file.
+    try:
+        return SCENARIOS[base](params=params, **changes)
+    except ValueError as exc:
+        raise _file_error(source, exc) from None
 
 
 #: The keys of ``[camera_conditions]``: the fields of CameraConditions but the two option
@@ -127,18 +153,45 @@ def _camera_table(table, base: CameraConditions, source: str) -> dict:
             try:
                 out[name] = replace(getattr(base, name), **part)
             except ValueError as exc:
-                raise ValueError(f"{source}: camera_conditions: {exc}") from None
+                raise _file_error(source, exc) from None
     return out
+
+
+#: The file's name for the fields of each class a scenario file sets (a validation message
+#: "CameraConditions.seed = -3 ..." names the key "camera_conditions.seed").
+_FILE_KEYS = (("CameraConditions.", "camera_conditions."), ("RenderOptions.", "camera_conditions."),
+              ("DetectorOptions.", "camera_conditions."), ("CameraParams.", "camera."),
+              ("RobotParams.", "robot."), ("MotorParams.", "motor."), ("GainParams.", "gains."),
+              ("KalmanVSEParams.", "controller.kalman."), ("RobustTuning.", "controller.robust."),
+              ("GateTuning.", "controller.gate."), ("ControllerOptions.", "controller."),
+              ("Scenario.", ""), ("robot_scenario: ", ""))
+
+
+def _file_error(source: str, exc: Exception) -> ValueError:
+    """``exc`` (a validation error of a parameter class) as the file's error: prefixed
+    with the file and naming the file's key instead of the class field."""
+    text = str(exc)
+    for cls, key in _FILE_KEYS:
+        text = text.replace(cls, key)
+    return ValueError(f"{source}: {text}")
 
 
 def _checked_table(table, cls, label: str, source: str) -> dict:
     """``table``, checked to be a table whose keys are fields of ``cls``."""
     if not isinstance(table, dict):
         raise ValueError(f"{source}: [{label}] must be a table, got {table!r}")
-    names = {f.name for f in fields(cls)}
-    for key in table:
-        if key not in names:
-            raise ValueError(f"{source}: unknown key {label}.{key}; allowed: {sorted(names)}")
+    defaults = {f.name: f.default if f.default is not MISSING else
+                (f.default_factory() if f.default_factory is not MISSING else None)
+                for f in fields(cls)}
+    for key, value in table.items():
+        if key not in defaults:
+            raise ValueError(f"{source}: unknown key {label}.{key}; allowed: "
+                             f"{sorted(defaults)}")
+        if isinstance(value, dict):
+            raise ValueError(f"{source}: {label}.{key} = {value!r} must be a value, not a table")
+        like = defaults[key]
+        if isinstance(like, (bool, str, int, float, tuple)):      # the kind of its default
+            _check_like(value, like, f"{label}.{key}", source)
     return table
 
 
@@ -204,7 +257,7 @@ def _controller_options(table, base: ControllerOptions, source: str) -> Controll
                 value = replace(getattr(base, key), **{k: tuple(v) if isinstance(v, list)
                                                        else v for k, v in value.items()})
             except ValueError as exc:
-                raise ValueError(f"{source}: controller.{key}: {exc}") from None
+                raise _file_error(source, exc) from None
         elif isinstance(value, dict):
             raise ValueError(f"{source}: controller.{key} = {value!r} must be a value, not a "
                              f"table")
@@ -214,7 +267,7 @@ def _controller_options(table, base: ControllerOptions, source: str) -> Controll
     try:
         return replace(base, **changes)
     except (ValueError, TypeError) as exc:
-        raise ValueError(f"{source}: controller: {exc}") from None
+        raise _file_error(source, exc) from None
 
 
 # --------------------------------------------------------------------------- study files
@@ -231,7 +284,8 @@ class SweepStudySpec:
         A scenario mapping (the schema of :func:`scenario_from_mapping`).
     parameters : tuple of str
         Dotted fields set to each value together, e.g. ``("gains.rho1", "gains.rho2")``
-        (sections ``camera``, ``robot``, ``motor``, ``gains``, ``camera_conditions``).
+        (sections ``camera``, ``robot``, ``motor``, ``gains``, ``camera_conditions``), or
+        top-level keys of the scenario (``t_final``, the base's own such as ``distance``).
     values : tuple
     quick_t_final : float
         Horizon of ``--quick`` runs [s].
@@ -252,8 +306,11 @@ class SweepStudySpec:
         """The scenario of one sweep point (and the quick horizon if ``quick``)."""
         data = {k: (dict(v) if isinstance(v, dict) else v) for k, v in self.scenario.items()}
         for path in self.parameters:
-            section, field_name = path.split(".")
-            data.setdefault(section, {})[field_name] = value
+            section, dot, field_name = path.partition(".")
+            if dot:
+                data.setdefault(section, {})[field_name] = value
+            else:                   # a top-level key of the scenario (t_final, distance, ...)
+                data[path] = value
         if quick:
             data["t_final"] = self.quick_t_final
             data.pop("steady_state_from", None)
@@ -325,7 +382,10 @@ def study_from_mapping(data: dict, source: str = "study file") -> SweepStudySpec
     if not isinstance(parameters, list) or not parameters:
         raise ValueError(f"{source}: sweep.parameters = {parameters!r} must be a dotted field "
                          f"or a non-empty list of them, e.g. ['gains.rho1', 'gains.rho2']")
+    top = {*SCENARIO_KEYS, *BASE_KEYS.get(scenario.get("base", "paper"), {})} - {"name"}
     for path in parameters:
+        if str(path) in top:
+            continue
         section, _, field_name = str(path).partition(".")
         cls = _SWEEP_SECTIONS.get(section)
         names = (set(CAMERA_KEYS) if section == "camera_conditions"
@@ -333,7 +393,7 @@ def study_from_mapping(data: dict, source: str = "study file") -> SweepStudySpec
         if field_name not in names:
             allowed = sorted(f"{s}.<field of {c.__name__}>" for s, c in _SWEEP_SECTIONS.items())
             raise ValueError(f"{source}: sweep.parameters entry {path!r} is not a field; "
-                             f"allowed: {allowed}")
+                             f"allowed: {allowed} or a top-level key {sorted(top)}")
     values = sweep.get("values")
     if not isinstance(values, list) or not values:
         raise ValueError(f"{source}: sweep.values = {values!r} must be a non-empty list")

@@ -427,7 +427,12 @@ def robot_scenario(distance: float = 2.0, x0_px: float = 0.0, **changes) -> Scen
         raise ValueError(f"robot_scenario: distance = {distance!r} must be in [0.3, 6] m")
     params = changes.pop("params", paper_parameters())
     cam = params.camera
-    X0 = float(x0_px) * cam.pixel_pitch * d / cam.focal_length
+    half = 0.5 * cam.resolution[0]
+    x0 = float(x0_px)
+    if not (np.isfinite(x0) and abs(x0) < half):
+        raise ValueError(f"robot_scenario: x0_px = {x0_px!r} must be inside the image, "
+                         f"|x0_px| < {half:g} px")
+    X0 = x0 * cam.pixel_pitch * d / cam.focal_length
     q0 = robot_target().position(0.0)
     base = dict(name="robot", params=params, t_final=600.0, dt=0.01, s0_px=None,
                 sd_px=(0.0, 25.0), theta=None, target=robot_target(),
@@ -449,7 +454,11 @@ def maneuver_theta(step_times=MANEUVER_STEP_TIMES) -> VectorSignal:
     """A manoeuvring target: θ piecewise constant with steps [m/s]. With the default
     times: θ1 = 0.5 (t < 6), -0.5 (6 ≤ t < 12), 0.5 after; θ2 = 1.5 (t < 8),
     3.0 (8 ≤ t < 14), 1.0 after."""
-    t1, t2, t3, t4 = (float(v) for v in step_times)
+    times = tuple(step_times) if isinstance(step_times, (list, tuple)) else ()
+    if len(times) != 4 or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                                  and np.isfinite(v) for v in times):
+        raise ValueError(f"step_times = {step_times!r} must be four increasing times >= 0 [s]")
+    t1, t2, t3, t4 = (float(v) for v in times)
     if not 0.0 <= t1 <= t2 <= t3 <= t4:
         raise ValueError(f"step_times = {step_times!r} must be four increasing times >= 0 [s]")
     return VectorSignal((

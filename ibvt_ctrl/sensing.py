@@ -127,8 +127,9 @@ class CameraConditions:
                 self.latency_frames, bool) or self.latency_frames < 0:
             raise ValueError(f"{o}.latency_frames = {self.latency_frames!r} must be an "
                              f"integer >= 0")
-        if not isinstance(self.seed, (int, np.integer)) or isinstance(self.seed, bool):
-            raise ValueError(f"{o}.seed = {self.seed!r} must be an integer")
+        if (not isinstance(self.seed, (int, np.integer)) or isinstance(self.seed, bool)
+                or self.seed < 0):
+            raise ValueError(f"{o}.seed = {self.seed!r} must be an integer >= 0")
         occ = []
         for iv in self.occlusions:
             try:

@@ -184,7 +184,7 @@ def test_scenario_files_set_the_measurement_path_and_the_onset():
                        ({"controller": {"gate": {"bogus": 1}}},
                         r"unknown key controller\.gate\.bogus"),
                        ({"camera_conditions": {"onset_s": -1.0}},
-                        r"CameraConditions\.onset_s = -1\.0 must be in")):
+                        r"camera_conditions\.onset_s = -1\.0 must be in")):
         with pytest.raises(ValueError, match=match):
             scenario_from_mapping(bad)
 

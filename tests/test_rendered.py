@@ -167,7 +167,7 @@ def test_scenario_file_sets_the_render_and_detector_options_beside_rendered():
     assert c.render.seed == 9            # the camera's seed
     with pytest.raises(ValueError, match="unknown key camera_conditions.exposure"):
         scenario_from_mapping({"camera_conditions": {"rendered": True, "exposure": 0.005}})
-    with pytest.raises(ValueError, match=r"RenderOptions.exposure_s = -1.0"):
+    with pytest.raises(ValueError, match=r"camera_conditions\.exposure_s = -1\.0"):
         scenario_from_mapping({"camera_conditions": {"rendered": True, "exposure_s": -1.0}})
     with pytest.raises(ValueError, match="clutter_blobs is an option of the rendered camera; "
                                          "set rendered = true"):

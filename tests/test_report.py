@@ -104,11 +104,11 @@ def test_scenario_from_mapping():
     ({"t_final": "20"}, r"t_final = '20' has type str; expected int or float"),
     ({"fov_check": 1}, r"fov_check = 1 has type int; expected bool"),
     ({"base": "mars"}, r"base = 'mars' is not one of"),
-    ({"gains": {"sigma": -1.0}}, r"GainParams\.sigma = -1\.0 must be > 0"),
+    ({"gains": {"sigma": -1.0}}, r"x\.toml: gains\.sigma = -1\.0 must be > 0"),
     ({"gains": 3}, r"\[gains\] must be a table"),
     ({"camera_conditions": {"blur": 1}}, r"unknown key camera_conditions\.blur; allowed: \["),
     ({"camera_conditions": {"drop_prob": 2.0}},
-     r"x\.toml: CameraConditions\.drop_prob = 2\.0 must be in \[0\.0, 1\.0\)"),
+     r"x\.toml: camera_conditions\.drop_prob = 2\.0 must be in \[0\.0, 1\.0\)"),
 ])
 def test_scenario_file_errors(data, match):
     with pytest.raises(ValueError, match=match):
@@ -213,7 +213,7 @@ def test_study_from_mapping_builds_each_sweep_point():
      r"sweep\.parameters entry 'gains\.rho9' is not a field; allowed: \["),
     (("sweep", {"parameters": ["gains.rho1"], "values": []}), r"sweep\.values = \[\] must be a non-empty list"),
     (("sweep", {"parameters": ["gains.rho1"], "values": [-1.0]}),
-     r"s\.toml \(gains\.rho1 = -1\.0\): GainParams\.rho1 = -1\.0 must be > 0"),
+     r"s\.toml \(gains\.rho1 = -1\.0\): gains\.rho1 = -1\.0 must be > 0"),
     (("scenario", {"t_final": "long"}), r"t_final = 'long' has type str; expected int or float"),
 ])
 def test_study_file_errors(change, match):

@@ -345,7 +345,7 @@ def test_controller_table_sets_the_scenarios_options():
     ({"foo": 1}, r"unknown key controller\.foo; allowed: \['bounded_adaptation'"),
     ({"robust": {"bogus": 1}}, r"unknown key controller\.robust\.bogus"),
     ({"kalman": {"bogus": 1}}, r"unknown key controller\.kalman\.bogus"),
-    ({"voltage_limit": -1.0}, r"ControllerOptions\.voltage_limit = -1\.0 must be"),
+    ({"voltage_limit": -1.0}, r"controller\.voltage_limit = -1\.0 must be"),
     ({"scaled_layer": "yes"}, r"controller\.scaled_layer = 'yes' has type str; expected bool"),
     # Types are checked as in the rest of a scenario file (a bool is not a number, a string
     # not a bool): the dataclasses' float() would take True as 1 V and "no" as true.
@@ -358,8 +358,8 @@ def test_controller_table_sets_the_scenarios_options():
     ({"robust": {"delta_max": "x"}},
      r"controller\.robust\.delta_max = 'x' has type str; expected a number or a list of numbers"),
     ({"kalman": {"model": 3}}, r"controller\.kalman\.model = 3 has type int; expected str"),
-    ({"robust": {"leakage": -1}}, r"controller\.robust: RobustTuning\.leakage = -1 must be"),
-    ({"robust": {"speed_margin": 1.5}}, r"RobustTuning\.speed_margin = 1\.5 must be in"),
+    ({"robust": {"leakage": -1}}, r"controller\.robust\.leakage = -1 must be"),
+    ({"robust": {"speed_margin": 1.5}}, r"controller\.robust\.speed_margin = 1\.5 must be in"),
     ({"robust": 3}, r"\[controller\.robust\] must be a table"),
     ({"voltage_limit": {"a": 1}}, r"controller\.voltage_limit = .* must be a value, not a"),
 ])
@@ -472,12 +472,23 @@ def test_robot_scenario_tracks_with_the_defaults(robot_runs):
 
 
 def test_without_the_scaled_layer_the_robot_limit_cycles(robot_runs):
-    # Fixed layer at 1 m: a gain of ~1600 /s on e1 against a 100 Hz loop; measured 21.2 px
-    # (vs 0.069) with the voltage saturated 93 % of the time after 20 s (2026-12-16).
-    ex_off = worst_error(robot_runs["scaled_layer"])[0]
-    assert ex_off > 10 * worst_error(robot_runs["default"])[0] and ex_off > 10.0
-    u = np.abs(u_of(robot_runs["scaled_layer"]))
-    assert np.mean(np.any(u[robot_runs["scaled_layer"].t >= 20.0] >= SATURATED, axis=1)) > 0.5
+    # Fixed layer at 1 m: a gain of ~1600 /s on e1 against a 100 Hz loop: the run limit-
+    # cycles against the voltage limit, so its worst error is round-off chaotic (21.2 px
+    # where this test was written, 4.62 px on an AMD EPYC, 3.4-8.4 px there with the start
+    # moved by 1e-12: issue 25). Asserted is what holds for every member of an ensemble of
+    # starts moved by ±1e-12 of the image point: the error an order of magnitude above the
+    # defaults' and the voltage saturated most of the time after 20 s.
+    sc = robot_scenario(1.0, 0.0, t_final=60.0)
+    options = ControllerOptions(voltage_limit=LIMIT, scaled_layer=False)
+    x, _, heading = sc.pose0
+    ensemble = [robot_runs["scaled_layer"]] + [
+        ib.simulate(sc.replace(pose0=(x + k * 1e-12, sc.pose0[1], heading)), "robust-eso",
+                    "sampled", options=options) for k in (-2, -1, 1, 2)]
+    default = worst_error(robot_runs["default"])[0]
+    for res in ensemble:
+        assert worst_error(res)[0] > 10 * default
+        u = np.abs(u_of(res))
+        assert np.mean(np.any(u[res.t >= 20.0] >= SATURATED, axis=1)) > 0.5
 
 
 def test_without_the_visual_observer_the_robot_x_error_grows(robot_runs):

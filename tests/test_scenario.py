@@ -139,3 +139,86 @@ def test_every_file_in_analysis_parses():
     robot = scenario_from_mapping(tomllib.loads((files[0].parent / "robot_24v.toml").read_text()))
     assert robot.controller_options.voltage_limit == 24.0
     assert robot.controller_options.robust.visual_bandwidth == 100.0
+
+
+# ----------------------------------------------------------------- scenario files (issue 25)
+def test_a_robot_file_derives_its_defaults_from_its_own_values():
+    from ibvt_ctrl.config import scenario_from_mapping
+
+    # t_final = 20 s: the base's derived steady_state_from (20 s for its 600 s) would leave
+    # an empty window; derived from the file's horizon it is a quarter of it.
+    sc = scenario_from_mapping({"base": "robot", "t_final": 20.0})
+    assert sc.t_final == 20.0 and sc.steady_state_start == 5.0
+    assert scenario_from_mapping({"base": "robot", "t_final": 60.0}).steady_state_start == 20.0
+    # ... and a value the file sets wins
+    assert scenario_from_mapping({"base": "robot", "t_final": 20.0,
+                                  "steady_state_from": 10.0}).steady_state_start == 10.0
+
+
+def _image_px(sc):
+    return sc.params.camera.to_px(sc.initial_plant_state()[0:2])
+
+
+def test_a_robot_file_sets_the_start_by_distance_and_image_column():
+    from ibvt_ctrl.config import scenario_from_mapping
+
+    for distance, x0_px in ((1.0, -150.0), (3.0, 150.0), (2, 0)):
+        sc = scenario_from_mapping({"base": "robot", "t_final": 1.0, "distance": distance,
+                                    "x0_px": x0_px})
+        want = ib.robot_scenario(distance, x0_px, t_final=1.0)
+        assert sc.pose0 == want.pose0
+        np.testing.assert_allclose(_image_px(sc), _image_px(want), atol=1e-9)
+        assert _image_px(sc)[0] == pytest.approx(x0_px, abs=1e-9)
+    # the file's camera moves the pose that puts the target at x0_px
+    cam = scenario_from_mapping({"base": "robot", "t_final": 1.0, "x0_px": 100.0,
+                                 "camera": {"focal_length": 0.05}})
+    assert _image_px(cam)[0] == pytest.approx(100.0, abs=1e-9)
+    assert cam.pose0 != scenario_from_mapping({"base": "robot", "t_final": 1.0,
+                                               "x0_px": 100.0}).pose0
+
+
+@pytest.mark.parametrize("data, message", [
+    ({"base": "robot", "s0_px": [0.0, 25.0]},
+     r"s0_px does not apply to base = 'robot'.*set distance \[m\] and x0_px \[px\]"),
+    ({"base": "paper", "distance": 2.0}, r"distance applies to base = 'robot' only, not to "
+                                         r"base = 'paper'"),
+    ({"x0_px": 10.0}, r"x0_px applies to base = 'robot' only"),
+    ({"base": "robot", "distance": 9.0}, r"distance = 9\.0 must be in \[0\.3, 6\] m"),
+    ({"base": "robot", "distance": "far"}, r"distance = 'far' has type str; expected int or float"),
+    ({"base": "robot", "x0_px": 300.0}, r"x0_px = 300\.0 must be inside the image, \|x0_px\| < 256 px"),
+    ({"base": "robot", "x0_px": True}, r"x0_px = True has type bool"),
+    ({"base": "world-line", "s0_px": [1.0, 2.0]}, r"s0_px does not apply to base = 'world-line'"),
+    ({"base": 3}, r"base = 3 is not one of"),
+])
+def test_a_key_that_does_not_apply_to_the_base_is_refused(data, message):
+    from ibvt_ctrl.config import scenario_from_mapping
+
+    with pytest.raises(ValueError, match=message):
+        scenario_from_mapping(data, source="f.toml")
+    with pytest.raises(ValueError, match=r"^f\.toml: "):
+        scenario_from_mapping(data, source="f.toml")
+
+
+def test_a_study_file_sweeps_the_robot_start():
+    from ibvt_ctrl.config import study_from_mapping
+
+    spec = study_from_mapping({"study": {"name": "robot-distance", "controllers": ["robust-eso"]},
+                               "scenario": {"base": "robot", "t_final": 20.0},
+                               "sweep": {"parameters": ["distance"], "values": [1.0, 2.0, 3.0]}})
+    poses = [spec.scenario_for(v).pose0 for v in spec.values]
+    assert [ib.robot_scenario(v, t_final=20.0).pose0 for v in spec.values] == poses
+    assert spec.scenario_for(1.0, quick=True).t_final == spec.quick_t_final
+    with pytest.raises(ValueError, match=r"sweep\.parameters entry 'distance' is not a field.*"
+                                         r"or a top-level key"):
+        study_from_mapping({"study": {"name": "x"}, "scenario": {"base": "paper"},
+                            "sweep": {"parameters": ["distance"], "values": [1.0]}})
+
+
+def test_a_maneuver_file_sets_its_step_times():
+    from ibvt_ctrl.config import scenario_from_mapping
+
+    sc = scenario_from_mapping({"base": "maneuver", "step_times": [1.0, 2.0, 3.0, 4.0]})
+    np.testing.assert_array_equal(sc.theta(np.array([0.5, 1.5]))[:, 0], [0.5, -0.5])
+    for bad in ([1.0, 2.0], [4.0, 3.0, 2.0, 1.0], ["a", 1, 2, 3], [1, 2, 3, True]):
+        with pytest.raises(ValueError, match=r"f\.toml: step_times = .* must be four increasing"):
+            scenario_from_mapping({"base": "maneuver", "step_times": bad}, source="f.toml")

@@ -17,6 +17,7 @@ go on, unchanged.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import threading
 import time
 from typing import Callable, Sequence
@@ -29,6 +30,7 @@ from ..laws.controller import ControllerCore, ControllerOptions
 from ..model.plant import plant_vector
 from ..scenario import Scenario
 from .batch_result import BATCH_METRICS, RUN_STATUSES, BatchResult, RunFailure
+from .budget import check_size, run_size
 from .engines import loop_function, register_engine, resolve_backend
 from .loop import batch_loop
 from .result import SimulationResult, window_metrics
@@ -388,6 +390,14 @@ def simulate_batch(scenarios: Sequence[Scenario] | Scenario, controller: str = "
     world = runs[0].target is not None
     nx = 9 if world else 6
     n_out = len(core0.output_names)
+    # What it holds, before it allocates: a chunk of runs at the full rate, and the kept
+    # traces (sized again below, with the chunk).
+    floor0 = MIN_RUNS_PER_THREAD * (numba_module().get_num_threads()
+                                    if backend == "compiled" and threads != 1 else 1)
+    size = run_size(runs[0].t_final, Ts, n_sub, nx, n_out, n_runs=N,
+                    kept_rows=(n // decimate + 1) if keep == "traces" else 0)
+    held = int(max(1, min(N, max(chunk_bytes // max(size.run_bytes, 1), floor0))))
+    check_size(dataclasses.replace(size, held_runs=held), metrics_only=keep == "traces")
     failures = [None] * N
     metrics = {k: np.full(N, np.nan) for k in BATCH_METRICS}
     metrics["steady_state_from_s"] = np.array([sc.steady_state_start for sc in runs])

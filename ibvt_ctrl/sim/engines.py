@@ -35,6 +35,7 @@ from ..errors import DivergenceError, SimulationError
 from ..kernels import compiled, numba_available
 from ..laws.controller import ControllerCore, ControllerOptions
 from ..scenario import EXOGENOUS_SIGNALS, Scenario
+from .budget import check_size, run_size
 from .checks import check_trajectory
 from .loop import sampled_loop
 from .result import SimulationResult
@@ -127,6 +128,11 @@ def _simulate_python_control(scenario: Scenario, controller: str, options: Contr
     if options.period is not None:
         raise ValueError(f"the python-control engine runs a continuous controller; got "
                          f"options.period = {options.period!r} (use engine='sampled')")
+    # The output grid at dt, the input grid at input_step, and the loop's states (the
+    # plant's and the controller's, at most 9 + 32) and outputs: refused before the work.
+    check_size(run_size(scenario.t_final, scenario.dt,
+                        max(1, math.ceil(scenario.dt / input_step - 1e-9)), 9 + 32, 32),
+               keys="t_final / dt (and dt / input_step)")
     p = scenario.params
     if scenario.target is None:
         plant = make_plant(p, fov_check=scenario.fov_check)

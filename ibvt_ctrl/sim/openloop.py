@@ -11,6 +11,7 @@ from ..blocks.world import WORLD_OUTPUTS, WORLD_STATES, make_world_plant
 from ..errors import DivergenceError, SimulationError
 from ..scenario import EXOGENOUS_SIGNALS, Scenario
 from ..signals import VectorSignal
+from .budget import check_size, run_size
 from .checks import check_trajectory
 from .result import SimulationResult
 
@@ -66,6 +67,8 @@ def simulate_open_loop(scenario: Scenario, u, *, t_final: float | None = None,
         raise ValueError(f"t_final = {t_final!r} must be finite and > 0")
     if not (0 < input_step <= scenario.dt):
         raise ValueError(f"input_step = {input_step!r} must be in (0, dt = {scenario.dt}]")
+    check_size(run_size(t_end, scenario.dt, max(1, int(np.ceil(scenario.dt / input_step - 1e-9))),
+                        9, 9), keys="t_final / dt (and dt / input_step)")
     n_in = int(np.ceil(t_end / input_step))
     t_in = np.linspace(0.0, t_end, n_in + 1)
     t_out = np.arange(int(round(t_end / scenario.dt)) + 1) * scenario.dt

@@ -31,6 +31,7 @@ from ..model.robot import wheel_to_body
 from ..model.world import target_velocity_in_camera
 from ..scenario import EXOGENOUS_SIGNALS, Scenario
 from ..sensing import CameraConditions, camera_errors_px, camera_streams, frame_schedule
+from .budget import check_size, run_size
 from .integrators import rk4_stage_point
 from .loop import STATUS_NAMES, camera_point, sample_status, usable_point
 
@@ -285,9 +286,11 @@ def prepare_run(scenario: Scenario, core: ControllerCore, n_sub: int, substeps,
     ``inputs_cache`` (a dict) shares the exogenous inputs between runs (:func:`inputs_key`).
     """
     Ts = scenario.dt
+    world = scenario.target is not None
+    check_size(run_size(scenario.t_final, Ts, n_sub, 9 if world else 6,
+                        len(core.output_names)))        # before anything is allocated
     n = int(round(scenario.t_final / Ts))
     cond = scenario.camera_conditions
-    world = scenario.target is not None
     x0 = np.concatenate([scenario.initial_plant_state(), scenario.pose0 if world else []])
     if cond.ideal:
         grid_key = ("uniform", n, n_sub, Ts)

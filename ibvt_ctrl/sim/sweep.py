@@ -29,6 +29,7 @@ from ..kernels import numba_available
 from ..laws.controller import ControllerOptions
 from ..scenario import Scenario, paper_scenario
 from .batch import BatchResult, check_batch_scenarios, simulate_batch
+from .budget import check_size, run_size
 from .engines import loop_function, resolve_backend
 from .loop import batch_loop
 
@@ -148,6 +149,17 @@ def run_sweep(scenarios: Sequence[Scenario], controller: str = "adaptive-eso", *
     if client is not None and client.status != "running":
         raise ValueError(f"executor = {executor!r}: its dask client is {client.status!r}, "
                          f"not running; connect it (Client(address)) before the sweep")
+    # The size of every run and of the traces the sweep gathers, before any work is sent
+    # (a worker's batch checks its own chunk again).
+    sc0 = runs[0]
+    n_sub = max(1, math.ceil(sc0.dt / batch_kwargs.get("max_substep", 1e-3) - 1e-9))
+    if batch_kwargs.get("substeps") is not None:
+        n_sub = int(batch_kwargs["substeps"])
+    every = (decimate if isinstance(decimate, int) and not isinstance(decimate, bool)
+             and decimate >= 1 else 1)          # (a bad one is named by the batch)
+    kept = int(round(sc0.t_final / sc0.dt)) // every + 1 if keep == "traces" else 0
+    check_size(run_size(sc0.t_final, sc0.dt, n_sub, 9, 32, kept_rows=kept, n_runs=len(runs)),
+               metrics_only=keep == "traces")
     batch_kwargs.setdefault("threads", 1)
     own = executor is None
     if own:
