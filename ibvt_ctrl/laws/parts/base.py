@@ -293,6 +293,8 @@ def _generate(kernel_name: str):
 
 @kernel
 def _nothing(*args):
+    """The slots' kernel until the first estimator ("none", at the end of this module) is
+    registered; never compiled."""
     return None
 
 

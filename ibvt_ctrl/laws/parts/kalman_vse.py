@@ -19,6 +19,11 @@ from ..options import VSE_OUTPUTS
 from .base import Part, VisualEstimator, VisualTerms, register_visual_estimator
 from .law import V_H, V_JBAR, V_LAM, V_PITCH, quad
 
+# The filter's kernels are compiled as functions of their own (not inlined into the step
+# like the other parts' thin wrappers): inlined, their loops over the covariance grew the
+# sampled loop of every controller and a 1000-run batch of adaptive-eso ran 8 % slower
+# (benchmarks/bench_ab.py, 2026-12-18); the cold compile is the same either way.
+
 __all__ = ["ESTIMATOR", "VSE_STATE_LABELS", "vse_x_names", "vse_P_names"]
 
 #: Names of the Kalman VSE's state entries (the first 4 or 6 are used).
@@ -43,7 +48,7 @@ _PART = Part(
     vector=(("vse_q", 1), ("vse_r", 1)))
 
 
-@kernel(inline=True)
+@kernel
 def _load(xc, flags, cv, wx, wP):
     """The prior x, P from the controller state into the work arrays."""
     n = flags[F_VSE_DIM]
@@ -55,19 +60,19 @@ def _load(xc, flags, cv, wx, wP):
             wP[i, j] = xc[b + n * i + j]
 
 
-@kernel(inline=True)
+@kernel
 def _motion(xc, flags, cv, wx, wP, s, Z):
     """The prior θ̂ as an image velocity, Φ(s)θ̂ [m/s]."""
     pm = jacobian_entries(s[0], s[1], Z, cv[V_LAM], quad(cv, V_JBAR))
     return (pm[0] * wx[2] + pm[1] * wx[3], pm[2] * wx[2])
 
 
-@kernel(inline=True)
+@kernel
 def _gate(xc, flags, cv, wx, wP, sm):
     return True, vse_innovation_distance(wx, wP, sm[0], sm[1], cv[V_VSE_R])
 
 
-@kernel(inline=True)
+@kernel
 def _correct(xc, flags, cv, wx, wP, sm, Zm, image):
     """The Joseph-form correction with a fresh point; status 7 for an estimate at or above
     the horizon."""
@@ -79,7 +84,7 @@ def _correct(xc, flags, cv, wx, wP, sm, Zm, image):
             (0.0, 0.0), False)
 
 
-@kernel(inline=True)
+@kernel
 def _predict(xc, flags, cv, wx, wP, s, J, w, dt, image):
     """The prediction over the interval, back into the controller state."""
     vse_predict_entries(wx, wP, w[0], w[1], dt, cv[V_VSE_Q], cv[V_LAM], cv[V_H],
@@ -93,7 +98,7 @@ def _predict(xc, flags, cv, wx, wP, s, J, w, dt, image):
             xc[b + n * i + j] = wP[i, j]
 
 
-@kernel(inline=True)
+@kernel
 def _outputs(out, i0, flags, cv, wx, wP):
     """``VSE_OUTPUTS``: θ̂ [m/s] and ŝ [px] (posterior)."""
     pitch = cv[V_PITCH]
