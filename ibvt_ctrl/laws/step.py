@@ -137,7 +137,7 @@ def controller_step(xc, s, Z, w, tau, sd, image, elapsed, dt_next, keep, last, f
     mem = memory_priors(xc, flags, cv, elapsed)
     terms = law_sampled(flags, cv, s_law, Z_law, w, tau, sr, sr_dot, delta_hat, theta_hat,
                         compensation, eta, eta_on, observer_priors(xc, flags, cv), mem)
-    e1, Phi, J, w_d = terms[0], terms[1], terms[2], terms[3]
+    e1, Phi, J, w_d, tau_d = terms[0], terms[1], terms[2], terms[3], terms[9]
     if J[0] * J[3] - J[1] * J[2] == 0.0:   # numpy's solve raises here
         return 6
     law_outputs(out, flags, cv, terms, s_law, sd, delta_hat)
@@ -151,5 +151,5 @@ def controller_step(xc, s, Z, w, tau, sd, image, elapsed, dt_next, keep, last, f
     observers_update(xc, flags, cv, terms, dt_next)
     bound_update(xc, flags, cv, delta_hat, Phi, e1, dt_next)
     reference_update(xc, flags, sr, sr_dot, dt_next)
-    memories_update(xc, flags, w_d, terms[9], mem, keep)
+    memories_update(xc, flags, w_d, tau_d, mem, keep)
     return 0

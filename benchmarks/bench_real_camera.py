@@ -1,0 +1,222 @@
+"""The real-camera targets of issue 22, measured: robust-eso and kalman-vse on the ``robot``
+scenario through cameras a robot has.
+
+Every row of the issue's target table is run: the ``robot`` scenario (±12 V, field of view
+on) from every start of the robot grid (1, 2, 3 m × x0 = -150, 0, 150 px), ``--seeds``
+camera seeds for each random condition, the true image error after 20 s (the batch
+engine's metrics are of the true state, not of the measured point). The controllers are
+told only the camera's latency (``known_latency_frames``) where the row says it is known;
+the rest is their defaults. Besides the rows:
+
+- the target is never lost (each row counts the runs that lost it or diverged);
+- at 0.5 px of noise, the RMS departure of each motor's voltage from the ideal-camera run
+  of the same start (t >= 20 s, every ``--decimate``-th sample) must stay under 2 V;
+- the paper scenario at ±12 V with the ideal camera stays under 2.5 px for robust-eso;
+- rendered frames (5 ms exposure, shot and read noise, the default tuning, no camera file):
+  20 s runs, error from 10 s, 3 seeds, under 1 px.
+
+Not part of ``ibvt-ctrl report``. Usage::
+
+    python benchmarks/bench_real_camera.py                      # 600 s, 10 seeds
+    python benchmarks/bench_real_camera.py --t-final 60 --seeds 2 --no-rendered   # quick
+
+Writes ``--out`` (default ``reports/benchmark/real-camera.json``) with the machine, the
+settings, and per controller and row the worst |e_x|, |e_y| over the runs that kept the
+target, the runs lost, the target and whether it is met. Prints the table.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import datetime as _dt
+import json
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+#: (row, camera-condition changes, known latency [frames], target max |e| [px], random).
+ROWS = (
+    ("ideal", {}, 0, 0.5, False),
+    ("gaussian 0.2 px", {"noise_px": 0.2}, 0, 1.5, True),
+    ("gaussian 0.5 px", {"noise_px": 0.5}, 0, 3.0, True),
+    ("gaussian 1 px", {"noise_px": 1.0}, 0, 5.0, True),
+    ("student-t 0.5 px, 3 dof", {"noise_px": 0.5, "noise": "student-t", "noise_dof": 3.0}, 0,
+     5.0, True),
+    ("latency 4 frames, known", {"latency_frames": 4}, 4, 2.0, False),
+    ("latency 2 frames, not known", {"latency_frames": 2}, 0, 10.0, False),
+    ("0.5 px + 3 frames known + 10 % dropped + 1 % outliers ±30 px",
+     {"noise_px": 0.5, "latency_frames": 3, "drop_prob": 0.1, "outlier_prob": 0.01,
+      "outlier_px": 30.0}, 3, 5.0, True),
+)
+CONTROLLERS = ("robust-eso", "kalman-vse")
+GRID = tuple((d, x0) for d in (1.0, 2.0, 3.0) for x0 in (-150.0, 0.0, 150.0))
+VOLTAGE_DEPARTURE_MAX_V = 2.0
+PAPER_TARGET_PX = 2.5
+RENDERED_TARGET_PX = 1.0
+
+
+def row_runs(changes: dict, known: int, seeds, t_final: float):
+    """The robot-grid scenarios of one row, each seed of a random row."""
+    import ibvt_ctrl as ib
+
+    runs = []
+    for seed in seeds:
+        for d, x0 in GRID:
+            base = ib.robot_scenario(d, x0, t_final=t_final)
+            cam = dataclasses.replace(base.camera_conditions, seed=int(seed), **changes)
+            opts = dataclasses.replace(base.controller_options, known_latency_frames=known)
+            runs.append(base.replace(camera_conditions=cam, controller_options=opts))
+    return runs
+
+
+def summarize(batch, target: float) -> dict:
+    """Worst errors over the runs that kept the target, the failures, and the verdict."""
+    ok = batch.status == "ok"
+    ex = batch.metrics["max_abs_error_px_x"][ok]
+    ey = batch.metrics["max_abs_error_px_y"][ok]
+    worst = (float(ex.max()) if ex.size else float("nan"),
+             float(ey.max()) if ey.size else float("nan"))
+    lost = int((~ok).sum())
+    return dict(runs=int(ok.size), lost=lost, max_abs_e_x_px=worst[0], max_abs_e_y_px=worst[1],
+                target_px=target,
+                met=bool(lost == 0 and max(worst) <= target))
+
+
+def voltage_departure(controller: str, t_final: float, seeds, decimate: int) -> dict:
+    """RMS of u(0.5 px noise) - u(ideal) per motor over t >= 20 s, same start and seed [V]."""
+    import ibvt_ctrl as ib
+
+    ideal = ib.simulate_batch(row_runs({}, 0, [0], t_final), controller, keep="traces",
+                              decimate=decimate)
+    worst = float("nan")            # (NaN: no run kept the target in both cameras)
+    lost = 0
+    for seed in seeds:
+        noisy = ib.simulate_batch(row_runs({"noise_px": 0.5}, 0, [seed], t_final), controller,
+                                  keep="traces", decimate=decimate)
+        m = noisy.t >= 20.0
+        iu = [ideal.output_names.index(n) for n in ("u1", "u2")]
+        du = noisy.outputs[m][:, :, iu] - ideal.outputs[m][:, :, iu]
+        ok = (noisy.status == "ok") & (ideal.status == "ok")
+        lost += int((~ok).sum())
+        if ok.any():
+            rms = float(np.sqrt(np.nanmean(du[:, ok] ** 2, axis=0)).max())
+            worst = rms if np.isnan(worst) else max(worst, rms)
+    return dict(rms_departure_V_max=worst, lost=lost, target_V=VOLTAGE_DEPARTURE_MAX_V,
+                met=bool(lost == 0 and worst <= VOLTAGE_DEPARTURE_MAX_V))
+
+
+def rendered_row(controller: str, n_seeds: int) -> dict:
+    """20 s through rendered frames (5 ms exposure, shot and read noise), error from 10 s."""
+    import ibvt_ctrl as ib
+
+    worst, lost = 0.0, 0
+    for seed in range(1, n_seeds + 1):
+        for d, x0 in GRID:
+            base = ib.robot_scenario(d, x0, t_final=20.0, steady_state_from=10.0)
+            render = dataclasses.replace(base.camera_conditions.render, exposure_s=0.005,
+                                         shot_noise=True, read_noise_e=5.0)
+            cam = dataclasses.replace(base.camera_conditions, rendered=True, render=render,
+                                      seed=seed)
+            try:
+                res = ib.simulate(base.replace(camera_conditions=cam), controller, "sampled")
+            except ib.IbvtError:
+                lost += 1
+                continue
+            m = res.t >= 10.0
+            worst = max(worst, float(np.abs(res.e1_px[m]).max()))
+    return dict(runs=n_seeds * len(GRID), lost=lost, max_abs_e_px=worst,
+                target_px=RENDERED_TARGET_PX, met=bool(lost == 0 and worst <= RENDERED_TARGET_PX))
+
+
+def paper_row() -> dict:
+    """robust-eso on the paper scenario at ±12 V, ideal camera."""
+    import ibvt_ctrl as ib
+
+    sc = ib.paper_scenario()
+    res = ib.simulate(sc, "robust-eso", "sampled",
+                      options=ib.ControllerOptions(voltage_limit=12.0))
+    m = ib.steady_state_metrics(res)["max_abs_error_px"]
+    worst = max(m["x"], m["y"])
+    return dict(max_abs_e_x_px=m["x"], max_abs_e_y_px=m["y"], target_px=PAPER_TARGET_PX,
+                met=bool(worst <= PAPER_TARGET_PX))
+
+
+def _json_safe(o):
+    """``o`` with NaN (no run to measure) written as null."""
+    if isinstance(o, dict):
+        return {k: _json_safe(v) for k, v in o.items()}
+    if isinstance(o, list):
+        return [_json_safe(v) for v in o]
+    return None if isinstance(o, float) and o != o else o
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--t-final", type=float, default=600.0, help="horizon [s] (600)")
+    ap.add_argument("--seeds", type=int, default=10, help="camera seeds of a random row")
+    ap.add_argument("--rendered-seeds", type=int, default=3)
+    ap.add_argument("--decimate", type=int, default=10,
+                    help="every n-th sample in the voltage departure")
+    ap.add_argument("--controllers", nargs="+", default=list(CONTROLLERS), choices=CONTROLLERS)
+    ap.add_argument("--no-rendered", action="store_true")
+    ap.add_argument("--out", default="reports/benchmark/real-camera.json")
+    args = ap.parse_args(argv)
+    if not (args.t_final > 20.0):
+        ap.error(f"--t-final = {args.t_final} must be > 20 s (the error is taken after 20 s)")
+    if args.seeds < 1 or args.rendered_seeds < 1 or args.decimate < 1:
+        ap.error("--seeds, --rendered-seeds and --decimate must be >= 1")
+    import ibvt_ctrl as ib
+
+    seeds = list(range(1, args.seeds + 1))
+    start = time.perf_counter()
+    results = {}
+    for controller in args.controllers:
+        rows = {}
+        for name, changes, known, target, random in ROWS:
+            t0 = time.perf_counter()
+            batch = ib.simulate_batch(row_runs(changes, known, seeds if random else [0],
+                                               args.t_final), controller)
+            rows[name] = dict(summarize(batch, target), wall_s=time.perf_counter() - t0)
+            r = rows[name]
+            print(f"{controller:11s} {name:62s} max |e| = ({r['max_abs_e_x_px']:.3g}, "
+                  f"{r['max_abs_e_y_px']:.3g}) px, lost {r['lost']}/{r['runs']}, target "
+                  f"{target:g} px: {'met' if r['met'] else 'NOT met'}", flush=True)
+        rows["voltage departure at 0.5 px"] = voltage_departure(controller, args.t_final, seeds,
+                                                                args.decimate)
+        r = rows["voltage departure at 0.5 px"]
+        print(f"{controller:11s} {'voltage RMS departure at 0.5 px':62s} {r['rms_departure_V_max']:.3g}"
+              f" V (lost {r['lost']}), target 2 V: {'met' if r['met'] else 'NOT met'}",
+              flush=True)
+        if not args.no_rendered:
+            rows["rendered frames"] = rendered_row(controller, args.rendered_seeds)
+            r = rows["rendered frames"]
+            print(f"{controller:11s} {'rendered frames, 5 ms, shot + read noise':62s} "
+                  f"{r['max_abs_e_px']:.3g} px (lost {r['lost']}/{r['runs']}), target 1 px: "
+                  f"{'met' if r['met'] else 'NOT met'}", flush=True)
+        results[controller] = rows
+    paper = paper_row()
+    print(f"robust-eso  paper scenario ±12 V, ideal: ({paper['max_abs_e_x_px']:.3g}, "
+          f"{paper['max_abs_e_y_px']:.3g}) px, target 2.5 px: "
+          f"{'met' if paper['met'] else 'NOT met'}")
+    out = dict(
+        machine=dict(date_utc=_dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
+                     python=platform.python_version(), platform=platform.platform(),
+                     cpu_count=os.cpu_count(), ibvt_ctrl=ib.__version__),
+        settings=dict(t_final_s=args.t_final, seeds=args.seeds,
+                      rendered_seeds=args.rendered_seeds, decimate=args.decimate,
+                      grid=[list(g) for g in GRID], error_from_s=20.0, voltage_limit_V=12.0),
+        results=results, paper_scenario_robust_eso=paper,
+        wall_s=time.perf_counter() - start)
+    path = Path(args.out)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(_json_safe(out), indent=2))
+    print(f"wrote {path} ({out['wall_s']:.0f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
