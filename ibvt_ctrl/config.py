@@ -190,9 +190,20 @@ def _checked_table(table, cls, label: str, source: str) -> dict:
         if isinstance(value, dict):
             raise ValueError(f"{source}: {label}.{key} = {value!r} must be a value, not a table")
         like = defaults[key]
-        if isinstance(like, (bool, str, int, float, tuple)):      # the kind of its default
+        if isinstance(like, tuple) and any(isinstance(v, tuple) for v in like):
+            if not _nested_numbers(value):          # a matrix: a list of lists of numbers
+                raise ValueError(f"{source}: {label}.{key} = {value!r} must be a number or "
+                                 f"a list of lists of numbers")
+        elif isinstance(like, (bool, str, int, float, tuple)):    # the kind of its default
             _check_like(value, like, f"{label}.{key}", source)
     return table
+
+
+def _nested_numbers(value) -> bool:
+    """A number (not a bool), or a list of them or of such lists."""
+    if isinstance(value, list):
+        return all(_nested_numbers(v) for v in value)
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
 def _check_like(value, like, label: str, source: str) -> None:
@@ -311,8 +322,10 @@ class SweepStudySpec:
                 data.setdefault(section, {})[field_name] = value
             else:                   # a top-level key of the scenario (t_final, distance, ...)
                 data[path] = value
-        if quick:
-            data["t_final"] = self.quick_t_final
+        if quick:       # (a swept horizon is shortened to the quick one, not replaced)
+            swept = "t_final" in self.parameters and isinstance(value, (int, float))
+            data["t_final"] = (min(float(value), self.quick_t_final) if swept
+                               else self.quick_t_final)
             data.pop("steady_state_from", None)
         return scenario_from_mapping(data, source=f"{self.source} ({', '.join(self.parameters)} = {value!r})")
 

@@ -25,7 +25,7 @@ import types
 
 import numpy as np
 
-__all__ = ["kernel", "is_kernel", "KernelSlot", "compiled", "numba_available", "numba_module",
+__all__ = ["kernel", "is_kernel", "KernelSlot", "slot_lock", "compiled", "numba_available", "numba_module",
            "code_digest", "layout_offsets", "components", "matrix_components", "stack", "prange",
            "NUMBA_DISABLE_ENV"]
 
@@ -101,6 +101,13 @@ class KernelSlot:
 
     def __repr__(self) -> str:
         return f"KernelSlot({self.name!r}, {self.fn.__qualname__})"
+
+
+def slot_lock():
+    """The lock :func:`compiled` and :meth:`KernelSlot.set` hold (re-entrant): a registry
+    that sets several slots holds it around them, so that no compilation sees half of
+    them."""
+    return _LOCK
 
 
 def _callee(obj):
@@ -222,7 +229,9 @@ def code_digest(fn) -> str:
     and of every kernel it calls (transitively), and the values of the constant globals
     they read (numba freezes those into the machine code). It is what is loaded, not
     what is on disk, so an edit made after the import cannot be filed under this code.
-    Memoized per :class:`KernelSlot` generation."""
+    Memoized per :class:`KernelSlot` generation: a callee rebound in a module's globals
+    other than through a slot is not seen until the next generation (kernels are not
+    rebound; a registry goes through a slot)."""
     key = (fn, _GENERATION[0])
     hit = _DIGESTS.get(key)
     if hit is not None and hit[0] is fn.__code__:

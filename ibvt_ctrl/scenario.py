@@ -454,9 +454,12 @@ def maneuver_theta(step_times=MANEUVER_STEP_TIMES) -> VectorSignal:
     """A manoeuvring target: θ piecewise constant with steps [m/s]. With the default
     times: θ1 = 0.5 (t < 6), -0.5 (6 ≤ t < 12), 0.5 after; θ2 = 1.5 (t < 8),
     3.0 (8 ≤ t < 14), 1.0 after."""
-    times = tuple(step_times) if isinstance(step_times, (list, tuple)) else ()
-    if len(times) != 4 or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
-                                  and np.isfinite(v) for v in times):
+    try:
+        times = np.asarray(step_times, dtype=float)
+    except (TypeError, ValueError):
+        times = np.empty(0)
+    if (times.shape != (4,) or not np.all(np.isfinite(times))
+            or np.asarray(step_times).dtype == bool):
         raise ValueError(f"step_times = {step_times!r} must be four increasing times >= 0 [s]")
     t1, t2, t3, t4 = (float(v) for v in times)
     if not 0.0 <= t1 <= t2 <= t3 <= t4:

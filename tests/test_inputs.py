@@ -64,8 +64,9 @@ def test_a_run_beyond_the_limits_is_refused_before_the_work(monkeypatch, changes
 def test_a_batch_keeping_traces_is_told_to_keep_metrics_only(monkeypatch):
     monkeypatch.setenv(MEMORY_LIMIT_ENV, "1")
     runs = [ib.paper_scenario(t_final=600.0)] * 200
-    with pytest.raises(ValueError, match=r"× \d+ runs at once \+ .* GiB of kept traces; at "
-                                         r"most 1 GiB .* or keep metrics only \(or decimate\)"):
+    with pytest.raises(ValueError, match=r"× \d+ runs at once \(inputs × 1\) \+ .* GiB of kept "
+                                         r"traces; at most 1 GiB .* or keep metrics only \(or "
+                                         r"decimate\)"):
         ib.simulate_batch(runs, "adaptive-eso", keep="traces")
     # a sweep refuses before it sends a batch to a worker
     with pytest.raises(ValueError, match=r"kept traces; at most 1 GiB"):
@@ -256,3 +257,34 @@ def test_the_cli_simulate_arguments_run_or_exit_2(tmp_path_factory, controller, 
         return
     assert code in (0, 1, 2)
 
+
+
+def test_runs_on_the_same_signals_count_their_inputs_once(monkeypatch):
+    # Four 600 s robot runs share one copy of their inputs (73 MiB), each holding ~17 MiB of
+    # traces: about 141 MiB in all, within 0.3 GiB (counted once per run it would not be).
+    monkeypatch.setenv(MEMORY_LIMIT_ENV, "0.3")
+    one = run_size(600.0, 0.01, 10, 9, 17)
+    assert one.input_bytes > 70 * 2**20 and one.trace_bytes < 20 * 2**20
+    check_size(run_size(600.0, 0.01, 10, 9, 17, held_runs=4, input_copies=1))
+    with pytest.raises(ValueError, match=r"× 4 runs at once \(inputs × 4\)"):
+        check_size(run_size(600.0, 0.01, 10, 9, 17, held_runs=4))
+
+
+def test_an_overflowing_size_is_refused_in_one_line():
+    sc = ib.paper_scenario(t_final=1e300, dt=1e-300)
+    with pytest.raises(ValueError, match=r"^t_final / dt = inf frames per run; at most 1e\+08"):
+        ib.simulate(sc, "adaptive-eso", "sampled")
+
+
+def test_matrix_keys_of_a_file_are_lists_of_lists():
+    sc = scenario_from_mapping({"gains": {"Gamma1": [[5.0, 0.0], [0.0, 5.0]]}})
+    np.testing.assert_array_equal(sc.params.gains.matrix("Gamma1"), 5.0 * np.eye(2))
+    with pytest.raises(ValueError, match=r"gains\.Gamma1 = \[\['a'\]\] must be a number or a "
+                                         r"list of lists of numbers"):
+        scenario_from_mapping({"gains": {"Gamma1": [["a"]]}})
+
+
+def test_a_quick_study_shortens_a_swept_horizon():
+    spec = study_from_mapping({"study": {"name": "h", "quick_t_final": 5.0},
+                               "sweep": {"parameters": ["t_final"], "values": [2.0, 10.0]}})
+    assert [spec.scenario_for(v, quick=True).t_final for v in spec.values] == [2.0, 5.0]

@@ -227,3 +227,22 @@ def test_after_the_registration_the_built_in_loop_is_compiled_again(alpha_beta):
     finally:
         register_visual_estimator(ALPHA_BETA)
     assert compiled(loop.sampled_loop) is with_ab
+
+
+def test_a_named_estimator_with_the_visual_observer_is_refused(alpha_beta):
+    sc = ib.paper_scenario(t_final=0.1)
+    with pytest.raises(ValueError, match=r"names the visual estimator 'alpha-beta'; it cannot "
+                                         r"also have the Kalman VSE or the visual observer"):
+        ControllerCore("ab-eso", sc.controller_params,
+                       ib.ControllerOptions(period=0.01, visual_observer=True))
+
+
+def test_register_controller_checks_its_arguments(monkeypatch):
+    monkeypatch.setattr(laws_options, "CONTROLLERS", dict(laws_options.CONTROLLERS))
+    kind = laws_options.ControllerKind(True, True, False)
+    laws_options.register_controller("my-eso", kind)
+    assert laws_options.CONTROLLERS["my-eso"] is kind
+    with pytest.raises(ValueError, match=r"controller 'my-eso' is registered already"):
+        laws_options.register_controller("my-eso", kind)
+    with pytest.raises(ValueError, match=r"kind = 3 must be a ControllerKind"):
+        laws_options.register_controller("other", 3)

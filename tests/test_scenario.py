@@ -222,3 +222,10 @@ def test_a_maneuver_file_sets_its_step_times():
     for bad in ([1.0, 2.0], [4.0, 3.0, 2.0, 1.0], ["a", 1, 2, 3], [1, 2, 3, True]):
         with pytest.raises(ValueError, match=r"f\.toml: step_times = .* must be four increasing"):
             scenario_from_mapping({"base": "maneuver", "step_times": bad}, source="f.toml")
+
+
+def test_maneuver_step_times_from_python_take_arrays():
+    from ibvt_ctrl.scenario import maneuver_theta
+
+    theta = maneuver_theta(np.array([1, 2, 3, 4], dtype=np.int64))
+    np.testing.assert_array_equal(theta(np.array([0.5, 1.5]))[:, 0], [0.5, -0.5])

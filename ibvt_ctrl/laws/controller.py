@@ -239,6 +239,11 @@ class ControllerCore:
             else:
                 self.observer1 = DiscreteESO(g.rho1, Ts, self.options.eso_form)
                 self.observer2 = DiscreteESO(g.rho2, Ts, self.options.eso_form)
+        if kind.visual_estimator is not None and (kind.visual_kalman
+                                                  or self.has_visual_observer):
+            raise ValueError(f"controller {name!r} names the visual estimator "
+                             f"{kind.visual_estimator!r}; it cannot also have the Kalman VSE "
+                             f"or the visual observer (visual_observer=False)")
         #: The visual estimator (:mod:`~ibvt_ctrl.laws.parts`): the Kalman VSE, robust-eso's
         #: visual ESO, one the controller kind names, or none.
         self.visual = visual_estimator(

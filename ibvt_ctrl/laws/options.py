@@ -11,7 +11,7 @@ from .kalman import KalmanVSEParams
 from .measurement import MEASUREMENTS, GateTuning
 from .robust import MODIFICATIONS, ROBUST_DEFAULTS, RobustTuning
 
-__all__ = ["CONTROLLERS", "CONTROLLER_INPUTS", "CONTROLLER_OUTPUTS", "VSE_OUTPUTS",
+__all__ = ["CONTROLLERS", "register_controller", "CONTROLLER_INPUTS", "CONTROLLER_OUTPUTS", "VSE_OUTPUTS",
            "DERIVATIVES", "ControllerKind", "ControllerOptions"]
 
 
@@ -51,6 +51,26 @@ CONTROLLERS = {
     "kalman-vse": ControllerKind(False, True, True),
 }
 DERIVATIVES = ("filter", "backward")
+
+
+def register_controller(name: str, kind: ControllerKind) -> None:
+    """Add a controller ``name`` made of ``kind`` to :data:`CONTROLLERS` (e.g. the paper's
+    design with a registered visual estimator: ``ControllerKind(True, True, False,
+    visual_estimator="my-filter")``). Registered in this process: a process pool that
+    spawns its workers must register it in them too (an initializer).
+
+    Raises
+    ------
+    ValueError
+        The name is taken, or ``kind`` is not a ControllerKind.
+    """
+    if not isinstance(name, str) or not name:
+        raise ValueError(f"name = {name!r} must be a non-empty string")
+    if not isinstance(kind, ControllerKind):
+        raise ValueError(f"kind = {kind!r} must be a ControllerKind")
+    if name in CONTROLLERS:
+        raise ValueError(f"controller {name!r} is registered already: {CONTROLLERS[name]}")
+    CONTROLLERS[name] = kind
 
 CONTROLLER_INPUTS = ("x", "y", "Z", "w1", "w2", "tau1", "tau2", "x_d", "y_d")
 CONTROLLER_OUTPUTS = ("u1", "u2", "e1_x_px", "e1_y_px", "e2_1", "e2_2", "e3_1", "e3_2",

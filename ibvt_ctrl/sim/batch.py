@@ -397,7 +397,10 @@ def simulate_batch(scenarios: Sequence[Scenario] | Scenario, controller: str = "
     size = run_size(runs[0].t_final, Ts, n_sub, nx, n_out, n_runs=N,
                     kept_rows=(n // decimate + 1) if keep == "traces" else 0)
     held = int(max(1, min(N, max(chunk_bytes // max(size.run_bytes, 1), floor0))))
-    check_size(dataclasses.replace(size, held_runs=held), metrics_only=keep == "traces")
+    # Runs on the same signals share one copy of the inputs (prepare_run's inputs_cache).
+    copies = min(held, len({inputs_key(sc, None) for sc in runs[:held]}))
+    check_size(dataclasses.replace(size, held_runs=held, input_copies=copies),
+               metrics_only=keep == "traces", fewer_at_once=True)
     failures = [None] * N
     metrics = {k: np.full(N, np.nan) for k in BATCH_METRICS}
     metrics["steady_state_from_s"] = np.array([sc.steady_state_start for sc in runs])

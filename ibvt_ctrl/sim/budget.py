@@ -69,46 +69,69 @@ class RunSize:
         Camera frames (controller periods) per run, ``t_final / dt``.
     substeps : int
         RK4 substeps per run.
-    run_bytes : int
-        Arrays one run holds while it runs [bytes]: traces at the full rate and the
-        exogenous inputs on the half-step grid.
+    trace_bytes : int
+        Full-rate traces one run holds while it runs [bytes].
+    input_bytes : int
+        Its exogenous inputs on the half-step grid [bytes].
     held_runs : int
-        Runs held at once (a batch's chunk; 1 for a single run).
+        Runs held at once (a batch's chunk, the workers of a sweep; 1 for a single run).
+    input_copies : int
+        Copies of the inputs held at once (runs on the same signals share one).
     kept_bytes : int
         Traces kept after the runs [bytes] (a batch with ``keep="traces"``; 0 otherwise).
     """
 
     frames: int
     substeps: int
-    run_bytes: int
+    trace_bytes: int
+    input_bytes: int
     held_runs: int = 1
+    input_copies: int = 1
     kept_bytes: int = 0
+    #: ``t_final / dt`` as computed (inf where it overflows; ``frames`` is then capped).
+    ratio: float = 0.0
+
+    @property
+    def run_bytes(self) -> int:
+        """One run's traces and inputs [bytes]."""
+        return self.trace_bytes + self.input_bytes
 
     @property
     def total_bytes(self) -> int:
         """All of it [bytes]."""
-        return self.run_bytes * self.held_runs + self.kept_bytes
+        return (self.trace_bytes * self.held_runs + self.input_bytes * self.input_copies
+                + self.kept_bytes)
+
+
+#: Frames counted at most (a larger count is refused anyway; this keeps ``int`` finite).
+_FRAMES_CAP = 2**62
 
 
 def run_size(t_final: float, dt: float, n_sub: int, n_states: int, n_outputs: int, *,
-             held_runs: int = 1, kept_rows: int = 0, n_runs: int = 1) -> RunSize:
+             held_runs: int = 1, input_copies: int | None = None, kept_rows: int = 0,
+             n_runs: int = 1) -> RunSize:
     """The size of a run of ``t_final`` [s] at frames of ``dt`` [s] with ``n_sub`` RK4
     substeps each, ``n_states`` plant states and ``n_outputs`` controller outputs;
-    ``held_runs`` at once, and ``kept_rows`` rows of traces kept for each of ``n_runs``
-    runs (a batch's decimated traces)."""
-    frames = int(round(t_final / dt))
-    substeps = frames * int(n_sub)
+    ``held_runs`` at once with ``input_copies`` copies of the inputs (default: one per
+    held run), and ``kept_rows`` rows of traces kept for each of ``n_runs`` runs (a
+    batch's decimated traces)."""
+    ratio = float(t_final) / float(dt)
+    frames = int(round(ratio)) if ratio < _FRAMES_CAP else _FRAMES_CAP
+    substeps = min(frames * int(n_sub), _FRAMES_CAP)
     row = (n_states + n_outputs + 3 + 9) * 8         # states, outputs, measured, bookkeeping
     inputs = (2 * substeps + 1) * 8 * 8              # 6 exogenous + 2 target columns, float64
     kept = int(kept_rows) * int(n_runs) * (n_states + n_outputs + 3) * 8
-    return RunSize(frames, substeps, (frames + 1) * row + inputs, int(held_runs), kept)
+    copies = int(held_runs) if input_copies is None else int(input_copies)
+    return RunSize(frames, substeps, (frames + 1) * row, inputs, int(held_runs), copies, kept,
+                   ratio)
 
 
 def _fmt_bytes(b: float) -> str:
     return f"{b / _GIB:.3g} GiB" if b >= 0.1 * _GIB else f"{b / 2**20:.3g} MiB"
 
 
-def check_size(size: RunSize, *, keys: str = "t_final / dt", metrics_only: bool = False) -> None:
+def check_size(size: RunSize, *, keys: str = "t_final / dt", metrics_only: bool = False,
+               fewer_at_once: bool = False) -> None:
     """Refuse a simulation beyond the limits, in one line naming ``keys`` and the size.
 
     Parameters
@@ -118,6 +141,8 @@ def check_size(size: RunSize, *, keys: str = "t_final / dt", metrics_only: bool 
         The scenario keys that set the size, for the message.
     metrics_only : bool
         The caller could keep metrics only (a batch with traces): say so.
+    fewer_at_once : bool
+        The caller could hold fewer runs at once (fewer threads or workers): say so.
 
     Raises
     ------
@@ -125,7 +150,7 @@ def check_size(size: RunSize, *, keys: str = "t_final / dt", metrics_only: bool 
         Too many frames or substeps per run, or more memory than :func:`memory_limit_bytes`.
     """
     if size.frames > MAX_FRAMES_PER_RUN:
-        raise ValueError(f"{keys} = {size.frames:.3g} frames per run; at most "
+        raise ValueError(f"{keys} = {max(size.frames, size.ratio):.3g} frames per run; at most "
                          f"{MAX_FRAMES_PER_RUN:.0e}: raise dt or shorten t_final")
     if size.substeps > MAX_SUBSTEPS_PER_RUN:
         raise ValueError(f"{keys} × substeps = {size.substeps:.3g} RK4 substeps per run; at "
@@ -134,10 +159,13 @@ def check_size(size: RunSize, *, keys: str = "t_final / dt", metrics_only: bool 
     limit = memory_limit_bytes()
     if size.total_bytes > limit:
         what = (f"{_fmt_bytes(size.run_bytes)} of traces and inputs per run"
-                + (f" × {size.held_runs} runs at once" if size.held_runs > 1 else "")
+                + (f" × {size.held_runs} runs at once (inputs × {size.input_copies})"
+                   if size.held_runs > 1 else "")
                 + (f" + {_fmt_bytes(size.kept_bytes)} of kept traces" if size.kept_bytes
                    else ""))
-        hint = ", or keep metrics only (or decimate)" if metrics_only else ""
+        hint = (", or keep metrics only (or decimate)" if metrics_only else "") + (
+            ", or run fewer at once (threads, workers)" if fewer_at_once and size.held_runs > 1
+            else "")
         raise ValueError(f"{keys} = {size.frames:.3g} frames per run, {what}; at most "
                          f"{_fmt_bytes(limit)} ({MEMORY_LIMIT_ENV} or half this machine's "
                          f"memory): raise dt or shorten t_final{hint}")

@@ -28,7 +28,13 @@ from typing import Callable, Sequence
 from ..kernels import numba_available
 from ..laws.controller import ControllerOptions
 from ..scenario import Scenario, paper_scenario
-from .batch import BatchResult, check_batch_scenarios, simulate_batch
+from .batch import (
+    DEFAULT_CHUNK_BYTES,
+    MIN_RUNS_PER_THREAD,
+    BatchResult,
+    check_batch_scenarios,
+    simulate_batch,
+)
 from .budget import check_size, run_size
 from .engines import loop_function, resolve_backend
 from .loop import batch_loop
@@ -58,6 +64,25 @@ def _dask_client(executor):
     if cfexecutor is not None and isinstance(executor, cfexecutor.ClientExecutor):
         return getattr(executor, "_client", None)
     return None
+
+
+def _check_sweep_size(runs, size: int, workers: int, keep, decimate, batch_kwargs) -> None:
+    """The sweep's memory before any work is sent: every worker holds a chunk of its batch
+    (one thread: at least MIN_RUNS_PER_THREAD runs) with its own inputs, and the sweep
+    gathers the kept traces of all runs."""
+    sc0 = runs[0]
+    n_sub = max(1, math.ceil(sc0.dt / batch_kwargs.get("max_substep", 1e-3) - 1e-9))
+    if batch_kwargs.get("substeps") is not None:
+        n_sub = int(batch_kwargs["substeps"])
+    every = (decimate if isinstance(decimate, int) and not isinstance(decimate, bool)
+             and decimate >= 1 else 1)          # (a bad one is named by the batch)
+    kept = int(round(sc0.t_final / sc0.dt)) // every + 1 if keep == "traces" else 0
+    one = run_size(sc0.t_final, sc0.dt, n_sub, 9, 21, kept_rows=kept, n_runs=len(runs))
+    chunk = batch_kwargs.get("chunk_bytes", DEFAULT_CHUNK_BYTES)
+    per_worker = min(size, max(int(chunk) // max(one.run_bytes, 1), MIN_RUNS_PER_THREAD))
+    busy = max(1, min(len(runs), workers))      # workers holding a batch at once
+    check_size(dataclasses.replace(one, held_runs=busy * per_worker, input_copies=busy),
+               metrics_only=keep == "traces", fewer_at_once=True)
 
 
 def _workers(executor, client) -> int:
@@ -149,17 +174,6 @@ def run_sweep(scenarios: Sequence[Scenario], controller: str = "adaptive-eso", *
     if client is not None and client.status != "running":
         raise ValueError(f"executor = {executor!r}: its dask client is {client.status!r}, "
                          f"not running; connect it (Client(address)) before the sweep")
-    # The size of every run and of the traces the sweep gathers, before any work is sent
-    # (a worker's batch checks its own chunk again).
-    sc0 = runs[0]
-    n_sub = max(1, math.ceil(sc0.dt / batch_kwargs.get("max_substep", 1e-3) - 1e-9))
-    if batch_kwargs.get("substeps") is not None:
-        n_sub = int(batch_kwargs["substeps"])
-    every = (decimate if isinstance(decimate, int) and not isinstance(decimate, bool)
-             and decimate >= 1 else 1)          # (a bad one is named by the batch)
-    kept = int(round(sc0.t_final / sc0.dt)) // every + 1 if keep == "traces" else 0
-    check_size(run_size(sc0.t_final, sc0.dt, n_sub, 9, 32, kept_rows=kept, n_runs=len(runs)),
-               metrics_only=keep == "traces")
     batch_kwargs.setdefault("threads", 1)
     own = executor is None
     if own:
@@ -172,8 +186,9 @@ def run_sweep(scenarios: Sequence[Scenario], controller: str = "adaptive-eso", *
                                or "pure" not in getattr(executor, "_kwargs", {})):
         extra = {"pure": False}
     n = len(runs)
-    size = batch_size or max(1, min(DEFAULT_MAX_BATCH,
-                                    math.ceil(n / _workers(executor, client))))
+    workers = _workers(executor, client)
+    size = batch_size or max(1, min(DEFAULT_MAX_BATCH, math.ceil(n / workers)))
+    _check_sweep_size(runs, size, workers, keep, decimate, batch_kwargs)
     chunks = split_batches(n, size)
     start = time.perf_counter()
     futures = []

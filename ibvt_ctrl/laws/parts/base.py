@@ -24,7 +24,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 from typing import Callable, NamedTuple
 
-from ...kernels import KernelSlot, kernel
+from ...kernels import KernelSlot, kernel, slot_lock
 from ...model.camera import check_image_point
 
 __all__ = ["Part", "PartOffsets", "VisualEstimator", "VISUAL_KERNELS", "register_part",
@@ -335,22 +335,24 @@ def register_visual_estimator(estimator: VisualEstimator) -> PartOffsets:
         if not (callable(fn) and getattr(fn, "__ibvt_kernel__", False)):
             raise ValueError(f"visual estimator {estimator.name!r}: {name} = {fn!r} is not "
                              f"a kernel (ibvt_ctrl.kernels.kernel)")
-    if estimator.name in visual_estimator_names():
-        raise ValueError(f"visual estimator {estimator.name!r} is registered already")
-    offsets = register_part(estimator.part)
-    indexed = replace(estimator, index=len(_ESTIMATORS))
-    _ESTIMATORS.append(indexed)
-    _regenerate()
+    with slot_lock():       # the tables and all six slots change together
+        if estimator.name in visual_estimator_names():
+            raise ValueError(f"visual estimator {estimator.name!r} is registered already")
+        offsets = register_part(estimator.part)
+        _ESTIMATORS.append(replace(estimator, index=len(_ESTIMATORS)))
+        _regenerate()
     return offsets
 
 
 def unregister_visual_estimator(name: str) -> None:
-    """Remove the last registered visual estimator, ``name``, and its part (a test's)."""
-    if not _ESTIMATORS or _ESTIMATORS[-1].name != name:
-        raise ValueError(f"visual estimator {name!r} is not the last registered")
-    unregister_part(_ESTIMATORS[-1].part.name)
-    _ESTIMATORS.pop()
-    _regenerate()
+    """Remove the last registered visual estimator, ``name``, and its part (a test's).
+    Controllers built with it keep its index in their flags: build them anew."""
+    with slot_lock():
+        if not _ESTIMATORS or _ESTIMATORS[-1].name != name:
+            raise ValueError(f"visual estimator {name!r} is not the last registered")
+        unregister_part(_ESTIMATORS[-1].part.name)
+        _ESTIMATORS.pop()
+        _regenerate()
 
 
 def visual_estimator(name: str) -> VisualEstimator:
