@@ -13,6 +13,7 @@ __all__ = [
     "closed_loop_poles_figure",
     "margins_vs_figure",
     "loop_bode_figure",
+    "noise_gain_figure",
 ]
 
 
@@ -184,4 +185,45 @@ def loop_bode_figure(omega, loops: dict, title: str) -> Figure:
         ax.grid(True, which="both", alpha=0.3)
     a.legend(fontsize=8)
     a.set_title(title)
+    return fig
+
+
+def noise_gain_figure(sweeps: dict, title: str) -> Figure:
+    """RMS noise gains against observer bandwidths: one column per sweep, the image error
+    (top, x solid and y dashed) and the voltage u1 (bottom), log x, with the design's value
+    marked.
+
+    Parameters
+    ----------
+    sweeps : dict
+        ``{x label: {"title": panel title, "rule": x of the design, "rule_label": its
+        legend, "curves": {controller: (x, e1 gains (n, 2), u gains (n,))}}}``; an unstable
+        point is NaN.
+    """
+    from matplotlib.ticker import NullFormatter
+
+    fig = Figure(figsize=(5.6 * len(sweeps), 7.4), layout="constrained")
+    axs = fig.subplots(2, len(sweeps), squeeze=False)
+    for col, (xlabel, sweep) in enumerate(sweeps.items()):
+        top, bottom = axs[0, col], axs[1, col]
+        for k, (name, (x, e1, u)) in enumerate(sweep["curves"].items()):
+            color = f"C{k}"
+            e1 = np.asarray(e1, dtype=float)
+            top.plot(x, e1[:, 0], "o-", color=color, label=f"{name}, e_x")
+            top.plot(x, e1[:, 1], "s--", color=color, label=f"{name}, e_y")
+            bottom.plot(x, u, "o-", color=color, label=f"{name}, u1")
+        for ax in (top, bottom):
+            ax.axvline(sweep["rule"], color="0.4", lw=0.8, ls=":", label=sweep["rule_label"])
+            ax.set_xscale("log")
+            ax.xaxis.set_minor_formatter(NullFormatter())
+            ax.grid(True, which="both", alpha=0.3)
+            ax.legend(fontsize=7)
+        bottom.set_yscale("log")
+        bottom.yaxis.set_minor_formatter(NullFormatter())
+        top.set_ylim(bottom=0.0)
+        top.set_ylabel("RMS image error per px of noise [px/px]")
+        bottom.set_ylabel("RMS voltage per px of noise [V/px]")
+        bottom.set_xlabel(xlabel)
+        top.set_title(sweep["title"])
+    fig.suptitle(title)
     return fig

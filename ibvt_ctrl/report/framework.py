@@ -32,7 +32,7 @@ from .progress import eta_text
 
 __all__ = ["StudyOutput", "Study", "STUDIES", "register_study", "write_reports", "split_timing",
            "TIMING_KEYS", "SVG_HASH_SALT", "save_figure", "save_gif", "previous_wall_time",
-           "runs_in_worker", "schedule"]
+           "runs_in_worker", "schedule", "wait_for_compiled_loops"]
 
 
 @dataclass
@@ -350,6 +350,14 @@ def _init_worker(queue, loops_ready=None) -> None:
 #: the compile does: measured 2026-12-16, the next study compiled again, 83 s instead of
 #: 54 s).
 _LOOPS_READY = None
+
+
+def wait_for_compiled_loops() -> None:
+    """In a report worker, wait until the warm-up job has compiled (or loaded) the
+    simulation loops: for a study registered with ``compiled_start=False`` before its
+    first compiled simulation. Returns at once outside a parallel report."""
+    if _LOOPS_READY is not None:
+        _LOOPS_READY.wait()
 
 
 def _worker_job(name: str, out_dir: str, quick: bool, slow_demos: bool) -> dict:

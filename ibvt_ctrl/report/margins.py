@@ -1,6 +1,8 @@
 """Study ``margins``: the closed loop linearized at the tracking equilibrium — eigenvalues
 against ρ, Γ and σ next to the Lyapunov rate of eq. 46 — and its robustness margins at the
-motor voltages and the wheel torques, against ρ and against camera latency."""
+motor voltages and the wheel torques, against ρ and against camera latency; then the
+sampled controllers' pixel-noise path, linearized in discrete time
+(:mod:`~ibvt_ctrl.report.noise_path`)."""
 from __future__ import annotations
 
 import dataclasses
@@ -14,6 +16,7 @@ from ..analysis import margins as mg
 from ..plotting.linear import closed_loop_poles_figure, loop_bode_figure, margins_vs_figure
 from ..scenario import still_scenario
 from .framework import StudyOutput, register_study
+from .noise_path import noise_path_section
 
 __all__ = ["run_margins_study"]
 
@@ -348,6 +351,10 @@ describe the continuous-time design of §III, not the 10 ms implementation.
 ![Bode](loop_bode.png)
 ![margins against latency](margins_vs_latency.png)
 """
+    noise_md, noise_metrics, noise_figures = noise_path_section(quick)
+    md += noise_md
+    figures.update(noise_figures)
+
     def clean(m):
         return {k: v for k, v in m.items()}
     metrics = {
@@ -362,8 +369,13 @@ describe the continuous-time design of §III, not the 10 ms implementation.
         "image_channel_loop_at_a_time": {k: v.as_dict() for k, v in image.items()},
         "camera_latency_margin_ms": {"adaptive-eso": cam_margin, "backstepping": cam_margin_bs},
         "vs_rho": rho_rows, "vs_latency": lat_rows, "quick": quick,
+        "noise_path": noise_metrics,
     }
     headline = (f"adaptive-eso at the voltages: GM {u1['gain_margin_db']:.2f} dB, PM "
-                f"{u1['phase_margin_deg']:.1f}°; camera latency margin {_f(cam_margin)} ms")
+                f"{u1['phase_margin_deg']:.1f}°; camera latency margin {_f(cam_margin)} ms; "
+                f"sampled noise path: robust-eso "
+                f"{noise_metrics['rows']['robust-eso']['gains']['rms_gain_u_V'][0]:.1f} V/px, "
+                f"linear within {100 * noise_metrics['worst_unsaturated_disagreement']:.0f} % "
+                f"of the sampled loop")
     return StudyOutput(title="Linearized closed loop: poles, loop margins, disk margins, delay",
                        markdown=md, metrics=metrics, figures=figures, headline=headline)
