@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 from pathlib import Path
@@ -105,7 +106,127 @@ def build_parser() -> argparse.ArgumentParser:
                          "not (the paper scenario models an unbounded image plane)")
     ol.add_argument("--json", type=Path, default=None, metavar="FILE",
                     help="also write the final state and summary to FILE as JSON")
+    tn = sub.add_parser(
+        "tune", help="tune a controller's gains for a camera and motors",
+        description="Tune robust-eso's or kalman-vse's gains for a camera (noise, latency, "
+                    "dropped frames) and supply on the robot scenario: a seeded "
+                    "differential-evolution search over the controller's tunable gains "
+                    "(docs/tuning.md), scored on the robot grid, constrained by the sampled "
+                    "linearization, validated on held-out runs. Writes OUT/tuned.toml (a "
+                    "scenario file `simulate --scenario` runs), OUT/report.md, "
+                    "OUT/metrics.json and figures.")
+    tn.add_argument("--controller", required=True, metavar="NAME",
+                    help="robust-eso or kalman-vse")
+    tn.add_argument("--scenario", default="robot", metavar="robot|FILE.toml",
+                    help="the robot scenario, or a scenario file with base = \"robot\" whose "
+                         "[camera_conditions] noise_px, latency_frames and drop_prob give the "
+                         "camera and whose other tables are kept (default: %(default)s)")
+    tn.add_argument("--noise-px", type=float, default=None, metavar="SIGMA",
+                    help="Gaussian pixel noise [px] (default: the file's, else 0)")
+    tn.add_argument("--latency-frames", type=int, default=None, metavar="L",
+                    help="camera latency, known to the controller [frames] (default: the "
+                         "file's, else 0)")
+    tn.add_argument("--drop-prob", type=float, default=None, metavar="P",
+                    help="probability of a dropped frame (default: the file's, else 0)")
+    tn.add_argument("--voltage-limit", type=float, default=None, metavar="V",
+                    help="supply [V] (default: the file's [controller] voltage_limit, else 12)")
+    tn.add_argument("--max-evals", type=int, default=300, metavar="N",
+                    help="evaluations of the objective; with --seed it fixes the result "
+                         "(default: %(default)s, about 3 minutes on a 2-core machine)")
+    tn.add_argument("--budget-s", type=float, default=300.0, metavar="B",
+                    help="wall-time cap of the search [s]; a search it stops depends on the "
+                         "machine and says so (default: %(default)s)")
+    tn.add_argument("--seed", type=int, default=0, metavar="K",
+                    help="seed of the search (default: %(default)s)")
+    tn.add_argument("--weight", type=float, default=None, metavar="W",
+                    help="weight of the RMS voltage departure in the objective [px/V] "
+                         "(default: 0.05)")
+    tn.add_argument("--held-out-s", type=float, default=600.0, metavar="T",
+                    help="horizon of the held-out runs [s] (default: %(default)s)")
+    tn.add_argument("--out", type=Path, required=True, metavar="DIR",
+                    help="output folder")
+    tn.add_argument("--no-progress", action="store_true", help="no progress on stderr")
     return parser
+
+
+def _tune_spec(args):
+    """The camera spec and the base mapping of ``ibvt-ctrl tune``'s arguments."""
+    from .analysis import tuning as tu
+
+    base, cam, volts = {}, {}, None
+    if args.scenario.endswith(".toml"):
+        base = _read_toml(args.scenario, "scenario")
+        if base.get("base") != "robot":
+            raise ValueError(f"--scenario {args.scenario}: base = {base.get('base')!r}; "
+                             f"tuning runs the robot scenario (base = \"robot\")")
+        scenario_from_mapping(base, source=args.scenario)         # (the file is valid)
+        cam = dict(base.pop("camera_conditions", {}))
+        cam.pop("seed", None)
+        other = sorted(set(cam) - {"noise_px", "latency_frames", "drop_prob"})
+        if other:
+            raise ValueError(f"--scenario {args.scenario}: [camera_conditions] {other}: "
+                             f"tuning takes noise_px, latency_frames and drop_prob only")
+        volts = base.get("controller", {}).get("voltage_limit")
+    elif args.scenario != "robot":
+        raise ValueError(f"--scenario {args.scenario!r}: tuning runs the robot scenario "
+                         f"(\"robot\" or a file with base = \"robot\")")
+    pick = lambda flag, key, default: (flag if flag is not None   # noqa: E731
+                                       else cam.get(key, default))
+    spec = tu.CameraSpec(noise_px=float(pick(args.noise_px, "noise_px", 0.0)),
+                         latency_frames=pick(args.latency_frames, "latency_frames", 0),
+                         drop_prob=float(pick(args.drop_prob, "drop_prob", 0.0)),
+                         voltage_limit=float(args.voltage_limit if args.voltage_limit
+                                             is not None else volts or 12.0))
+    return spec, base
+
+
+def _tune(args) -> int:
+    import dataclasses
+
+    from .analysis import tuning as tu
+    from .report.progress import ProgressDisplay
+    from .report.tune import write_tuning
+
+    if args.controller not in tu.TUNABLES:
+        raise ValueError(f"--controller {args.controller!r}: tunable controllers are "
+                         f"{', '.join(sorted(tu.TUNABLES))}")
+    _check_output(args.out, "--out", directory=True)
+    if not (math.isfinite(args.held_out_s) and args.held_out_s > 20.0):
+        raise ValueError(f"--held-out-s {args.held_out_s!r} must be > 20 [s] (the error "
+                         f"window starts at 20 s)")
+    spec, base = _tune_spec(args)
+    protocol = tu.TuneProtocol()
+    if args.weight is not None:
+        if not (math.isfinite(args.weight) and args.weight >= 0):
+            raise ValueError(f"--weight {args.weight!r} must be finite and >= 0 [px/V]")
+        protocol = dataclasses.replace(protocol, weight_px_per_V=float(args.weight))
+    display = ProgressDisplay(enabled=not args.no_progress)
+    bar = display.counter(f"tune {args.controller}", unit="evaluations")
+    total = args.max_evals
+
+    def progress(k, n, best):
+        bar(min(k, total - 1), total)
+
+    print(f"tuning {args.controller} for {spec.noise_px:g} px, {spec.latency_frames} frames "
+          f"known, {spec.drop_prob:g} dropped, ±{spec.voltage_limit:g} V "
+          f"({args.max_evals} evaluations, seed {args.seed})", file=sys.stderr)
+    result = tu.tune(args.controller, spec, protocol, max_evals=args.max_evals,
+                     budget_s=args.budget_s, seed=args.seed, base=base, progress=progress)
+    bar(total, total)
+    default = tu.scenario_mapping(args.controller, result.default, spec, protocol, base)
+    held = tu.compare_held_out(args.controller, {"defaults": default, "tuned": result.mapping},
+                               spec, protocol, t_final=args.held_out_s)
+    write_tuning(result, held, args.out, held_out_t=args.held_out_s)
+    d, t = held["defaults"], held["tuned"]
+    print(f"{args.controller}: {result.evaluations} evaluations in {result.wall_time_s:.0f} s "
+          f"(stopped by {result.stopped_by})")
+    print(f"  training p95 max |e|: defaults {result.baseline.p95_max_error_px:.3f} px, "
+          f"tuned {result.tuned.p95_max_error_px:.3f} px")
+    print(f"  held out ({args.held_out_s:g} s): defaults {d.p95_max_error_px:.3f} px / "
+          f"{d.rms_departure_V:.3f} V, tuned {t.p95_max_error_px:.3f} px / "
+          f"{t.rms_departure_V:.3f} V (p95 max |e| / RMS voltage departure)")
+    print(f"  wrote {args.out / 'tuned.toml'}, {args.out / 'report.md'}")
+    return 0
 
 
 def _read_toml(spec: str, kind: str) -> dict:
@@ -312,7 +433,8 @@ def main(argv=None) -> int:
     """Entry point of the ``ibvt-ctrl`` console script; returns the exit code."""
     parser = build_parser()
     args = parser.parse_args(argv)
-    commands = {"open-loop": _open_loop, "simulate": _simulate, "report": _report}
+    commands = {"open-loop": _open_loop, "simulate": _simulate, "report": _report,
+                "tune": _tune}
     try:
         return commands[args.command](args)
     except IbvtError as exc:

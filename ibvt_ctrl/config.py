@@ -6,6 +6,8 @@ turns a mapping into a :class:`~ibvt_ctrl.scenario.Scenario`.
 """
 from __future__ import annotations
 
+import json
+import math
 from dataclasses import MISSING, dataclass, fields, replace
 
 from .laws.kalman import KalmanVSEParams
@@ -16,8 +18,8 @@ from .params import CameraParams, GainParams, MotorParams, RobotParams
 from .scenario import SCENARIOS, get_scenario
 from .sensing import DETECTOR_KEYS, RENDER_KEYS, CameraConditions
 
-__all__ = ["SCENARIO_KEYS", "BASE_KEYS", "scenario_from_mapping", "SweepStudySpec",
-           "study_from_mapping"]
+__all__ = ["SCENARIO_KEYS", "BASE_KEYS", "scenario_from_mapping", "scenario_toml",
+           "SweepStudySpec", "study_from_mapping"]
 
 #: Top-level scalar keys a scenario file may set (fields of Scenario).
 SCENARIO_KEYS = ("name", "t_final", "dt", "s0_px", "sd_px", "d_reading", "w0", "tau0",
@@ -422,3 +424,47 @@ def study_from_mapping(data: dict, source: str = "study file") -> SweepStudySpec
     for v in spec.values:                                                # validate every point
         spec.scenario_for(v)
     return spec
+
+
+def _toml_value(value, where: str) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        if not math.isfinite(value):
+            raise ValueError(f"{where} = {value!r}: a scenario file holds finite numbers only")
+        return repr(value)          # the shortest string that reads back to the same float
+    if isinstance(value, str):
+        return json.dumps(value, ensure_ascii=False)   # a valid TOML basic string
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_toml_value(v, where) for v in value) + "]"
+    raise ValueError(f"{where} = {value!r}: type {type(value).__name__} has no TOML form here")
+
+
+def scenario_toml(mapping: dict, comment: str = "") -> str:
+    """A scenario file's text from its mapping (what :func:`scenario_from_mapping` reads):
+    the top-level keys first, then each table and sub-table (``[controller.robust]``);
+    floats written so that they read back bit for bit. ``comment`` goes on top, each line
+    prefixed with ``#``.
+
+    Raises
+    ------
+    ValueError
+        For a value with no TOML form here (None, a non-finite float, an object).
+    """
+    lines = [f"# {c}".rstrip() for c in comment.splitlines()] if comment else []
+
+    def emit(table: dict, prefix: str):
+        scalars = {k: v for k, v in table.items() if not isinstance(v, dict)}
+        subs = {k: v for k, v in table.items() if isinstance(v, dict)}
+        if prefix and (scalars or not subs):
+            lines.append("")
+            lines.append(f"[{prefix}]")
+        for k, v in scalars.items():
+            lines.append(f"{k} = {_toml_value(v, f'{prefix}.{k}' if prefix else k)}")
+        for k, v in subs.items():
+            emit(v, f"{prefix}.{k}" if prefix else k)
+
+    emit(mapping, "")
+    return "\n".join(lines) + "\n"

@@ -11,6 +11,7 @@ from . import (
     real_camera,  # noqa: F401  (registers "real-camera")
     rendered_camera,  # noqa: F401  (registers "rendered-camera")
     robustness,  # noqa: F401  (registers "mismatch", "actuator-limits", "lyapunov")
+    tune,  # noqa: F401  (registers "tune")
     world,  # noqa: F401,I001  (registers "world-tracking")
 )
 from .framework import STUDIES, Study, StudyOutput, register_study, write_reports
