@@ -5,6 +5,7 @@ Tracking Adaptive Control for Mobile Robots". See docs/design.md §1 for units a
 """
 from . import analysis, errors, model, signals
 from .analysis.metrics import steady_state_metrics
+from .analysis.tuning import CameraSpec, TuneProtocol, tune
 from .blocks import make_camera, make_motor, make_plant, make_robot, make_world, make_world_plant
 from .blocks.controllers import make_closed_loop, make_controller
 from .errors import (
@@ -54,5 +55,5 @@ __all__ = [
     "SimulationResult", "simulate_open_loop", "ENGINES", "simulate",
     "BatchResult", "RunFailure", "simulate_batch", "run_sweep",
     "steady_state_metrics", "make_closed_loop", "make_controller", "CONTROLLERS",
-    "ControllerOptions",
+    "ControllerOptions", "tune", "CameraSpec", "TuneProtocol",
 ]

@@ -92,10 +92,24 @@ def test_explore_keeps_the_scenarios_other_options():
     (dict(rho="45"), r"explore.rho = '45' is not a real number"),
     (dict(rho=float("nan")), r"explore.rho = nan must be finite"),
     (dict(controller="pid"), r"controller = 'pid' is not one of \['adaptive-eso', "),
+    (dict(noise_px=-0.1), r"noise_px = -0.1 px is outside the allowed range \[0, 2\] px"),
+    (dict(latency_frames=1.5), r"latency_frames = 1.5 must be an integer in \[0, 8\] frames"),
 ])
 def test_explore_rejects_values_outside_the_ranges(kwargs, match):
     with pytest.raises(ValueError, match=match):
         explore(**kwargs)
+
+
+def test_explore_with_a_noisy_late_camera_tells_the_controller():
+    sc = ib.robot_scenario(t_final=5.0)
+    res, metrics = explore(controller="robust-eso", voltage_limit_V=12.0, noise_px=0.5,
+                           latency_frames=2, scenario=sc)
+    cam = replace(sc.camera_conditions, noise_px=0.5, latency_frames=2)
+    opts = replace(sc.controller_options, camera_noise_px=0.5, known_latency_frames=2)
+    want = ib.simulate(sc.replace(camera_conditions=cam), "robust-eso", engine="sampled",
+                       options=opts)
+    assert res.scenario.camera_conditions == cam
+    assert_same_metrics(metrics, ib.steady_state_metrics(want))
 
 
 def test_explore_reports_a_run_that_diverges():
@@ -163,6 +177,17 @@ def test_update_sets_several_controls_and_reruns_once(ui):
     assert ui.controls["rho"].disabled and ui.controls["W"].disabled
     assert not ui.controls["gamma1"].disabled
     assert ui.last_callback_s < 2.0     # a fraction of a second; loose for a loaded machine
+
+
+def test_the_camera_sliders_rerun_with_noise_and_latency(ui):
+    runs = ui.runs
+    ui.update(controller="robust-eso", voltage_limit_V=12.0, noise_px=0.3, latency_frames=1)
+    assert ui.runs == runs + 1
+    assert ui.controls["noise_px"].value == 0.3 and ui.controls["latency_frames"].value == 1
+    sc = ib.paper_scenario()
+    _, want = explore(controller="robust-eso", voltage_limit_V=12.0, noise_px=0.3,
+                      latency_frames=1, scenario=sc)
+    assert_same_metrics(ui.last_metrics, want)
 
 
 def test_update_rejects_what_a_slider_would_clamp(ui):
@@ -250,6 +275,24 @@ def test_notebook_runs_headless():
     assert float(explorer[1]) == pytest.approx(want["x"], abs=6e-5)
     assert float(explorer[2]) == pytest.approx(want["y"], abs=6e-5)
     assert re.search(r"^callback \d+ ms \(simulation \d+ ms\)$", out, re.M), out
+
+    # the tuning cell: its defaults' held-out line is what the analysis gives directly
+    import dataclasses
+
+    from ibvt_ctrl.analysis import tuning as tu
+    spec = tu.CameraSpec(noise_px=0.5, latency_frames=2)
+    quick = dataclasses.replace(tu.TuneProtocol(), grid=((2.0, 0.0), (1.0, 150.0)), seeds=(0,),
+                                t_final=30.0, held_out_n=3, held_out_seeds=(101, 102, 103))
+    default = tu.scenario_mapping("robust-eso", tu.default_values("robust-eso", spec), spec,
+                                  quick)
+    d = tu.compare_held_out("robust-eso", {"d": default}, spec, quick, t_final=60.0)["d"]
+    held = r"^{} +held out: p95 max \|e\| ([\d.]+) px, RMS voltage departure ([\d.]+) V, lost (\d+)"
+    got_d = re.search(held.format("defaults"), out, re.M)
+    got_t = re.search(held.format("tuned"), out, re.M)
+    assert got_d and got_t, out
+    assert float(got_d[1]) == pytest.approx(d.p95_max_error_px, abs=6e-4)
+    assert float(got_d[2]) == pytest.approx(d.rms_departure_V, abs=6e-4)
+    assert "tuned gains: {'visual_bandwidth_x'" in out
 
     kinds = [o.output_type for c in nb.cells if c.cell_type == "code" for o in c.outputs]
     assert "error" not in kinds

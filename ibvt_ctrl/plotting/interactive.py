@@ -72,6 +72,8 @@ EXPLORER_RANGES = {
     "boundary_layer_m": ExplorerRange(1e-8, 1e-4, "m", "boundary layer ϵ [m]"),
     "period_s": ExplorerRange(1e-3, 0.05, "s", "camera period [ms]"),
     "voltage_limit_V": ExplorerRange(1.0, 1000.0, "V", "voltage limit [V]"),
+    "noise_px": ExplorerRange(0.0, 2.0, "px", "pixel noise σ [px]"),
+    "latency_frames": ExplorerRange(0, 8, "frames", "camera latency [frames]"),
 }
 
 _PAPER_GAINS = GainParams()
@@ -85,6 +87,8 @@ EXPLORER_DEFAULTS = {
     "period_s": 0.01,
     "voltage_limit_V": None,
     "controller": "adaptive-eso",
+    "noise_px": 0.0,
+    "latency_frames": 0,
 }
 
 
@@ -104,6 +108,8 @@ def explorer_inputs(rho: float = EXPLORER_DEFAULTS["rho"],
                     period_s: float = EXPLORER_DEFAULTS["period_s"],
                     voltage_limit_V: float | None = EXPLORER_DEFAULTS["voltage_limit_V"],
                     controller: str = EXPLORER_DEFAULTS["controller"], *,
+                    noise_px: float = EXPLORER_DEFAULTS["noise_px"],
+                    latency_frames: int = EXPLORER_DEFAULTS["latency_frames"],
                     scenario: Scenario | None = None) -> tuple[Scenario, ControllerOptions]:
     """The scenario and controller options that :func:`explore` runs, checked.
 
@@ -122,6 +128,11 @@ def explorer_inputs(rho: float = EXPLORER_DEFAULTS["rho"],
     voltage_limit_V : float or None
         Symmetric motor voltage limit [V]; None for none (the paper).
     controller : {"adaptive-eso", "robust-eso", "backstepping", "kalman-vse"}
+    noise_px : float
+        Gaussian pixel noise σ of the camera [px]; the controller is told it
+        (``camera_noise_px``) where it is not 0.
+    latency_frames : int
+        Camera latency [frames]; the controller is told it (``known_latency_frames``).
     scenario : Scenario, optional
         The experiment; default ``paper_scenario()`` (20 s). Its other options (e.g.
         ``controller_options``) are kept.
@@ -153,6 +164,12 @@ def explorer_inputs(rho: float = EXPLORER_DEFAULTS["rho"],
     layer = _checked("boundary_layer_m", boundary_layer_m)
     period = _checked("period_s", period_s)
     limit = None if voltage_limit_V is None else _checked("voltage_limit_V", voltage_limit_V)
+    noise = _checked("noise_px", noise_px)
+    lat = EXPLORER_RANGES["latency_frames"]
+    if (isinstance(latency_frames, bool) or not isinstance(latency_frames, (int, np.integer))
+            or not lat.low <= latency_frames <= lat.high):
+        raise ValueError(f"explore: latency_frames = {latency_frames!r} must be an integer in "
+                         f"[{lat.low}, {lat.high}] frames")
     if period > scenario.t_final:
         raise ValueError(f"explore: period_s = {period!r} s is longer than the scenario's "
                          f"horizon t_final = {scenario.t_final!r} s")
@@ -162,9 +179,17 @@ def explorer_inputs(rho: float = EXPLORER_DEFAULTS["rho"],
                                        sgn_boundary_layer=layer))
 
     model = None if scenario.model_params is None else with_gains(scenario.model_params)
-    run = scenario.replace(params=with_gains(scenario.params), model_params=model, dt=period)
+    cam = scenario.camera_conditions
+    if noise > 0.0 or latency_frames > 0:
+        cam = replace(cam, noise_px=noise, latency_frames=int(latency_frames))
+    run = scenario.replace(params=with_gains(scenario.params), model_params=model, dt=period,
+                           camera_conditions=cam)
     options = replace(scenario.options_for_run(), voltage_limit=limit)
-    if options.camera_noise_px is None and scenario.camera_conditions.ideal:
+    if noise > 0.0:                     # told the camera's noise and latency
+        options = replace(options, camera_noise_px=noise)
+    if latency_frames > 0:
+        options = replace(options, known_latency_frames=int(latency_frames))
+    if options.camera_noise_px is None and cam.ideal:
         options = replace(options, camera_noise_px=0.0)    # (an ideal camera, and it says so)
     return run, options
 
@@ -175,13 +200,16 @@ def explore(rho: float = EXPLORER_DEFAULTS["rho"], gamma1: float = EXPLORER_DEFA
             period_s: float = EXPLORER_DEFAULTS["period_s"],
             voltage_limit_V: float | None = EXPLORER_DEFAULTS["voltage_limit_V"],
             controller: str = EXPLORER_DEFAULTS["controller"], *,
+            noise_px: float = EXPLORER_DEFAULTS["noise_px"],
+            latency_frames: int = EXPLORER_DEFAULTS["latency_frames"],
             scenario: Scenario | None = None,
             backend: str = "auto") -> tuple[SimulationResult, dict]:
     """One run of the design explorer on the sampled engine.
 
     Parameters
     ----------
-    rho, gamma1, W, boundary_layer_m, period_s, voltage_limit_V, controller, scenario
+    rho, gamma1, W, boundary_layer_m, period_s, voltage_limit_V, controller, noise_px
+    latency_frames, scenario
         As :func:`explorer_inputs`.
     backend : {"auto", "compiled", "numpy", "reference"}
         The sampled engine's backend; ``"auto"`` compiles with numba (about 15–30 ms for
@@ -201,7 +229,8 @@ def explore(rho: float = EXPLORER_DEFAULTS["rho"], gamma1: float = EXPLORER_DEFA
         The run diverged or lost the target (which signal, when).
     """
     run, options = explorer_inputs(rho, gamma1, W, boundary_layer_m, period_s, voltage_limit_V,
-                                   controller, scenario=scenario)
+                                   controller, noise_px=noise_px,
+                                   latency_frames=latency_frames, scenario=scenario)
     res = simulate(run, controller, engine="sampled", options=options, backend=backend)
     return res, steady_state_metrics(res)
 
@@ -344,7 +373,7 @@ _ACTS_ON = {"rho": "disturbance_observers", "W": "bound_estimator",
 
 
 class Explorer:
-    """Sliders for the seven values of :func:`explore`, a status line and the figure.
+    """Sliders for the nine values of :func:`explore`, a status line and the figure.
 
     Moving a control reruns :func:`explore` and redraws the :class:`ExplorerFigure`; in a
     notebook, display the object (it shows :attr:`widget`). Built by :func:`make_explorer`.
@@ -424,6 +453,17 @@ class Explorer:
                                                  description="limit the voltage",
                                                  indent=False),
             "voltage_limit_V": log_slider("voltage_limit_V", ".3g"),
+            "noise_px": widgets.FloatSlider(value=values["noise_px"], min=R["noise_px"].low,
+                                            max=R["noise_px"].high, step=0.01,
+                                            description=R["noise_px"].label,
+                                            readout_format=".2f", continuous_update=False,
+                                            style=style, layout=layout),
+            "latency_frames": widgets.IntSlider(value=values["latency_frames"],
+                                                min=R["latency_frames"].low,
+                                                max=R["latency_frames"].high,
+                                                description=R["latency_frames"].label,
+                                                continuous_update=False, style=style,
+                                                layout=layout),
         }
         if limit is None:
             self.controls["voltage_limit_V"].value = 12.0
@@ -432,7 +472,8 @@ class Explorer:
         c = self.controls
         left = widgets.VBox([c["controller"], c["rho"], c["gamma1"], c["W"]])
         right = widgets.VBox([c["boundary_layer_m"], c["period_s"],
-                              widgets.HBox([c["voltage_limit_on"], c["voltage_limit_V"]])])
+                              widgets.HBox([c["voltage_limit_on"], c["voltage_limit_V"]]),
+                              c["noise_px"], c["latency_frames"]])
         self.widget = widgets.VBox([widgets.HBox([left, right]), self.status, self.image])
         self.figure = ExplorerFigure(self.scenario)
         self.last_values = {}
@@ -459,7 +500,8 @@ class Explorer:
                 "period_s": read("period_s", 1e3),
                 "voltage_limit_V": read("voltage_limit_V") if c["voltage_limit_on"].value
                 else None,
-                "controller": c["controller"].value}
+                "controller": c["controller"].value, "noise_px": read("noise_px"),
+                "latency_frames": int(c["latency_frames"].value)}
 
     def update(self, **changes) -> None:
         """Set some controls (:func:`explore`'s keywords, SI units) and rerun once, as
@@ -553,8 +595,9 @@ def _escape(text: str) -> str:
 
 def make_explorer(scenario: Scenario | None = None, *, backend: str = "auto",
                   **initial) -> Explorer:
-    """The design explorer: sliders for ρ, Γ1, W, the boundary layer, the camera period
-    and the voltage limit, a controller menu, and the figure they redraw.
+    """The design explorer: sliders for ρ, Γ1, W, the boundary layer, the camera period,
+    the voltage limit and the camera's noise and latency, a controller menu, and the figure
+    they redraw.
 
     Parameters
     ----------
