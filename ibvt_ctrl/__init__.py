@@ -18,6 +18,7 @@ from .errors import (
 from .laws.controller import CONTROLLERS, ControllerOptions
 from .laws.robust import RobustTuning
 from .params import CameraParams, GainParams, MotorParams, Parameters, RobotParams, paper_parameters
+from .runtime import RuntimeController
 from .scenario import (
                      SCENARIOS,
                      Scenario,
@@ -55,5 +56,5 @@ __all__ = [
     "SimulationResult", "simulate_open_loop", "ENGINES", "simulate",
     "BatchResult", "RunFailure", "simulate_batch", "run_sweep",
     "steady_state_metrics", "make_closed_loop", "make_controller", "CONTROLLERS",
-    "ControllerOptions", "tune", "CameraSpec", "TuneProtocol",
+    "ControllerOptions", "tune", "CameraSpec", "TuneProtocol", "RuntimeController",
 ]

@@ -29,7 +29,7 @@ LAYERS = (
     ("model",),
     ("laws",),
     ("scenario", "config"),
-    ("blocks",),
+    ("blocks", "runtime"),
     ("sim",),
     ("analysis",),
     ("plotting",),
