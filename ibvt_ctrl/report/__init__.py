@@ -7,6 +7,7 @@ from . import (
     eso_poles,  # noqa: F401  (registers "eso-poles")
     long_run,  # noqa: F401  (registers "long-run", "robust-eso")
     margins,  # noqa: F401  (registers "margins")
+    mujoco,  # noqa: F401  (registers "mujoco")
     paper,  # noqa: F401  (registers "paper")
     real_camera,  # noqa: F401  (registers "real-camera")
     rendered_camera,  # noqa: F401  (registers "rendered-camera")

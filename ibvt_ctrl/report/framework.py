@@ -53,8 +53,8 @@ class StudyOutput:
         out of ``metrics.json`` so that the same seeds give the same metrics file.
     headline : str
         One line for the summary table at the end of ``ibvt-ctrl report``.
-    animations : dict of str to matplotlib FuncAnimation
-        File stem -> animation, written as an animated GIF.
+    animations : dict of str to matplotlib FuncAnimation or list of RGB frames
+        File stem -> animation, written as an animated GIF (:func:`save_gif`).
     """
 
     title: str
@@ -156,10 +156,18 @@ def save_gif(anim, path: Path, fps: int | None = None, dpi: int | None = None) -
     whole figure twice per frame through ``savefig``: 0.2 s against 5-7 s for 80 frames
     (a full redraw per frame took 2.6 s; measured 2026-12-16, the frames differ in a few
     anti-aliased pixels where a moving trace crosses the legend). Any other
-    ``FuncAnimation`` is saved with ``PillowWriter``.
+    ``FuncAnimation`` is saved with ``PillowWriter``; a list of RGB frames (``(H, W, 3)``
+    uint8 arrays, e.g. MuJoCo's renders) is handed to Pillow as it is.
     """
     fps = GIF_FPS if fps is None else fps
     dpi = GIF_DPI if dpi is None else dpi
+    if isinstance(anim, (list, tuple)):
+        from PIL import Image
+
+        images = [Image.fromarray(f) for f in anim]
+        images[0].save(path, save_all=True, append_images=images[1:],
+                       duration=int(1000 / fps), loop=0)
+        return
     update = getattr(anim, "frame_update", None)
     if update is None:
         anim.save(path, writer=PillowWriter(fps=fps), dpi=dpi)
