@@ -6,6 +6,8 @@ import numpy as np
 
 from ..analysis import lyapunov as ly
 from ..analysis import robustness as rb
+from ..analysis import roundoff as ro
+from ..laws.options import ControllerOptions
 from ..plotting.robustness import actuator_limits_figure, lyapunov_figure, mismatch_figure
 from ..scenario import paper_scenario
 from ..sim.engines import simulate
@@ -118,6 +120,20 @@ def run_actuator_limits_study(quick: bool = False) -> StudyOutput:
                                   ("backstepping", "adaptive-eso", "robust-eso"), base=base,
                                   engine=ENGINE, engine_kwargs=dict(substeps=SUBSTEPS),
                                   band_px=band)
+    # Each run rerun with its start moved by ±1e-12 (analysis.roundoff): a saturated run's
+    # steady error is round-off chaotic and is shown as the ensemble's range.
+    for r in runs:
+        ens = ro.ensemble_check([base], r["controller"], options=ControllerOptions(
+            camera_noise_px=0.0, voltage_limit=r["limit_V"]), substeps=SUBSTEPS)[0]
+        r["ensemble"] = ens
+    n_chaotic = sum(1 for r in runs if r["ensemble"]["chaotic"])
+
+    def steady(r):
+        ex, ey = r["ensemble"]["max_abs_error_px_x"], r["ensemble"]["max_abs_error_px_y"]
+        if not r["ensemble"]["chaotic"]:
+            return f"{r['summary'].max_error_px[0]:.2f} / {r['summary'].max_error_px[1]:.3f}"
+        return f"{ro.range_text(ex, 1)} / {ro.range_text(ey, 2)}"
+
     lines = ["| controller | limit | outcome | peak ‖e1‖ [px] | x overshoot [px] | settles in "
              f"{band:g} px at [s] | steady max \\|e_x\\| / \\|e_y\\| [px] | max \\|u\\| [V] | time saturated | δ̂ at end [m/s] | steady max ‖d̂‖ [N·m/s] |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
@@ -129,7 +145,7 @@ def run_actuator_limits_study(quick: bool = False) -> StudyOutput:
             continue
         lines.append(f"| {r['controller']} | {lab} | ok | {tr['peak_error_px']:.0f} | {tr['overshoot_x_px']:.0f} | "
                      f"{'never' if tr['settling_time_s'] is None else _fmt(tr['settling_time_s'])} | "
-                     f"{s.max_error_px[0]:.2f} / {s.max_error_px[1]:.3f} | {tr['max_abs_voltage_V']:.0f} | "
+                     f"{steady(r)} | {tr['max_abs_voltage_V']:.0f} | "
                      f"{100 * tr['saturated_fraction']:.0f} % | "
                      + (f"{tr['delta_hat_final'][0]:.2f}, {tr['delta_hat_final'][1]:.2f} | {tr['d_hat_max_ss']:.3g} |"
                         if r["controller"] in ("adaptive-eso", "robust-eso") else "— | — |"))
@@ -200,6 +216,12 @@ Settling: the first time after which ‖e1‖ stays within {band:g} px. Numbers 
 
 {chr(10).join(lines)}
 
+**Round-off chaotic runs: {n_chaotic} of {len(runs)}.** Each run was rerun with its initial
+image point moved by ±1e-12·|s| (five reruns, `ibvt_ctrl.analysis.roundoff`); a run whose steady
+error spreads over that ensemble by more than max(1 %, 0.01 px) is shown as the ensemble's
+range: its exact size is decided by the last bits of the arithmetic, which differ between
+CPUs.
+
 {windup}
 
 {sensitivity}
@@ -208,12 +230,20 @@ Settling: the first time after which ‖e1‖ stays within {band:g} px. Numbers 
 """
     metrics = {"t_final_s": t_final, "band_px": band, "engine": ENGINE, "quick": quick,
                "runs": [{"controller": r["controller"], "limit_V": r["limit_V"],
-                         **r["summary"].as_dict(), "transient": r["transient"]} for r in runs],
+                         **r["summary"].as_dict(), "transient": r["transient"],
+                         "round_off_chaotic": r["ensemble"]["chaotic"],
+                         "ensemble": {k: v.as_dict() for k, v in r["ensemble"].items()
+                                      if isinstance(v, ro.EnsembleMetric)}} for r in runs],
+               "round_off_chaotic_runs": n_chaotic,
                "backend_sensitivity": spread}
     def _limited(c):
-        return ", ".join(f"±{r['limit_V']:g} V " + (f"{r['summary'].max_error_px[0]:.1f} px"
-                                                    if r["summary"].completed
-                                                    else r["summary"].error_type)
+        def one(r):
+            if not r["summary"].completed:
+                return r["summary"].error_type
+            ex = r["ensemble"]["max_abs_error_px_x"]
+            return (f"{ex.low:.0f}–{ex.high:.0f} px (chaotic)" if ex.chaotic
+                    else f"{r['summary'].max_error_px[0]:.1f} px")
+        return ", ".join(f"±{r['limit_V']:g} V " + one(r)
                          for r in runs if r["controller"] == c and r["limit_V"] is not None)
 
     headline = (f"steady max |e_x| with limits: adaptive-eso {_limited('adaptive-eso')}; "

@@ -1,0 +1,133 @@
+"""Round-off sensitivity, measured (``docs/reproducibility.md``): a run is rerun with its
+initial image point moved by ±1e-12·|s| (five reruns, in one batch with it); it is **round-off
+chaotic** if a reported metric spreads over the ensemble by more than max(1 %, 0.01 px) of
+itself, or if the reruns do not all end alike (kept or lost). A chaotic run is reported as its
+ensemble's range, and verdicts are taken over the ensemble: the last bits of the arithmetic,
+which differ between CPUs, decide its exact size.
+
+For an image-frame scenario the perturbation scales ``s0_px``; for a world-frame one (the
+``robot`` scenario) it moves the robot's start sideways by the distance that shifts the
+image point by the same amount (Z/λ · 1e-12·|s|).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..model.world import project, world_to_camera
+from ..scenario import Scenario
+from ..sim.batch import simulate_batch
+
+__all__ = ["PERTURBATIONS", "SPREAD_REL", "SPREAD_PX", "perturbed", "EnsembleMetric",
+           "ensemble_check", "range_text"]
+
+#: The reruns' relative perturbations of the initial image point.
+PERTURBATIONS = (-2e-12, -1e-12, 1e-12, 2e-12, 3e-12)
+#: A metric is round-off chaotic beyond this relative spread, or beyond this many pixels.
+SPREAD_REL = 0.01
+SPREAD_PX = 0.01
+
+
+def perturbed(scenario: Scenario, rel: float) -> Scenario:
+    """``scenario`` with its initial image point moved by ``rel``·|s0| (module notes)."""
+    if scenario.target is None:
+        s0 = np.asarray(scenario.s0_px, dtype=float)
+        return scenario.replace(s0_px=tuple(float(v) for v in s0 * (1.0 + rel)))
+    cam = scenario.params.camera
+    p0, psi = np.asarray(scenario.pose0[:2], dtype=float), float(scenario.pose0[2])
+    XZ = world_to_camera(p0, psi, np.asarray(scenario.target.position(0.0), dtype=float))
+    s = project(XZ, cam)
+    shift = rel * float(np.hypot(*s)) * float(XZ[1]) / cam.focal_length   # [m] sideways
+    px, pz, _ = scenario.pose0
+    return scenario.replace(pose0=(px + shift * math.cos(psi), pz - shift * math.sin(psi),
+                                   psi))
+
+
+@dataclass(frozen=True)
+class EnsembleMetric:
+    """One metric of one run over its ensemble.
+
+    Attributes
+    ----------
+    nominal : float
+        The run's own value (NaN when it failed).
+    low, high : float
+        The ensemble's range (the run and its reruns; NaN where every member failed).
+    chaotic : bool
+        Round-off chaotic (module notes).
+    lost : int
+        Members that failed (of ``1 + len(PERTURBATIONS)``).
+    """
+
+    nominal: float
+    low: float
+    high: float
+    chaotic: bool
+    lost: int
+
+    def as_dict(self) -> dict:
+        return dict(value=self.nominal, low=self.low, high=self.high,
+                    round_off_chaotic=self.chaotic, ensemble_lost=self.lost)
+
+
+def ensemble_check(scenarios, controller: str, metrics=("max_abs_error_px_x",
+                                                        "max_abs_error_px_y"), *,
+                   options=None, perturbations=PERTURBATIONS,
+                   substeps: int | None = None) -> list:
+    """Run each scenario and its reruns (one compiled batch) and judge each metric.
+
+    Parameters
+    ----------
+    scenarios : sequence of Scenario
+    controller : str
+    metrics : sequence of str
+        Of :data:`~ibvt_ctrl.sim.batch_result.BATCH_METRICS` (pixel metrics take the
+        0.01 px floor; the others only the 1 %).
+    options : ControllerOptions, optional
+        As :func:`~ibvt_ctrl.sim.batch.simulate_batch`.
+    substeps : int, optional
+        RK4 substeps per frame (as the runs being checked had).
+
+    Returns
+    -------
+    list of dict
+        Per scenario: ``{metric: EnsembleMetric}``, ``"chaotic"`` (any metric chaotic) and
+        ``"status"`` (the run's own status).
+    """
+    scenarios = list(scenarios)
+    m = 1 + len(perturbations)
+    runs = [r for sc in scenarios for r in [sc] + [perturbed(sc, p) for p in perturbations]]
+    batch = simulate_batch(runs, controller, options=options, substeps=substeps)
+    out = []
+    for i in range(len(scenarios)):
+        sl = slice(i * m, (i + 1) * m)
+        ok = batch.status[sl] == "ok"
+        row = {"status": str(batch.status[sl][0])}
+        chaotic_any = False
+        for name in metrics:
+            v = np.asarray(batch.metrics[name][sl], dtype=float)
+            good = v[ok & np.isfinite(v)]
+            low = float(good.min()) if good.size else math.nan
+            high = float(good.max()) if good.size else math.nan
+            nominal = float(v[0]) if ok[0] else math.nan
+            floor = SPREAD_PX if name.endswith(("_px_x", "_px_y")) or "px" in name else 0.0
+            spread = high - low if good.size else 0.0
+            ref = abs(nominal) if math.isfinite(nominal) else abs(high)
+            chaotic = bool((0 < ok.sum() < m) or spread > max(SPREAD_REL * ref, floor))
+            row[name] = EnsembleMetric(nominal, low, high, chaotic, int((~ok).sum()))
+            chaotic_any |= chaotic
+        row["chaotic"] = chaotic_any
+        out.append(row)
+    return out
+
+
+def range_text(metric: EnsembleMetric, nd: int = 2, unit: str = "px") -> str:
+    """``"1.23 px"``, or ``"129–199 px, round-off chaotic"`` for a chaotic metric."""
+    if not metric.chaotic:
+        return f"{metric.nominal:.{nd}f} {unit}"
+    if not math.isfinite(metric.low):
+        return "lost in every rerun"
+    lost = f", lost in {metric.lost} of {1 + len(PERTURBATIONS)}" if metric.lost else ""
+    return f"{metric.low:.{nd}f}–{metric.high:.{nd}f} {unit}, round-off chaotic{lost}"
