@@ -204,7 +204,7 @@ def test_plant_coordinate_robot_eso_block():
 
 def test_simulate_argument_errors():
     sc = short_paper()
-    with pytest.raises(ValueError, match=r"engine = 'rk45' is not one of \['batch', 'python-control', 'sampled'\]"):
+    with pytest.raises(ValueError, match=r"engine = 'rk45' is not one of \['batch', 'mujoco', 'python-control', 'sampled'\]"):
         ib.simulate(sc, "adaptive-eso", "rk45")
     with pytest.raises(ValueError, match=r"controller = 'pid' is not one of"):
         ib.simulate(sc, "pid", "sampled")
