@@ -48,6 +48,27 @@ def _line(msg):
     print(msg, flush=True)
 
 
+def _pareto_plot(pareto: dict, folder: Path) -> None:
+    """pareto.png from the benchmark's ``pareto`` entry (weights and the defaults)."""
+    points = {"tuned, training (weight px/V)": [], "tuned, held out": [], "defaults": []}
+    for w, row in pareto.items():
+        if w == "defaults":
+            continue
+        for key, part in (("tuned, training (weight px/V)", "training"),
+                          ("tuned, held out", "held_out")):
+            points[key].append((row[part]["rms_departure_V"], row[part]["p95_max_error_px"],
+                                f"w = {w}"))
+    d = pareto["defaults"]
+    points["defaults"] = [(d["training"]["rms_departure_V"], d["training"]["p95_max_error_px"],
+                           "training"),
+                          (d["held_out"]["rms_departure_V"], d["held_out"]["p95_max_error_px"],
+                           "held out")]
+    folder.mkdir(parents=True, exist_ok=True)
+    save_figure(pareto_figure(points, "robust-eso, 0.5 px and 2 frames: error against voltage "
+                                      "noise, tuned at four weights"),
+                folder / "pareto.png", dpi=110)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--only", choices=sorted(tu.TUNABLES), default=None)
@@ -55,7 +76,12 @@ def main(argv=None) -> int:
     ap.add_argument("--held-out-s", type=float, default=600.0)
     ap.add_argument("--no-pareto", action="store_true")
     ap.add_argument("--out", type=Path, default=ROOT / "reports" / "benchmark" / "tune.json")
+    ap.add_argument("--replot", action="store_true",
+                    help="only redraw pareto.png from the JSON of an earlier run")
     args = ap.parse_args(argv)
+    if args.replot:
+        _pareto_plot(json.loads(args.out.read_text())["pareto"], args.out.parent / "tune")
+        return 0
     protocol = tu.TuneProtocol()
     rows, t_all = {}, time.perf_counter()
     controllers = [args.only] if args.only else list(tu.TUNABLES)
@@ -112,11 +138,7 @@ def main(argv=None) -> int:
         points["defaults"] = [(db.rms_departure_V, db.p95_max_error_px, "training"),
                               (dh.rms_departure_V, dh.p95_max_error_px, "held out")]
         pareto["defaults"] = dict(training=db.__dict__, held_out=dh.__dict__)
-        folder = args.out.parent / "tune"
-        folder.mkdir(parents=True, exist_ok=True)
-        save_figure(pareto_figure(points, f"robust-eso, {label}: tracking against voltage "
-                                          f"noise, tuned at weights {PARETO_WEIGHTS}"),
-                    folder / "pareto.png", dpi=110)
+        _pareto_plot(pareto, args.out.parent / "tune")
     out = dict(
         date=_dt.date.today().isoformat(), machine=dict(platform=platform.platform(),
                                                         cpus=os.cpu_count(),
