@@ -7,6 +7,7 @@ import numpy as np
 
 from ..analysis import long_run as lr
 from ..analysis import lyapunov as ly
+from ..analysis import roundoff as ro
 from ..laws import camera_rule
 from ..laws.eso import DiscreteESO
 from ..laws.options import ControllerOptions
@@ -23,9 +24,34 @@ def _f(v, nd=2):
 
 
 def _outcome(rec):
+    ens = rec.get("ensemble")
+    if ens is not None and ens["chaotic"]:      # the ensemble's range (analysis.roundoff)
+        ex, ey = ens["max_abs_error_px_x"], ens["max_abs_error_px_y"]
+        if not rec["completed"]:
+            return (f"**{rec['error_type']}** at {_f(rec['error_time_s'], 1)} s; round-off "
+                    f"chaotic: {ex.lost} of {1 + len(ro.PERTURBATIONS)} reruns fail")
+        return f"{ro.range_text(ex, 1)} / {ro.range_text(ey, 2)}"
     if not rec["completed"]:
         return f"**{rec['error_type']}** at {_f(rec['error_time_s'], 1)} s"
     return f"{rec['max_abs_error_px'][0]:.2f} / {rec['max_abs_error_px'][1]:.3f}"
+
+
+def _check_ensembles(recs, base, ss) -> int:
+    """Each run rerun with its start moved by ±1e-12 (:mod:`~ibvt_ctrl.analysis.roundoff`,
+    the error window from ``ss``); the ensemble goes into the record. Returns how many runs
+    are round-off chaotic."""
+    sc = base.replace(steady_state_from=ss)
+    n = 0
+    for r in recs:
+        r["ensemble"] = ro.ensemble_check([sc], r["controller"], options=ControllerOptions(
+            camera_noise_px=0.0, voltage_limit=r["limit_V"]))[0]
+        n += bool(r["ensemble"]["chaotic"])
+    return n
+
+
+def _ensemble_dict(rec):
+    ens = rec.get("ensemble") or {}
+    return {k: v.as_dict() for k, v in ens.items() if isinstance(v, ro.EnsembleMetric)}
 
 
 def _dhat_late(recs, controller, t_from):
@@ -44,7 +70,11 @@ def _dhat(rec, t_from):
 
 
 def _strip(rec):
-    return {k: v for k, v in rec.items() if k != "result"}
+    out = {k: v for k, v in rec.items() if k not in ("result", "ensemble")}
+    if "ensemble" in rec:
+        out["round_off_chaotic"] = bool(rec["ensemble"]["chaotic"])
+        out["ensemble"] = _ensemble_dict(rec)
+    return out
 
 
 @register_study("long-run", "Ten minutes of the paper scenario: drift, voltage limits")
@@ -53,6 +83,7 @@ def run_long_run_study(quick: bool = False) -> StudyOutput:
     window = 6.0 if quick else 10.0
     recs = lr.long_run_runs(t_final, window_s=window)
     ss = min(20.0, 0.25 * t_final)       # the steady-state start of long_run_runs
+    n_chaotic = _check_ensembles(recs, paper_scenario(t_final=t_final), ss)
     lines = [f"| controller | supply | max \\|e_x\\| / \\|e_y\\| from {ss:g} s [px] | no growth (last 100 s vs 20–120 s) | peak \\|u\\| [V] | steady peak \\|u\\| [V] | saturated after {ss:g} s | δ̂ at end [m/s] | max δ̂ [m/s] | max ‖d̂‖, first window / after {ss:g} s [N·m/s] |",
              "|---|---|---|---|---|---|---|---|---|---|"]
     for r in recs:
@@ -91,6 +122,10 @@ modification is there: `docs/robust.md`.
 
 {chr(10).join(lines)}
 
+**Round-off chaotic runs: {n_chaotic} of {len(recs)}** (each rerun with its initial image point
+moved by ±1e-12·|s|, `docs/reproducibility.md`; a chaotic run's errors are the ensemble's
+range, and its windows below are the nominal run's, which another machine would not repeat).
+
 {verdict}
 
 The paper's adaptive-eso integrates |Φᵀe1| for ever (eq. 19): with the boundary layer e1 never
@@ -106,13 +141,17 @@ paper's keeps winding up under the limit. A bound on d̂ was not tried.
 ![long run](long_run.png)
 """
     metrics = {"t_final_s": t_final, "window_s": window, "quick": quick,
-               "runs": [_strip(r) for r in recs]}
-    headline = ("robust-eso ±12 V: " + (_outcome(rob) + " px" if rob["completed"]
-                                        else _outcome(rob))
-                + "; adaptive-eso: " + ", ".join(
-                    ("ideal " if r["limit_V"] is None else f"±{r['limit_V']:g} V ")
-                    + (_outcome(r) + " px" if r["completed"] else _outcome(r))
-                    for r in recs if r["controller"] == "adaptive-eso"))
+               "runs": [_strip(r) for r in recs], "round_off_chaotic_runs": n_chaotic}
+    def short(r):
+        ens = r.get("ensemble")
+        if ens is not None and ens["chaotic"] and r["completed"]:
+            ex = ens["max_abs_error_px_x"]
+            return f"{ex.low:.0f}–{ex.high:.0f} px in x (round-off chaotic)"
+        return _outcome(r) + (" px" if r["completed"] else "")
+
+    headline = ("robust-eso ±12 V: " + short(rob) + "; adaptive-eso: " + ", ".join(
+        ("ideal " if r["limit_V"] is None else f"±{r['limit_V']:g} V ") + short(r)
+        for r in recs if r["controller"] == "adaptive-eso"))
     return StudyOutput(title="Ten minutes of the paper scenario: drift, voltage limits",
                        markdown=md, metrics=metrics, figures=figures, headline=headline)
 
@@ -205,6 +244,11 @@ def run_robust_study(quick: bool = False, progress=None, slow_demos: bool = Fals
         return value
 
     abl = step(lr.ablation_runs(paper, 12.0))
+    sc_abl = paper.replace(steady_state_from=20.0)      # (ablation_runs' error window)
+    for r in abl:                       # each paper row rerun with its start moved by ±1e-12
+        r["ensemble"] = ro.ensemble_check([sc_abl], r["controller"], options=ControllerOptions(
+            camera_noise_px=0.0, voltage_limit=12.0, **r["changes"]))[0]
+    n_abl_chaotic = sum(bool(r["ensemble"]["chaotic"]) for r in abl)
     abl_grid = lr.ablation_grid(t_final, mismatch_seeds=((20240606, 4),) if quick else
                                 ((20240606, 12), (3, 20)),
                                 mismatch_t_final=20.0 if quick else
@@ -324,6 +368,10 @@ robust-eso's default (all on but the reference trajectory); the last row is the 
 adaptive-eso. Numbers produced by `ibvt-ctrl report robust-eso{' --quick' if quick else ''}`.
 
 {chr(10).join(_ablation_table(abl, abl_grid))}
+
+Round-off chaotic rows of the paper column: {n_abl_chaotic} of {len(abl)} (each rerun with its
+start moved by ±1e-12, `docs/reproducibility.md`: a chaotic row is the ensemble's range).
+The robot columns are the worst over nine starts and are not checked.
 
 What switching each modification from its default changed (thresholds: 10 % or 0.05 px on the
 paper run, 2 points of the mismatch share):
