@@ -81,6 +81,10 @@ def build_parser() -> argparse.ArgumentParser:
                      help="save a summary figure (image plane, errors, voltages) to FILE")
     sim.add_argument("--gif", type=Path, default=None, metavar="FILE",
                      help="save an animated GIF of the image-plane trajectory to FILE")
+    sim.add_argument("--mcap", type=Path, default=None, metavar="FILE",
+                     help="write the run as an MCAP file for Foxglove (the pose and the target "
+                          "as frame transforms on /tf, the image point, errors, voltages, wheels "
+                          "and estimates on JSON channels; docs/viewer.md)")
     sim.add_argument("--top-view-gif", type=Path, default=None, metavar="FILE",
                      help="save an animated GIF of the top view of robot and target to FILE "
                           "(world-frame scenarios only, e.g. world-line)")
@@ -293,6 +297,7 @@ def _simulate(args) -> int:
     for path, what, suffixes in ((args.json, "--json", None),
                                  (args.plot, "--plot", _figure_suffixes()),
                                  (args.gif, "--gif", {".gif"}),
+                                 (args.mcap, "--mcap", {".mcap"}),
                                  (args.top_view_gif, "--top-view-gif", {".gif"})):
         if path is not None:
             _check_output(path, what, suffixes=suffixes)
@@ -354,6 +359,13 @@ def _simulate(args) -> int:
         args.plot.parent.mkdir(parents=True, exist_ok=True)
         save_figure(summary_figure(res), Path(args.plot), dpi=110)
         print(f"  wrote {args.plot}")
+    if args.mcap is not None:
+        from .report.mcap_out import write_mcap
+
+        args.mcap.parent.mkdir(parents=True, exist_ok=True)
+        counts = write_mcap(res, args.mcap)
+        print(f"  wrote {args.mcap} ({', '.join(f'{k}: {v}' for k, v in counts.items())} "
+              f"messages)")
     if args.gif is not None or args.top_view_gif is not None:
         from .plotting.animation import image_plane_animation, top_view_animation
         from .report.framework import save_gif
