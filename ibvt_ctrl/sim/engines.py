@@ -15,7 +15,7 @@
     The loop is :func:`.loop.sampled_loop` (every controller, every camera condition):
     ``backend="compiled"`` runs it compiled by numba, ``"numpy"`` runs the same kernels as
     Python, ``"auto"`` (default) compiles where numba is installed; ``"reference"`` is
-    the per-sample numpy engine of :mod:`.reference` (filterpy's Kalman
+    the per-sample numpy engine of :mod:`ibvt_ctrl.sim.reference` (filterpy's Kalman
     filter, the controller's numpy evaluation) that the tests compare the loop against.
 
 Further engines register with :func:`register_engine` (the batch engine does).
@@ -100,7 +100,7 @@ def simulate(scenario: Scenario, controller: str = "adaptive-eso", engine: str =
         integration advances (python-control); ``substeps``, ``max_substep`` and
         ``backend`` (sampled, batch): ``"auto"`` (default: compiled by numba where it is
         installed, see :func:`compiled_backend_reason`), ``"compiled"``, ``"numpy"`` (the
-        same loop run as Python) or, sampled only, ``"reference"`` (:mod:`.reference`).
+        same loop run as Python) or, sampled only, ``"reference"`` (:mod:`ibvt_ctrl.sim.reference`).
 
     Returns
     -------
