@@ -334,6 +334,26 @@ class Scenario:
         """A copy with some fields changed (validated again)."""
         return replace(self, **changes)
 
+    def perturbed_start(self, rel: float) -> "Scenario":
+        """A copy whose initial image point is moved by ``rel``·|s0| (the round-off check,
+        ``docs/reproducibility.md``): an image-frame scenario's ``s0_px`` scaled by
+        ``1 + rel``; a world-frame one's robot start moved sideways by the distance that
+        shifts the image point by as much (Z/λ · rel·|s|)."""
+        rel = float(rel)
+        if not (math.isfinite(rel) and abs(rel) < 1e-3):
+            raise ValueError(f"rel = {rel!r} must be finite and below 1e-3 in size")
+        if self.target is None:
+            s0 = np.asarray(self.s0_px, dtype=float)
+            return self.replace(s0_px=tuple(float(v) for v in s0 * (1.0 + rel)))
+        cam = self.params.camera
+        p0, psi = np.asarray(self.pose0[:2], dtype=float), float(self.pose0[2])
+        XZ = world_to_camera(p0, psi, np.asarray(self.target.position(0.0), dtype=float))
+        s = project(XZ, cam)
+        shift = rel * float(np.hypot(*s)) * float(XZ[1]) / cam.focal_length   # [m] sideways
+        px, pz, _ = self.pose0
+        return self.replace(pose0=(px + shift * math.cos(psi), pz - shift * math.sin(psi),
+                                   psi))
+
 
 def paper_scenario(d_reading: str = "torque-rate", **changes) -> Scenario:
     """The simulation of the paper's §IV (docs/design.md §3, §4).

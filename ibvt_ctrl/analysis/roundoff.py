@@ -16,7 +16,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..model.world import project, world_to_camera
 from ..scenario import Scenario
 from ..sim.batch import simulate_batch
 
@@ -31,18 +30,9 @@ SPREAD_PX = 0.01
 
 
 def perturbed(scenario: Scenario, rel: float) -> Scenario:
-    """``scenario`` with its initial image point moved by ``rel``·|s0| (module notes)."""
-    if scenario.target is None:
-        s0 = np.asarray(scenario.s0_px, dtype=float)
-        return scenario.replace(s0_px=tuple(float(v) for v in s0 * (1.0 + rel)))
-    cam = scenario.params.camera
-    p0, psi = np.asarray(scenario.pose0[:2], dtype=float), float(scenario.pose0[2])
-    XZ = world_to_camera(p0, psi, np.asarray(scenario.target.position(0.0), dtype=float))
-    s = project(XZ, cam)
-    shift = rel * float(np.hypot(*s)) * float(XZ[1]) / cam.focal_length   # [m] sideways
-    px, pz, _ = scenario.pose0
-    return scenario.replace(pose0=(px + shift * math.cos(psi), pz - shift * math.sin(psi),
-                                   psi))
+    """``scenario`` with its initial image point moved by ``rel``·|s0|
+    (:meth:`~ibvt_ctrl.scenario.Scenario.perturbed_start`)."""
+    return scenario.perturbed_start(rel)
 
 
 @dataclass(frozen=True)

@@ -31,7 +31,7 @@ from ..model.plant import plant_vector
 from ..scenario import Scenario
 from .batch_result import BATCH_METRICS, RUN_STATUSES, BatchResult, RunFailure
 from .budget import check_size, run_size
-from .engines import loop_function, register_engine, resolve_backend
+from .engines import loop_function, register_engine, resolve_backend, start_perturbation
 from .loop import batch_loop
 from .result import SimulationResult, window_metrics
 from .sampling import (
@@ -348,6 +348,9 @@ def simulate_batch(scenarios: Sequence[Scenario] | Scenario, controller: str = "
         that fails does not raise: it is reported in ``status`` and ``failures``.
     """
     runs = check_batch_scenarios(scenarios)
+    rel = start_perturbation()           # (the test hook of docs/reproducibility.md)
+    if rel:
+        runs = [sc.perturbed_start(rel) for sc in runs]
     if keep not in KEEP_MODES:
         raise ValueError(f"keep = {keep!r} must be one of {KEEP_MODES}")
     if isinstance(decimate, bool) or not isinstance(decimate, (int, np.integer)) or decimate < 1:

@@ -50,7 +50,8 @@ from .sampling import (
     sampled_signals,
 )
 
-__all__ = ["ENGINES", "BACKENDS", "PYTHON_CONTROL_METHODS", "register_engine", "simulate",
+__all__ = ["ENGINES", "BACKENDS", "PYTHON_CONTROL_METHODS", "PERTURB_ENV", "start_perturbation",
+           "register_engine", "simulate",
            "measurement", "compiled_backend_reason", "resolve_backend", "loop_function",
            "run_loop"]
 
@@ -67,6 +68,35 @@ ENGINES: dict = {}
 #: ``benchmarks/bench_solvers.py``, docs/performance.md).
 PYTHON_CONTROL_METHODS = {"backstepping": "LSODA", "adaptive-eso": "RK45",
                           "robust-eso": "RK45"}
+
+
+#: The test hook of ``docs/reproducibility.md``: set to a small number r, it moves every run's
+#: initial image point by r·|s0| (``Scenario.perturbed_start``) in :func:`simulate` and
+#: :func:`~ibvt_ctrl.sim.batch.simulate_batch`, so that a test suite can be rerun with its
+#: round-off perturbed (``tests/test_perturbed_suite.py``).
+PERTURB_ENV = "IBVT_CTRL_PERTURB_START"
+
+
+def start_perturbation() -> float:
+    """The relative perturbation of :data:`PERTURB_ENV` (0 when it is not set).
+
+    Raises
+    ------
+    ValueError
+        If it is set to something that is not a number below 1e-3 in size.
+    """
+    import os
+
+    raw = os.environ.get(PERTURB_ENV, "").strip()
+    if not raw:
+        return 0.0
+    try:
+        rel = float(raw)
+    except ValueError:
+        rel = math.nan
+    if not (math.isfinite(rel) and abs(rel) < 1e-3):
+        raise ValueError(f"{PERTURB_ENV} = {raw!r} must be a number below 1e-3 in size")
+    return rel
 
 
 def register_engine(name: str, fn) -> None:
@@ -115,6 +145,9 @@ def simulate(scenario: Scenario, controller: str = "adaptive-eso", engine: str =
         raise ValueError(f"engine = {engine!r} is not one of {sorted(ENGINES)}")
     if not isinstance(scenario, Scenario):
         raise ValueError(f"scenario = {scenario!r} must be a Scenario")
+    rel = start_perturbation()
+    if rel:
+        scenario = scenario.perturbed_start(rel)
     return ENGINES[engine](scenario, controller, scenario.options_for_run(options),
                            **engine_kwargs)
 
