@@ -230,11 +230,20 @@ def test_the_real_camera_study_reports_the_rows_it_ran():
     assert set(out.figures) == {"rows", "noisy_run"}
     for c in rc.CONTROLLERS:
         assert set(out.metrics["rows"][c]) == set(STUDY_ROWS) | {"voltage departure"}
-    # a row of the study is the table's row on the study's starts (one source of truth)
+    # a row of the study is the table's row on the study's starts (one source of truth),
+    # judged over each run's round-off ensemble (analysis.roundoff): the run itself is one
+    # member, so the ensemble's worst is at least the run's and within a hair of it here
+    # (no run of the study is round-off chaotic)
+    from ibvt_ctrl.analysis import roundoff as ro
+
     name, changes, known, target, _ = next(r for r in rc.ROWS if r[0] == "gaussian 0.5 px")
-    direct = rc.summarize(ib.simulate_batch(rc.row_runs(changes, known, [1], 30.0, STUDY_GRID),
-                                            "robust-eso"), target)
-    assert out.metrics["rows"]["robust-eso"][name] == direct
+    runs = rc.row_runs(changes, known, [1], 30.0, STUDY_GRID)
+    assert out.metrics["rows"]["robust-eso"][name] == rc.summarize_ensemble(
+        ro.ensemble_check(runs, "robust-eso"), target)
+    direct = rc.summarize(ib.simulate_batch(runs, "robust-eso"), target)
+    got = out.metrics["rows"]["robust-eso"][name]
+    assert got["round_off_chaotic"] == 0 and got["met"] == direct["met"]
+    assert direct["max_abs_e_x_px"] <= got["max_abs_e_x_px"] <= direct["max_abs_e_x_px"] + 0.01
     assert f"| {name} | ≤ {target:g} px |" in out.markdown
     assert out.headline.startswith("robust-eso meets ")
 

@@ -21,7 +21,7 @@ from ..sim.engines import simulate
 from .metrics import steady_state_metrics
 
 __all__ = ["ROWS", "CONTROLLERS", "GRID", "VOLTAGE_DEPARTURE_MAX_V", "PAPER_TARGET_PX",
-           "RENDERED_TARGET_PX", "row_runs", "summarize", "voltage_departure", "rendered_row",
+           "RENDERED_TARGET_PX", "row_runs", "summarize", "summarize_ensemble", "voltage_departure", "rendered_row",
            "paper_row", "ROBOT_CONDITIONS", "ROBOT_CONTROLLERS", "SATURATED_RMS",
            "robot_limit_comparison"]
 
@@ -72,6 +72,22 @@ def summarize(batch, target: float) -> dict:
     lost = int((~ok).sum())
     return dict(runs=int(ok.size), lost=lost, max_abs_e_x_px=worst[0], max_abs_e_y_px=worst[1],
                 target_px=target,
+                met=bool(lost == 0 and max(worst) <= target))
+
+
+def summarize_ensemble(rows, target: float) -> dict:
+    """:func:`summarize` over the runs' round-off ensembles
+    (:func:`~ibvt_ctrl.analysis.roundoff.ensemble_check` rows): the worst error over every
+    member that kept the target, a run lost if any member lost it, and how many runs were
+    round-off chaotic; the verdict over the ensembles."""
+    ex = [r["max_abs_error_px_x"] for r in rows]
+    ey = [r["max_abs_error_px_y"] for r in rows]
+    lost = sum(1 for m in ex if m.lost)
+    highs_x = [m.high for m in ex if m.high == m.high]
+    highs_y = [m.high for m in ey if m.high == m.high]
+    worst = (max(highs_x) if highs_x else float("nan"), max(highs_y) if highs_y else float("nan"))
+    return dict(runs=len(rows), lost=lost, max_abs_e_x_px=worst[0], max_abs_e_y_px=worst[1],
+                target_px=target, round_off_chaotic=sum(bool(r["chaotic"]) for r in rows),
                 met=bool(lost == 0 and max(worst) <= target))
 
 

@@ -6,9 +6,9 @@ from __future__ import annotations
 import dataclasses
 
 from ..analysis import real_camera as rc
+from ..analysis import roundoff as ro
 from ..plotting.real_camera import noisy_run_figure, target_rows_figure
 from ..scenario import robot_scenario
-from ..sim.batch import simulate_batch
 from ..sim.engines import simulate
 from .framework import StudyOutput, register_study
 
@@ -26,7 +26,9 @@ def _cell(r) -> str:
         return f"all {r['runs']} lost"
     lost = f", **{r['lost']} of {r['runs']} lost**" if r["lost"] else ""
     ok = "" if r["met"] else " **(not met)**"
-    return f"{r['max_abs_e_x_px']:.2f} / {r['max_abs_e_y_px']:.2f}{lost}{ok}"
+    chaos = (f" ({r['round_off_chaotic']} round-off chaotic)" if r.get("round_off_chaotic")
+             else "")
+    return f"{r['max_abs_e_x_px']:.2f} / {r['max_abs_e_y_px']:.2f}{lost}{ok}{chaos}"
 
 
 @register_study("real-camera", "Through a real camera: noise, latency, dropped frames, "
@@ -40,9 +42,11 @@ def run_real_camera_study(quick: bool = False) -> StudyOutput:
         for name, changes, known, target, random in rc.ROWS:
             if name not in STUDY_ROWS:
                 continue
-            batch = simulate_batch(rc.row_runs(changes, known, seeds if random else [0],
-                                                  t_final, STUDY_GRID), c)
-            rows[c][name] = rc.summarize(batch, target)
+            # each run with its round-off ensemble (analysis.roundoff): the verdict holds
+            # for every member, whatever the last bits of this machine's arithmetic
+            ens = ro.ensemble_check(rc.row_runs(changes, known, seeds if random else [0],
+                                                t_final, STUDY_GRID), c)
+            rows[c][name] = rc.summarize_ensemble(ens, target)
         rows[c]["voltage departure"] = rc.voltage_departure(c, t_final, seeds, 10, STUDY_GRID)
     lines = ["| camera | target | " + " | ".join(rc.CONTROLLERS) + " |",
              "|---|---|" + "---|" * len(rc.CONTROLLERS)]
@@ -61,6 +65,8 @@ def run_real_camera_study(quick: bool = False) -> StudyOutput:
     met = {c: sum(rows[c][n]["met"] for n in STUDY_ROWS) + rows[c]["voltage departure"]["met"]
            for c in rc.CONTROLLERS}
     n_rows = len(STUDY_ROWS) + 1
+    n_runs = sum(rows[c][n]["runs"] for c in rc.CONTROLLERS for n in STUDY_ROWS)
+    n_chaotic = sum(rows[c][n]["round_off_chaotic"] for c in rc.CONTROLLERS for n in STUDY_ROWS)
     # One noisy run against the ideal camera (robust-eso, 1 m, +150 px, seed 1).
     base = robot_scenario(*STUDY_GRID[0], t_final=t_final)
     cam = dataclasses.replace(base.camera_conditions, noise_px=0.5, seed=1)
@@ -95,6 +101,10 @@ Worst max |e_x| / |e_y| [px] over the runs that kept the target:
 
 {chr(10).join(lines)}
 
+Every run of the rows was rerun with its start moved by ±1e-12·|s| (five reruns,
+`docs/reproducibility.md`): the errors above are the worst over every member, and a row is met
+only if every member meets it. Round-off chaotic runs: {n_chaotic} of {n_runs}.
+
 ![Each row's worst error against its target](rows.png)
 
 ![One noisy run against the ideal camera](noisy_run.png)
@@ -102,6 +112,7 @@ Worst max |e_x| / |e_y| [px] over the runs that kept the target:
     headline = ", ".join(f"{c} meets {met[c]} of {n_rows} rows" for c in rc.CONTROLLERS) + (
         f" ({t_final:g} s, {len(STUDY_GRID)} starts)")
     metrics = {"t_final_s": t_final, "seeds": seeds, "grid": [list(g) for g in STUDY_GRID],
+               "round_off_chaotic_runs": n_chaotic, "runs_checked": n_runs,
                "rows": rows, "rows_met": met}
     return StudyOutput(title="Through a real camera: noise, latency, dropped frames, outliers",
                        markdown=md, metrics=metrics, figures=figures, headline=headline)
