@@ -144,7 +144,8 @@ def monte_carlo(level: float, n: int, *, seed: int = 0, controllers=("backsteppi
     Returns
     -------
     list of dict
-        One per (sample, controller): ``sample``, ``factors``, ``summary`` (RunSummary).
+        One per (sample, controller): ``sample``, ``factors``, ``scenario`` (the run's),
+        ``summary`` (RunSummary).
     """
     if int(n) < 1:
         raise ValueError(f"n = {n!r} must be >= 1")
@@ -156,7 +157,7 @@ def monte_carlo(level: float, n: int, *, seed: int = 0, controllers=("backsteppi
         true_p, factors = perturb_parameters(base.params, rng, level)
         sc = base.replace(params=true_p, model_params=nominal, name=f"{base.name}-mc{i}")
         for c in controllers:
-            out.append({"sample": i, "factors": factors,
+            out.append({"sample": i, "factors": factors, "scenario": sc,
                         "summary": run_summary(sc, c, engine, options, engine_kwargs)})
     return out
 

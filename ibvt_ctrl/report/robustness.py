@@ -42,15 +42,27 @@ def run_mismatch_study(quick: bool = False) -> StudyOutput:
     nominal = {c: rb.run_summary(base, c, ENGINE, engine_kwargs=dict(substeps=SUBSTEPS))
                for c in ("backstepping", "adaptive-eso")}
     summ = {lv: rb.monte_carlo_summary(r, MC_THRESHOLD_PX) for lv, r in recs.items()}
+    # Each run with its round-off ensemble (analysis.roundoff): a sample succeeds over the
+    # ensemble when every member completes within the threshold.
+    for lv, rs in recs.items():
+        for c in summ[lv]:
+            mine = [r for r in rs if r["summary"].controller == c]
+            ens = ro.ensemble_check([r["scenario"] for r in mine], c, substeps=SUBSTEPS)
+            ok = [e["max_abs_error_px_x"].lost == 0
+                  and max(e["max_abs_error_px_x"].high, e["max_abs_error_px_y"].high)
+                  <= MC_THRESHOLD_PX for e in ens]
+            summ[lv][c]["ensemble_success_rate"] = sum(ok) / len(ok)
+            summ[lv][c]["round_off_chaotic_runs"] = sum(bool(e["chaotic"]) for e in ens)
     lines = ["| plant perturbation | controller | runs | completed | success (≤ "
-             f"{MC_THRESHOLD_PX:g} px) | median max \\|e_x\\| [px] | worst max \\|e_x\\| / \\|e_y\\| [px] | failures (sample: error at t) |",
-             "|---|---|---|---|---|---|---|---|"]
+             f"{MC_THRESHOLD_PX:g} px) | success over the round-off ensembles | chaotic runs | median max \\|e_x\\| [px] | worst max \\|e_x\\| / \\|e_y\\| [px] | failures (sample: error at t) |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for lv, s in summ.items():
         for c, v in s.items():
             w = v["worst_max_error_px"]
             fails = ", ".join(f"{f['sample']}: {f['error']} at {_fmt(f['t_s'])} s" for f in v["failures"]) or "none"
             lines.append(f"| ±{100 * lv:g} % | {c} | {v['runs']} | {100 * v['completed_rate']:.0f} % | "
-                         f"{100 * v['success_rate']:.0f} % | {_fmt(v['median_max_error_x_px'])} | "
+                         f"{100 * v['success_rate']:.0f} % | {100 * v['ensemble_success_rate']:.0f} % | "
+                         f"{v['round_off_chaotic_runs']} | {_fmt(v['median_max_error_x_px'])} | "
                          f"{_fmt(w[0]) if w else '—'} / {_fmt(w[1], 3) if w else '—'} | {fails} |")
     nom_lines = [f"- nominal plant, {c}: max |e_x| = {_fmt(s.max_error_px[0])} px, |e_y| = "
                  f"{_fmt(s.max_error_px[1], 3)} px" if s.completed else f"- nominal plant, {c}: {s.error_type}"
@@ -105,8 +117,11 @@ error is set by the uncompensated target motion). {ff_line}
                                      **r["summary"].as_dict()} for r in rs]
                         for lv, rs in recs.items()}}
     headline = "; ".join(
-        f"±{100 * lv:g} %: " + ", ".join(f"{c} {100 * v['success_rate']:.0f} % success"
-                                         for c, v in s_.items()) for lv, s_ in summ.items())
+        f"±{100 * lv:g} %: " + ", ".join(
+            f"{c} {100 * v['success_rate']:.0f} % success"
+            + (f" ({100 * v['ensemble_success_rate']:.0f} % over the round-off ensembles)"
+               if v["ensemble_success_rate"] != v["success_rate"] else "")
+            for c, v in s_.items()) for lv, s_ in summ.items())
     return StudyOutput(title="Plant/model mismatch Monte Carlo (±10 %, ±30 %)", markdown=md,
                        metrics=metrics, figures=figures, headline=headline)
 
