@@ -94,3 +94,37 @@ def test_cli_writes_it_and_refuses_another_suffix(tmp_path, capsys):
     assert main(["simulate", "--controller", "robust-eso", "--scenario", str(f),
                  "--mcap", str(tmp_path / "run.bag")]) == 2
     assert "--mcap" in capsys.readouterr().err
+
+
+def test_a_rendered_run_has_its_frames_as_images(tmp_path):
+    import cv2
+
+    from ibvt_ctrl.vision import Detector
+
+    import dataclasses
+
+    sc = ib.robot_scenario(2.0, 40.0, t_final=0.2)
+    cam = sc.camera_conditions
+    sc = sc.replace(camera_conditions=dataclasses.replace(cam, rendered=True, seed=3))
+    res = ib.simulate(sc, "robust-eso", "sampled",
+                      options=dataclasses.replace(sc.controller_options, camera_noise_px=0.0))
+    counts = write_mcap(res, tmp_path / "r.mcap", image_every=5)
+    assert counts["/camera/image"] == len(range(0, res.t.size, 5))
+    det = Detector(sc.params.camera)
+    pitch = sc.params.camera.pixel_pitch
+    with open(tmp_path / "r.mcap", "rb") as f:
+        r = reader.make_reader(f, decoder_factories=[decoder.DecoderFactory()])
+        n = 0
+        for _, _ch, message, msg in r.iter_decoded_messages(topics=["/camera/image"]):
+            k = n * 5
+            assert msg.format == "png" and message.log_time == round(res.t[k] * 1e9)
+            img = cv2.imdecode(np.frombuffer(msg.data, np.uint8), cv2.IMREAD_UNCHANGED)
+            assert img.shape == tuple(reversed(sc.params.camera.resolution))
+            found = det.detect(img)
+            # the re-rendered frame shows the target where the run's state puts it (the
+            # detector's error on these frames: below 0.2 px; the blur offsets it by
+            # |s_dot| T/2 at most, a few px in the saturated start)
+            assert found.found
+            assert abs(found.point_px[0] - res["x"][k] / pitch) < 5.0
+            n += 1
+    assert n == counts["/camera/image"]

@@ -5,7 +5,10 @@ foxglove-sdk: for a world-frame run the robot's pose and the target as Foxglove
 ``FrameTransforms`` on ``/tf`` (protobuf; the frames ``world``, ``robot``, ``camera`` and
 ``target``, z up, the motion plane ``(p_x, p_z)`` as the viewer's ``(x, y)``), and for every
 run the image point, the errors, the voltages, the wheels and the estimates on JSON
-channels, one message per sample at its simulated time.
+channels, one message per sample at its simulated time. A rendered run's camera frames are
+rendered again from its states (the project's renderer, the run's render options, the image
+velocity from the sampled trajectory) every ``image_every``-th frame and written as PNG
+``CompressedImage`` messages on ``/camera/image``.
 """
 from __future__ import annotations
 
@@ -41,8 +44,32 @@ def _signal(res, name):
     return res.signals.get(name)
 
 
-def write_mcap(res, path, *, overwrite: bool = True) -> dict:
-    """Write ``res`` to ``path`` (module notes); returns ``{topic: messages written}``."""
+def _frames(res, image_every: int):
+    """``(k, png bytes)`` of the rendered run's frames, every ``image_every``-th."""
+    import cv2
+
+    from ..vision import Renderer
+
+    cond = res.scenario.camera_conditions
+    cam = res.scenario.params.camera
+    renderer = Renderer(cam, cond.render)
+    s_px = np.column_stack([res["x"], res["y"]]) / cam.pixel_pitch
+    s_dot = np.gradient(s_px, res.t, axis=0)
+    Z = np.asarray(res["Z"], dtype=float)
+    Z_dot = np.gradient(Z, res.t)
+    for k in range(0, res.t.size, int(image_every)):
+        if not (np.all(np.isfinite(s_px[k])) and Z[k] > cond.render.target_radius_m):
+            continue
+        img = renderer.render(tuple(s_px[k]), float(Z[k]), tuple(s_dot[k]), float(Z_dot[k]),
+                              float(res.t[k]), k)
+        ok, buf = cv2.imencode(".png", img)
+        if ok:
+            yield k, buf.tobytes()
+
+
+def write_mcap(res, path, *, overwrite: bool = True, image_every: int = 10) -> dict:
+    """Write ``res`` to ``path`` (module notes); returns ``{topic: messages written}``.
+    ``image_every``: a rendered run's every k-th frame as an image (0: none)."""
     import foxglove
     from foxglove import messages as m
     from foxglove.channels import FrameTransformsChannel
@@ -92,4 +119,15 @@ def write_mcap(res, path, *, overwrite: bool = True) -> dict:
                 tf.log(m.FrameTransforms(transforms=[robot, camera, target]),
                        log_time=int(tk))
                 counts["/tf"] += 1
+        if res.scenario.camera_conditions.rendered and image_every:
+            from foxglove.channels import CompressedImageChannel
+
+            images = CompressedImageChannel("/camera/image")
+            counts["/camera/image"] = 0
+            for k, png in _frames(res, image_every):
+                tk = int(t_ns[k])
+                images.log(m.CompressedImage(
+                    timestamp=m.Timestamp(sec=tk // 10**9, nsec=tk % 10**9), frame_id="camera",
+                    data=png, format="png"), log_time=tk)
+                counts["/camera/image"] += 1
     return counts
