@@ -97,11 +97,11 @@ def test_cli_writes_it_and_refuses_another_suffix(tmp_path, capsys):
 
 
 def test_a_rendered_run_has_its_frames_as_images(tmp_path):
+    import dataclasses
+
     import cv2
 
     from ibvt_ctrl.vision import Detector
-
-    import dataclasses
 
     sc = ib.robot_scenario(2.0, 40.0, t_final=0.2)
     cam = sc.camera_conditions
