@@ -110,7 +110,7 @@ def test_objective_ranks_an_infeasible_candidate_below_any_feasible_one():
     obj = tu.Objective("robust-eso", SPEC, SMALL)
     fast = obj(np.log([300, 40, 200, 400, 1000, 20, 100.0]))
     default = obj(np.log(tu.default_values("robust-eso", SPEC)))
-    assert fast >= 2 * SMALL.fail_px > default
+    assert fast >= SMALL.fail_px > default
     assert obj.history[0][2] > 1.0 and obj.history[1][2] < 1.0
 
 
@@ -134,6 +134,34 @@ def test_tune_result_is_feasible_reproducible_and_its_file_reproduces_it(small_r
     assert ev == r.tuned                            # the file runs what was tuned, exactly
     for name in ("report.md", "metrics.json", "convergence.png", "gains.png"):
         assert (tmp_path / name).stat().st_size > 0
+
+
+def test_one_lost_run_ranks_worse_than_any_kept_set(monkeypatch):
+    # 27 runs with one lost: the 95th percentile is the kept runs' alone; the objective adds
+    # fail_px·(1 + lost), so the candidate ranks below every one that keeps them all.
+    import types
+
+    import ibvt_ctrl.sim.batch as batch_mod
+
+    protocol = dataclasses.replace(tu.TuneProtocol(), t_final=25.0)
+    spec = tu.CameraSpec(noise_px=0.2)
+
+    def fake(runs, controller, **kw):
+        n = len(runs)
+        status = np.array(["ok"] * n, dtype=object)
+        if n == 27:
+            status[5] = "target_lost"
+        t = np.arange(0.0, 25.0, 0.01)
+        return types.SimpleNamespace(
+            status=status, t=t, output_names=("u1", "u2"),
+            outputs=np.zeros((t.size, n, 2)),
+            metrics={"max_abs_error_px_x": np.ones(n), "max_abs_error_px_y": np.ones(n)})
+
+    monkeypatch.setattr(batch_mod, "simulate_batch", fake)
+    m = tu.scenario_mapping("robust-eso", tu.default_values("robust-eso", spec), spec, protocol)
+    ev = tu.evaluate(m, "robust-eso", spec, protocol)
+    assert ev.lost == 1 and ev.p95_max_error_px == 1.0
+    assert ev.objective >= protocol.fail_px * 2
 
 
 def test_tune_refuses_bad_budgets():

@@ -85,7 +85,7 @@ TUNABLES = {
     "robust-eso": (
         Tunable("visual_bandwidth_x", "rad/s", (10.0, 300.0), "controller.robust",
                 "visual_bandwidth", "pair0", "visual observer bandwidth, image x"),
-        Tunable("visual_bandwidth_y", "rad/s", (1.0, 40.0), "controller.robust",
+        Tunable("visual_bandwidth_y", "rad/s", (1.0, 160.0), "controller.robust",
                 "visual_bandwidth", "pair1", "visual observer bandwidth, image y"),
         _RHO, _CMD_W, _CMD_TAU, _GAMMA1,
         Tunable("torque_gain", "1/s", (4.0, 100.0), "controller.robust", "torque_gain",
@@ -279,6 +279,8 @@ def scenario_mapping(controller: str, values, spec: CameraSpec, protocol: TunePr
 
 def _run_mapping(mapping: dict, start, seed, ideal: bool) -> dict:
     m = _merge(mapping, {"distance": float(start[0]), "x0_px": float(start[1])})
+    if ideal:       # the reference: no camera latency, and the controller told so
+        m = _merge(m, {"controller": {"known_latency_frames": 0}})
     cam = {} if ideal else dict(mapping.get("camera_conditions", {}))
     if cam:
         cam["seed"] = int(seed)
@@ -314,8 +316,10 @@ class Evaluation:
     Attributes
     ----------
     objective : float
-        ``p95_max_error_px + weight · rms_departure_V`` (plus the penalty of an infeasible
-        candidate, :func:`tune`).
+        ``p95_max_error_px + weight · rms_departure_V``, plus ``fail_px · (1 + lost)`` when
+        any run was lost (so that one lost run of 27 ranks worse than any candidate that
+        keeps them all, which the percentile alone would not do), plus the penalty of an
+        infeasible candidate (:func:`tune`).
     p95_max_error_px : float
         95th percentile over the runs of max(max |e_x|, max |e_y|) after ``steady_from``
         (a lost run counts as ``fail_px``) [px].
@@ -365,7 +369,10 @@ def evaluate(mapping: dict, controller: str, spec: CameraSpec, protocol: TunePro
         dep = float(np.sqrt(np.mean(du ** 2)))
     lost = int((~ok).sum() + (ib.status != "ok").sum())
     dep_term = protocol.fail_px if not math.isfinite(dep) else protocol.weight_px_per_V * dep
-    return Evaluation(p95 + dep_term, p95, float(worst.max()), dep, lost,
+    objective = p95 + dep_term
+    if lost:        # any lost run ranks worst (a percentile alone would hide one of 27)
+        objective += protocol.fail_px * (1 + lost)
+    return Evaluation(objective, p95, float(worst.max()), dep, lost,
                       len(noisy) + len(ideal))
 
 
@@ -418,7 +425,7 @@ class Objective:
         if ev.lost == 0:                 # (a candidate that loses runs is already ranked)
             rho = latency_constraint(mapping, self.controller, self.spec)
             if not rho < 1.0:            # infeasible: worse than any feasible candidate
-                score = 2.0 * self.protocol.fail_px + min(rho, 10.0)
+                score = self.protocol.fail_px + ev.objective + min(rho, 10.0)
         self.history.append((v, ev, rho, score))
         return float(score)
 
@@ -511,7 +518,7 @@ def tune(controller: str, spec: CameraSpec, protocol: TuneProtocol | None = None
     bounds = [(math.log(t.bounds[0]), math.log(t.bounds[1])) for t in tun]
     z0 = np.clip(np.log(default), [b[0] for b in bounds], [b[1] for b in bounds])
     t0 = time.perf_counter()
-    base_map = scenario_mapping(controller, np.exp(z0), spec, protocol, base)
+    base_map = scenario_mapping(controller, default, spec, protocol, base)   # (unclipped)
     first = evaluate(base_map, controller, spec, protocol)
     first_rho = latency_constraint(base_map, controller, spec) if first.lost == 0 else math.nan
     cap = protocol.departure_cap

@@ -116,7 +116,9 @@ an ideal camera, same gains and start, both motors, the window), and {p.cap_pena
 px/V per volt of departure above the cap ({_fmt(result.cap_V)} V: the defaults' own).
 Constraint: the sampled linearization (`analysis.noise_gain`, 2 m, δ̂ at δ_max) stable with the
 known latency plus 0.5 and plus 1 frame (spectral radius below 1); an infeasible candidate
-scores {2 * p.fail_px:g} px and more. Search: scipy's differential evolution over the log of
+scores its objective plus {p.fail_px:g} px; a candidate that loses any run scores
+{p.fail_px:g} px × (1 + the runs lost) more, so it ranks below every candidate that keeps them
+all. Search: scipy's differential evolution over the log of
 each gain, Sobol initial population with the defaults in it, seed {result.seed},
 {result.evaluations} evaluations in {result.wall_time_s:.0f} s (stopped by
 {result.stopped_by}{'' if result.stopped_by == 'evaluations' else ': the result depends on this machine'}).
