@@ -234,8 +234,16 @@ class RuntimeController:
             with np.errstate(all="ignore"):
                 code = self._kernel(self._x, io, self._sd_m, self._flags, self._cv,
                                     self._out, self._wx, self._wP)
-        if code != 0:                        # (the kernel leaves the state as it was)
+        if code != 0:
+            # The kernel leaves the state as the failing call found it: before the move
+            # (io[22] = 0: the move failed, nothing changed), or moved to this frame (this
+            # frame's law failed): then this frame becomes the last one, so that a retry
+            # does not move the state twice.
             k = 0 if io[22] < 0.5 else 11
+            if io[22] >= 0.5:
+                io[0:9] = io[11:20]
+                io[8] = elapsed
+                self._t = t
             meas = np.array([io[k], io[k + 1], io[k + 2], io[k + 3], io[k + 4], io[k + 5],
                              io[k + 6], *self._sd])
             raise step_failure(self.core, int(code), self._x, meas, bool(io[k + 7] > 0.5))

@@ -324,3 +324,21 @@ def test_the_robot_configuration_of_eso_vs_kalman():
     # the standard backstepping loses the target with 0.5 px of noise (measured: at once)
     lost = r[("Gaussian noise 0.5 px", "backstepping")]
     assert lost["lost"] == 1 and lost["rms_u_V"] is None and lost["max_abs_e_x_px"] is None
+
+
+def test_a_latency_below_one_frame_is_interpolated():
+    # A 5 ms exposure lags the image by 2.5 ms, a quarter of a frame (issue 22): the point
+    # delivered at frame k is 0.75 p[k] + 0.25 p[k-1] (it was dropped to p[k] before).
+    sc = _robot(t_final=1.0, noise_px=0.0, seed=1)
+    lag = sc.replace(camera_conditions=dataclasses.replace(sc.camera_conditions,
+                                                           latency_s=0.0025, noise_px=0.0))
+    opts = ControllerOptions(voltage_limit=LIMIT, camera_noise_px=0.1)
+    res = ib.simulate(lag, "robust-eso", "sampled", options=opts)
+    pitch = sc.params.camera.pixel_pitch
+    x = res["x"] / pitch
+    want = 0.75 * x[1:] + 0.25 * x[:-1]
+    np.testing.assert_allclose(res["x_meas_px"][1:], want, rtol=0, atol=1e-9)
+    raw = dataclasses.replace(opts, measurement="raw")   # (what the reference engine runs)
+    a = ib.simulate(lag, "robust-eso", "sampled", options=raw)
+    ref = ib.simulate(lag, "robust-eso", "sampled", options=raw, backend="reference")
+    np.testing.assert_allclose(ref["x_meas_px"], a["x_meas_px"], rtol=0, atol=1e-6)

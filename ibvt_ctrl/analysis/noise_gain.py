@@ -569,6 +569,7 @@ def noise_path_study(noise_px: float = 0.05, seeds=range(10), t_final: float = 6
     """
     from ..laws import camera_rule
 
+    seeds = list(seeds)
     limited, free = noise_scenario(t_final), noise_scenario(t_final, None)
     rows = {}
     for name, told in NOISE_PATH_CONTROLLERS:
@@ -584,7 +585,7 @@ def noise_path_study(noise_px: float = 0.05, seeds=range(10), t_final: float = 6
                                      delta_hat=sim_free["delta_hat"], margin=False)
         rows[name] = dict(gains=gains, gains_unlimited=gains_free, sim=sim,
                           sim_unlimited=sim_free, told=told)
-    out = dict(noise_px=float(noise_px), seeds=len(list(seeds)), t_final=float(t_final),
+    out = dict(noise_px=float(noise_px), seeds=len(seeds), t_final=float(t_final),
                t_from=float(t_from), rows=rows, sweeps={})
     if not sweeps:
         return out

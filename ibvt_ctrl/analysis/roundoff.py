@@ -48,7 +48,9 @@ class EnsembleMetric:
     chaotic : bool
         Round-off chaotic (module notes).
     lost : int
-        Members that failed (of ``1 + len(PERTURBATIONS)``).
+        Members that failed.
+    members : int
+        The ensemble's size (the run and its reruns).
     """
 
     nominal: float
@@ -56,6 +58,7 @@ class EnsembleMetric:
     high: float
     chaotic: bool
     lost: int
+    members: int = 1 + len(PERTURBATIONS)
 
     def as_dict(self) -> dict:
         return dict(value=self.nominal, low=self.low, high=self.high,
@@ -106,7 +109,7 @@ def ensemble_check(scenarios, controller: str, metrics=("max_abs_error_px_x",
             spread = high - low if good.size else 0.0
             ref = abs(nominal) if math.isfinite(nominal) else abs(high)
             chaotic = bool((0 < ok.sum() < m) or spread > max(SPREAD_REL * ref, floor))
-            row[name] = EnsembleMetric(nominal, low, high, chaotic, int((~ok).sum()))
+            row[name] = EnsembleMetric(nominal, low, high, chaotic, int((~ok).sum()), m)
             chaotic_any |= chaotic
         row["chaotic"] = chaotic_any
         out.append(row)
@@ -115,9 +118,9 @@ def ensemble_check(scenarios, controller: str, metrics=("max_abs_error_px_x",
 
 def range_text(metric: EnsembleMetric, nd: int = 2, unit: str = "px") -> str:
     """``"1.23 px"``, or ``"129–199 px, round-off chaotic"`` for a chaotic metric."""
+    if not math.isfinite(metric.low):
+        return "lost in every member of the ensemble"
     if not metric.chaotic:
         return f"{metric.nominal:.{nd}f} {unit}"
-    if not math.isfinite(metric.low):
-        return "lost in every rerun"
-    lost = f", lost in {metric.lost} of {1 + len(PERTURBATIONS)}" if metric.lost else ""
+    lost = f", lost in {metric.lost} of {metric.members}" if metric.lost else ""
     return f"{metric.low:.{nd}f}–{metric.high:.{nd}f} {unit}, round-off chaotic{lost}"

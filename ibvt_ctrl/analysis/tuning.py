@@ -599,6 +599,9 @@ def compare_held_out(controller: str, mappings: dict, spec: CameraSpec,
     """Each scenario file of ``mappings`` (``{label: mapping}``) on the held-out runs: start
     k with camera seed ``held_out_seeds[k]``, ``t_final`` (default the protocol's held-out
     horizon), error window from ``steady_from``: ``{label: Evaluation}``."""
+    if len(protocol.held_out_seeds) < protocol.held_out_n:
+        raise ValueError(f"held_out_seeds has {len(protocol.held_out_seeds)} seeds for "
+                         f"held_out_n = {protocol.held_out_n} runs; give one per run")
     runs = list(zip(held_out_starts(protocol), protocol.held_out_seeds))
     return {label: evaluate(mapping, controller, spec, protocol, runs=runs,
                             t_final=t_final or protocol.held_out_t_final)

@@ -237,7 +237,7 @@ def sampled_loop(x0, xc0, held0, exo_half, q_half, n_sub, offsets, elapsed, dt_n
             src = source[k] % n_ring
             px = ring[src, 0]
             py = ring[src, 1]
-            if frac > 0.0 and source[k] < k:     # a fraction of a frame more: interpolated
+            if frac > 0.0:                       # a fraction of a frame more: interpolated
                 old = max(source[k] - 1, 0) % n_ring
                 px = (1.0 - frac) * px + frac * ring[old, 0]
                 py = (1.0 - frac) * py + frac * ring[old, 1]

@@ -136,6 +136,8 @@ class MujocoRobot:
         rel = d.mocap_pos[self._mocap] - c
         X, Y, Z = rel @ R[:, 0], -(rel @ R[:, 1]), -(rel @ R[:, 2])
         lam = self.scenario.params.camera.focal_length
+        if Z <= 0:                           # (behind the camera: no image point)
+            return math.nan, math.nan, float(Z)
         return lam * X / Z, lam * Y / Z, Z
 
     def slip(self) -> np.ndarray:
@@ -187,6 +189,9 @@ class MujocoRobot:
 def _check(t, x, y, Z, cam, fov, state):
     half_x = 0.5 * cam.resolution[0] * cam.pixel_pitch
     half_y = 0.5 * cam.resolution[1] * cam.pixel_pitch
+    if np.isfinite(Z) and Z <= 0:
+        raise TargetLostError(f"the target is at or behind the camera (Z = {Z:.3g} m, MuJoCo)",
+                              t=t, state=state, signal="Z")
     if not (np.isfinite(x) and np.isfinite(y) and np.all(np.isfinite(state))):
         raise DivergenceError("the MuJoCo state is not finite", t=t, state=state,
                               signal="x, y")
@@ -332,6 +337,7 @@ def open_loop_mujoco(scenario: Scenario, u, t_final: float, *,
     far = np.tile([0.0, 1e3, 0.0], (n_sub, 1))
     w, tau, pose, slip = (np.empty((n + 1, k)) for k in (2, 2, 3, 2))
     for k in range(n + 1):
+        robot.mj.mj_forward(robot.model, robot.data)     # (poses and velocities of now)
         w[k], tau[k], pose[k], slip[k] = (robot.wheel_speeds(), robot.tau, robot.pose(),
                                           robot.slip())
         if k < n:

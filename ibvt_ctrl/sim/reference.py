@@ -171,7 +171,7 @@ def simulate_reference(scenario: Scenario, controller: str, options: ControllerO
             # Noise is drawn for every frame, lost or not: frame k's noise depends on the
             # seed and k only.
             point = states[source[k], 0:2]
-            if frac > 1e-9 and source[k] < k:        # latency_s: between two frames
+            if frac > 1e-9:                          # latency_s: between two frames
                 point = (1.0 - frac) * point + frac * states[max(source[k] - 1, 0), 0:2]
             s_px = measured_image_px(cam.to_px(point), cond, rng)
             if tk < cond.onset_s - 1e-12 * Ts:      # before onset_s: the exact point
