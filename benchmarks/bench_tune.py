@@ -114,16 +114,11 @@ def main(argv=None) -> int:
     pareto = {}
     if not args.no_pareto and (args.only in (None, "robust-eso")):
         label, spec = TUNED_SPECS[1]
-        points = {"tuned, training (weight px/V)": [], "tuned, held out": [], "defaults": []}
         for w in PARETO_WEIGHTS:
             pr = dataclasses.replace(protocol, weight_px_per_V=w, departure_cap=None)
             res = tu.tune("robust-eso", spec, pr, max_evals=args.max_evals, seed=0)
             held = tu.compare_held_out("robust-eso", {"tuned": res.mapping}, spec, pr,
                                        t_final=args.held_out_s)["tuned"]
-            points["tuned, training (weight px/V)"].append(
-                (res.tuned.rms_departure_V, res.tuned.p95_max_error_px, f"w = {w:g}"))
-            points["tuned, held out"].append((held.rms_departure_V, held.p95_max_error_px,
-                                              f"w = {w:g}"))
             pareto[f"{w:g}"] = dict(training=res.tuned.__dict__, held_out=held.__dict__,
                                     values=dict(zip([t.name for t in tu.TUNABLES["robust-eso"]],
                                                     map(float, res.values))))
@@ -135,8 +130,6 @@ def main(argv=None) -> int:
         dh = tu.compare_held_out("robust-eso", {"d": default}, spec, protocol,
                                  t_final=args.held_out_s)["d"]
         db = tu.evaluate(default, "robust-eso", spec, protocol)
-        points["defaults"] = [(db.rms_departure_V, db.p95_max_error_px, "training"),
-                              (dh.rms_departure_V, dh.p95_max_error_px, "held out")]
         pareto["defaults"] = dict(training=db.__dict__, held_out=dh.__dict__)
         _pareto_plot(pareto, args.out.parent / "tune")
     out = dict(

@@ -72,13 +72,10 @@ def physics_run(controller: str, start, t_final: float, floor: FloorSpec | None 
                max_abs_e_y_px=m["max_abs_error_px"]["y"],
                max_abs_voltage_ss_V=m["max_abs_voltage_ss_V"], result=res,
                wall_time_s=res.wall_time_s)
+    w = res.t >= m["steady_state_from_s"]
+    out["saturated"] = bool(np.abs(res["u1"][w]).max() >= 12.0 - 1e-9)
     if "slip1" in res.signals:
         slip = np.abs(np.column_stack([res["slip1"], res["slip2"]]))
-        w = res.t >= m["steady_state_from_s"]
         out.update(slip_max_m_s=float(slip.max()), slip_p99_m_s=float(np.percentile(slip, 99)),
-                   slip_steady_max_m_s=float(slip[w].max()),
-                   saturated=bool(np.abs(res["u1"][w]).max() >= 12.0 - 1e-9))
-    else:
-        w = res.t >= m["steady_state_from_s"]
-        out["saturated"] = bool(np.abs(res["u1"][w]).max() >= 12.0 - 1e-9)
+                   slip_steady_max_m_s=float(slip[w].max()))
     return out

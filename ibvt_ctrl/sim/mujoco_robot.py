@@ -107,6 +107,14 @@ def robot_mjcf(params: Parameters, pose0, floor: FloorSpec = FloorSpec(), *,
     if floor.bump_height > 0:
         bump = (f'<geom name="bump" type="cylinder" size="{_f(floor.bump_height)} 20" '
                 f'pos="0 {_f(floor.bump_y)} 0" euler="0 90 0" rgba="0.3 0.3 0.3 1"/>')
+    # the two wheels (WHEEL_JOINTS, left then right): hinge joints about the lateral axis
+    wheels = "\n".join(
+        f"""      <body name="{name}" pos="0 {_f(y)} 0">
+        <joint name="{name}" type="hinge" axis="0 1 0"/>
+        <inertial pos="0 0 0" mass="{_f(mw)}" diaginertia="{_f(idm)} {_f(iw)} {_f(idm)}"/>
+        <geom name="{name}" type="sphere" size="{_f(r)}" friction="0 0 0"
+              rgba="0.2 0.2 0.2 1"/>
+      </body>""" for name, y in zip(WHEEL_JOINTS, (b, -b)))
     xml = f"""<mujoco model="ibvt-robot">
   <compiler angle="radian" inertiafromgeom="false"/>
   <option timestep="{_f(floor.timestep)}" cone="elliptic" impratio="10"
@@ -132,18 +140,7 @@ def robot_mjcf(params: Parameters, pose0, floor: FloorSpec = FloorSpec(), *,
             rgba="0.7 0.7 0.7 1"/>
       <camera name="camera" pos="0 0 {_f(TARGET_HEIGHT + cam.height - r)}" xyaxes="0 -1 0 0 0 1"
               fovy="{_f(fovy)}"/>
-      <body name="wheel_left" pos="0 {_f(b)} 0">
-        <joint name="wheel_left" type="hinge" axis="0 1 0"/>
-        <inertial pos="0 0 0" mass="{_f(mw)}" diaginertia="{_f(idm)} {_f(iw)} {_f(idm)}"/>
-        <geom name="wheel_left" type="sphere" size="{_f(r)}" friction="0 0 0"
-              rgba="0.2 0.2 0.2 1"/>
-      </body>
-      <body name="wheel_right" pos="0 {_f(-b)} 0">
-        <joint name="wheel_right" type="hinge" axis="0 1 0"/>
-        <inertial pos="0 0 0" mass="{_f(mw)}" diaginertia="{_f(idm)} {_f(iw)} {_f(idm)}"/>
-        <geom name="wheel_right" type="sphere" size="{_f(r)}" friction="0 0 0"
-              rgba="0.2 0.2 0.2 1"/>
-      </body>
+{wheels}
     </body>
     <body name="target" mocap="true" pos="0 3 {_f(TARGET_HEIGHT)}">
       <geom name="target" type="sphere" size="{_f(TARGET_RADIUS)}" contype="0"
