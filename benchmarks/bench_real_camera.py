@@ -66,6 +66,8 @@ def main(argv=None) -> int:
                     help="every n-th sample in the voltage departure")
     ap.add_argument("--controllers", nargs="+", default=list(CONTROLLERS), choices=CONTROLLERS)
     ap.add_argument("--no-rendered", action="store_true")
+    ap.add_argument("--derivative", choices=("command-filtered", "analytic"), default=None,
+                    help="the controllers' ϖ̇_d, τ̇_d (default: each controller's)")
     ap.add_argument("--out", default="reports/benchmark/real-camera.json")
     args = ap.parse_args(argv)
     if not (args.t_final > 20.0):
@@ -75,6 +77,7 @@ def main(argv=None) -> int:
     import ibvt_ctrl as ib
 
     seeds = list(range(1, args.seeds + 1))
+    options = {} if args.derivative is None else {"derivative": args.derivative}
     start = time.perf_counter()
     results = {}
     for controller in args.controllers:
@@ -82,26 +85,27 @@ def main(argv=None) -> int:
         for name, changes, known, target, random in ROWS:
             t0 = time.perf_counter()
             batch = ib.simulate_batch(row_runs(changes, known, seeds if random else [0],
-                                               args.t_final), controller)
+                                               args.t_final, options=options), controller)
             rows[name] = dict(summarize(batch, target), wall_s=time.perf_counter() - t0)
             r = rows[name]
             print(f"{controller:11s} {name:62s} max |e| = ({r['max_abs_e_x_px']:.3g}, "
                   f"{r['max_abs_e_y_px']:.3g}) px, lost {r['lost']}/{r['runs']}, target "
                   f"{target:g} px: {'met' if r['met'] else 'NOT met'}", flush=True)
-        rows["voltage departure at 0.5 px"] = voltage_departure(controller, args.t_final, seeds,
-                                                                args.decimate)
+        rows["voltage departure at 0.5 px"] = voltage_departure(
+            controller, args.t_final, seeds, args.decimate, options=options)
         r = rows["voltage departure at 0.5 px"]
         print(f"{controller:11s} {'voltage RMS departure at 0.5 px':62s} {r['rms_departure_V_max']:.3g}"
               f" V (lost {r['lost']}), target 2 V: {'met' if r['met'] else 'NOT met'}",
               flush=True)
         if not args.no_rendered:
-            rows["rendered frames"] = rendered_row(controller, args.rendered_seeds)
+            rows["rendered frames"] = rendered_row(controller, args.rendered_seeds,
+                                                   options=options)
             r = rows["rendered frames"]
             print(f"{controller:11s} {'rendered frames, 5 ms, shot + read noise':62s} "
                   f"{r['max_abs_e_px']:.3g} px (lost {r['lost']}/{r['runs']}), target 1 px: "
                   f"{'met' if r['met'] else 'NOT met'}", flush=True)
         results[controller] = rows
-    paper = [paper_row(None), paper_row(0.0)]
+    paper = [paper_row(None, options), paper_row(0.0)]
     for r in paper:
         told = "nothing" if r["told_noise_px"] is None else f"{r['told_noise_px']:g} px"
         print(f"robust-eso  paper scenario ±12 V, ideal camera, told {told}: "
@@ -113,7 +117,8 @@ def main(argv=None) -> int:
                      cpu_count=os.cpu_count(), ibvt_ctrl=ib.__version__),
         settings=dict(t_final_s=args.t_final, seeds=args.seeds,
                       rendered_seeds=args.rendered_seeds, decimate=args.decimate,
-                      grid=[list(g) for g in GRID], error_from_s=20.0, voltage_limit_V=12.0),
+                      grid=[list(g) for g in GRID], error_from_s=20.0, voltage_limit_V=12.0,
+                      derivative=args.derivative or "each controller's default"),
         results=results, paper_scenario_robust_eso=paper,
         wall_s=time.perf_counter() - start)
     path = Path(args.out)

@@ -46,10 +46,12 @@ PAPER_TARGET_PX = 2.5
 RENDERED_TARGET_PX = 1.0
 
 
-def row_runs(changes: dict, known: int, seeds, t_final: float, grid=GRID) -> list:
+def row_runs(changes: dict, known: int, seeds, t_final: float, grid=GRID,
+             options: dict | None = None) -> list:
     """The robot-grid scenarios of one row, each seed of a random row: the camera
     conditions ``changes``, the controller told the row's noise level (none told where the
-    camera has none) and ``known`` frames of latency."""
+    camera has none) and ``known`` frames of latency; ``options``: other
+    :class:`~ibvt_ctrl.laws.options.ControllerOptions` fields (e.g. ``derivative``)."""
     runs = []
     for seed in seeds:
         for d, x0 in grid:
@@ -57,7 +59,7 @@ def row_runs(changes: dict, known: int, seeds, t_final: float, grid=GRID) -> lis
             cam = dataclasses.replace(base.camera_conditions, seed=int(seed), **changes)
             told = changes.get("noise_px")          # (None: told nothing)
             opts = dataclasses.replace(base.controller_options, known_latency_frames=known,
-                                       camera_noise_px=told)
+                                       camera_noise_px=told, **(options or {}))
             runs.append(base.replace(camera_conditions=cam, controller_options=opts))
     return runs
 
@@ -92,14 +94,15 @@ def summarize_ensemble(rows, target: float) -> dict:
 
 
 def voltage_departure(controller: str, t_final: float, seeds, decimate: int,
-                      grid=GRID) -> dict:
-    """RMS of u(0.5 px noise) - u(ideal) per motor over t >= 20 s, same start and seed [V]."""
-    ideal = simulate_batch(row_runs({}, 0, [0], t_final, grid), controller, keep="traces",
-                           decimate=decimate)
+                      grid=GRID, options: dict | None = None) -> dict:
+    """RMS of u(0.5 px noise) - u(ideal) per motor over t >= 20 s, same start and seed [V]
+    (``options`` as :func:`row_runs`)."""
+    ideal = simulate_batch(row_runs({}, 0, [0], t_final, grid, options), controller,
+                           keep="traces", decimate=decimate)
     worst = float("nan")            # (NaN: no run kept the target in both cameras)
     lost = 0
     for seed in seeds:
-        noisy = simulate_batch(row_runs({"noise_px": 0.5}, 0, [seed], t_final, grid),
+        noisy = simulate_batch(row_runs({"noise_px": 0.5}, 0, [seed], t_final, grid, options),
                                controller, keep="traces", decimate=decimate)
         m = noisy.t >= 20.0
         iu = [ideal.output_names.index(n) for n in ("u1", "u2")]
@@ -113,8 +116,9 @@ def voltage_departure(controller: str, t_final: float, seeds, decimate: int,
                 met=bool(lost == 0 and worst <= VOLTAGE_DEPARTURE_MAX_V))
 
 
-def rendered_row(controller: str, n_seeds: int, grid=GRID) -> dict:
-    """20 s through rendered frames (5 ms exposure, shot and read noise), error from 10 s."""
+def rendered_row(controller: str, n_seeds: int, grid=GRID, options: dict | None = None) -> dict:
+    """20 s through rendered frames (5 ms exposure, shot and read noise), error from 10 s
+    (``options`` as :func:`row_runs`)."""
     worst, lost = 0.0, 0
     for seed in range(1, n_seeds + 1):
         for d, x0 in grid:
@@ -123,8 +127,10 @@ def rendered_row(controller: str, n_seeds: int, grid=GRID) -> dict:
                                          shot_noise=True, read_noise_e=5.0)
             cam = dataclasses.replace(base.camera_conditions, rendered=True, render=render,
                                       seed=seed)
+            opts = dataclasses.replace(base.controller_options, **(options or {}))
             try:
-                res = simulate(base.replace(camera_conditions=cam), controller, "sampled")
+                res = simulate(base.replace(camera_conditions=cam, controller_options=opts),
+                               controller, "sampled")
             except IbvtError:
                 lost += 1
                 continue
@@ -134,12 +140,14 @@ def rendered_row(controller: str, n_seeds: int, grid=GRID) -> dict:
                 target_px=RENDERED_TARGET_PX, met=bool(lost == 0 and worst <= RENDERED_TARGET_PX))
 
 
-def paper_row(told_noise_px=None) -> dict:
+def paper_row(told_noise_px=None, options: dict | None = None) -> dict:
     """robust-eso on the paper scenario at ±12 V, ideal camera, told ``told_noise_px``
-    (None: nothing, so it assumes 0.1 px; 0: that the camera is ideal)."""
+    (None: nothing, so it assumes 0.1 px; 0: that the camera is ideal); ``options`` as
+    :func:`row_runs`."""
     sc = paper_scenario()
     res = simulate(sc, "robust-eso", "sampled",
-                   options=ControllerOptions(voltage_limit=12.0, camera_noise_px=told_noise_px))
+                   options=ControllerOptions(voltage_limit=12.0, camera_noise_px=told_noise_px,
+                                             **(options or {})))
     m = steady_state_metrics(res)["max_abs_error_px"]
     worst = max(m["x"], m["y"])
     return dict(told_noise_px=told_noise_px, max_abs_e_x_px=m["x"], max_abs_e_y_px=m["y"],

@@ -31,6 +31,9 @@ Derivatives ϖ̇_d, τ̇_d (not specified by the paper; ``docs/design.md`` §4.6
     command-filtered backstepping: the commands through second-order filters whose
     states give the derivatives, with compensating signals
     (:mod:`~ibvt_ctrl.laws.parts.command_filter`).
+``"analytic"``
+    the derivatives of the commands along the controller's model of the loop, with its
+    estimates (:mod:`~ibvt_ctrl.laws.analytic`): nothing measured is differenced.
 """
 from __future__ import annotations
 
@@ -61,7 +64,7 @@ from .options import (
     ControllerKind,
     ControllerOptions,
 )
-from .parts import command_filter
+from .parts import analytic, command_filter
 from .parts.base import (
     F_VISUAL_ESTIMATOR,
     F_WORK_SIZE,
@@ -231,6 +234,8 @@ class ControllerCore:
             raise ValueError("derivative = 'backward' needs a sampled controller "
                              "(options.period = None is continuous); use 'filter'")
         self.command_filtered = self.derivative_estimate == "command-filtered"
+        #: ϖ̇_d, τ̇_d along the controller's model (:mod:`.analytic`): no memories.
+        self.analytic = self.derivative_estimate == "analytic"
         #: (ω_ϖ, ω_τ) of command-filtered backstepping [rad/s] (None without it).
         self.command_filter_bandwidth = None
         if self.command_filtered:
@@ -309,7 +314,7 @@ class ControllerCore:
             ("visual_kalman", self.has_visual_kalman),
             ("kalman_observers", self.has_kalman_observers),
             ("command_filter", self.command_filtered),
-            ("command_memories", not self.command_filtered)) if on}
+            ("command_memories", not (self.command_filtered or self.analytic))) if on}
         if self.visual.needs is not None:
             subparts.add(self.visual.needs)
         self.layout = ControllerLayout(subparts, vse_dim(self.options.kalman.model),
@@ -341,7 +346,7 @@ class ControllerCore:
         filter) or 1/Δt (backward difference; ``elapsed`` [s], default the period)."""
         if self.derivative_estimate == "filter":
             return 1.0 / self.filter_tc
-        if self.command_filtered:           # (the filters give the derivatives)
+        if self.command_filtered or self.analytic:    # (the filters, the model give them)
             return 0.0
         return 1.0 / (self.options.period if elapsed is None else elapsed)
 
@@ -412,7 +417,7 @@ class ControllerCore:
                 components(z1), components(z2), cov1, cov2,
                 components(blocks.get("w_mem", zeros)), components(blocks.get("tau_mem", zeros)),
                 self.derivative_gain(elapsed), command_filter.law_argument(self, blocks, zeros),
-                mode, observers, correction, cam.focal_length, g.sgn_boundary_layer, *k["law"],
+                analytic.law_argument(self, components(sd)), mode, observers, correction, cam.focal_length, g.sgn_boundary_layer, *k["law"],
                 gains1, gains2, *k["limits"])
         (e1, Phi, J, w_d, w_d_dot, e2, x1, x2, cov1, tau_d, tau_d_dot, e3, z1, z2, cov2, u_cmd,
          u, known1, known2) = r
@@ -466,6 +471,11 @@ class ControllerCore:
         obs = self.has_disturbance_observers
         first = "w_c" if self.command_filtered else "w_mem"     # the filters at α1, α2
         second = "tau_c" if self.command_filtered else "tau_mem"
+        if self.analytic:                   # (no memories: the derivatives are the model's)
+            state = join(dict(fixed, x1_hat=t1.e2 if obs else None), batch)
+            t2 = self.evaluate(state, meas)
+            return join(dict(fixed, x1_hat=t2.e2 if obs else None,
+                             z1_hat=t2.e3 if obs else None), batch)
         state = join(dict(fixed, x1_hat=t1.e2 if obs else None, **{first: t1.w_d}), batch)
         t2 = self.evaluate(state, meas)
         return join(dict(fixed, x1_hat=t2.e2 if obs else None, z1_hat=t2.e3 if obs else None,

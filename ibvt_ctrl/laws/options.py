@@ -59,7 +59,7 @@ CONTROLLERS = {
 #: The modifications of :mod:`.robust` that a controller without the bound estimator may
 #: take (on by default for a ``real_camera`` kind): the command limits, anti-windup of ϖ_d.
 ANY_CONTROLLER = ("command_limits",)
-DERIVATIVES = ("filter", "backward", "command-filtered")
+DERIVATIVES = ("filter", "backward", "command-filtered", "analytic")
 
 
 def register_controller(name: str, kind: ControllerKind) -> None:
@@ -97,14 +97,16 @@ class ControllerOptions:
     ----------
     period : float or None
         Sample period of a sampled controller [s]; None for continuous time.
-    derivative : {"filter", "backward", "command-filtered"} or None
+    derivative : {"filter", "backward", "command-filtered", "analytic"} or None
         Estimate of ϖ̇_d and τ̇_d. None: ``"filter"`` in continuous time; for a sampled
         controller ``"backward"`` (the paper's designs, ``docs/design.md`` §4.6) or
         ``"command-filtered"`` (robust-eso, kalman-vse: ``ControllerKind.real_camera``,
         unless told ``camera_noise_px = 0``). ``"backward"`` needs a period.
         ``"command-filtered"``: command-filtered backstepping, the commands through
         second-order filters with compensating signals
-        (:mod:`~ibvt_ctrl.laws.parts.command_filter`).
+        (:mod:`~ibvt_ctrl.laws.parts.command_filter`). ``"analytic"``: the derivatives
+        of the commands along the controller's model with its estimates
+        (:mod:`~ibvt_ctrl.laws.analytic`), sampled or continuous.
     command_filter_bandwidth : float or (float, float) or None
         Bandwidths ω of the command filters of ϖ_d and τ_d [rad/s] (``"command-filtered"``
         only). None: from the camera's noise (:mod:`~ibvt_ctrl.laws.camera_rule`).

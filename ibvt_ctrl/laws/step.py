@@ -32,6 +32,7 @@ from .parts.base import (
     visual_outputs,
     visual_predict,
 )
+from .parts.analytic import analytic_priors
 from .parts.command_filter import command_priors, command_update
 from .parts.law import (
     CORRECTION_ESO,
@@ -138,7 +139,8 @@ def controller_step(xc, s, Z, w, tau, sd, image, elapsed, dt_next, keep, last, f
     mem = memory_priors(xc, flags, cv, elapsed)
     cmd = command_priors(xc, flags)
     terms = law_sampled(flags, cv, s_law, Z_law, w, tau, sr, sr_dot, delta_hat, theta_hat,
-                        compensation, eta, eta_on, observer_priors(xc, flags, cv), mem, cmd)
+                        compensation, eta, eta_on, observer_priors(xc, flags, cv), mem, cmd,
+                        analytic_priors(xc, flags, cv, sd))
     e1, Phi, J, w_d, tau_d = terms[0], terms[1], terms[2], terms[3], terms[9]
     if J[0] * J[3] - J[1] * J[2] == 0.0:   # numpy's solve raises here
         return 6

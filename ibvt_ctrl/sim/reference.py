@@ -58,6 +58,8 @@ def reference_next_state(core: ControllerCore, state, meas, terms: LawTerms,
     blocks = core.layout.split(state)
     if core.command_filtered:
         new = command_filter.next_state(core, blocks, t, dt)
+    elif core.analytic:                     # (no memories: the law's model gives them)
+        new = {}
     else:
         filtered = core.derivative_estimate == "filter"
         keep = core.memory_keep(dt)

@@ -12,6 +12,7 @@ torque-loop observers     :mod:`.observers` (ESOs 25, 34; Kalman observers)
 adaptation                :mod:`.adaptation` (δ̂, eq. 19)
 command memories          :mod:`.memories` (ϖ̇_d, τ̇_d)
 command filters           :mod:`.command_filter` (command-filtered backstepping)
+analytic derivatives      :mod:`.analytic` (ϖ̇_d, τ̇_d along the model)
 ========================  =======================================================
 
 Each module registers its rows of the three tables (state blocks, integer flags, float
@@ -30,6 +31,7 @@ from . import observers  # noqa: F401
 from . import memories  # noqa: F401
 from . import measurement  # noqa: F401
 from . import command_filter  # noqa: F401
+from . import analytic  # noqa: F401  (no state block)
 # isort: on
 from .base import (
     Part,

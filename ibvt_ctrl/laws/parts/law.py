@@ -14,6 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from ...kernels import kernel, matrix_components
+from ..analytic import analytic_rates, virtual_wheel_command
 from ..backstepping import (
     error_feedback,
     lyapunov_components,
@@ -21,12 +22,10 @@ from ..backstepping import (
     torque_command,
     transposed_product,
     voltage_command,
-    wheel_speed_command,
 )
 from ..eso import eso_correct
 from ..kalman import KalmanDisturbanceObserver, do_correct
 from ..options import CONTROLLER_OUTPUTS
-from ..robust import command_scale
 from .base import Part, register_part
 
 __all__ = ["PART", "CORRECTION_NONE", "CORRECTION_ESO", "CORRECTION_KALMAN", "N_LAW_OUTPUTS",
@@ -140,7 +139,7 @@ def observer_correction(x1, x2, y, cov, gains, correction):
 
 @kernel
 def law_terms(s, Z, w, tau, sr, sr_dot, delta_hat, theta_hat, eta, eta_on, x1, x2, z1, z2,
-              cov1, cov2, w_mem, tau_mem, gain, cmd, compensation, observers, correction,
+              cov1, cov2, w_mem, tau_mem, gain, cmd, analytic, compensation, observers, correction,
               lam, sgn_width, layer_gain, Gamma1, Gamma2, Gamma3, J_bar, M, c, B, R, K1, K2,
               kappa, sigma, eso1, eso2, w_max, limit, limited):
     """One evaluation of the law, in components (a kernel; arrays broadcast).
@@ -175,6 +174,12 @@ def law_terms(s, Z, w, tau, sr, sr_dot, delta_hat, theta_hat, eta, eta_on, x1, x
         unused), the cross terms take v1 = e1 - ξ1 and v2 = e2 - ξ2, and the robot
         observer is told the filter's shortfall B(τ_c - τ_d). The returned ϖ_d and τ_d
         are then the filters' inputs α1, α2.
+    analytic : tuple
+        ``derivative = "analytic"``: when ``analytic[0]``, ϖ̇_d and τ̇_d are the
+        derivatives of the commands along the controller's model
+        (:func:`~ibvt_ctrl.laws.analytic.analytic_rates`; the tuple of
+        :func:`~ibvt_ctrl.laws.parts.analytic.analytic_priors`, or
+        :data:`~ibvt_ctrl.laws.analytic.NO_ANALYTIC`), the memories unused.
     compensation : int
         ``COMPENSATION_NONE``, ``_SGN`` (eq. 18) or ``_THETA``.
     observers : bool
@@ -196,13 +201,9 @@ def law_terms(s, Z, w, tau, sr, sr_dot, delta_hat, theta_hat, eta, eta_on, x1, x
         known1, known2)``, the observer entries posterior where corrected; e1 is
         ``s - sr``. J is not checked: a caller tests ``det J = 0``.
     """
-    ff = (-sr_dot[0], -sr_dot[1])
-    if eta_on:
-        ff = (eta[0] - sr_dot[0], eta[1] - sr_dot[1])
-    e1, Phi, J, w_d = wheel_speed_command(s, sr, Z, lam, compensation, delta_hat, theta_hat,
-                                          sgn_width, Gamma1, J_bar, ff, layer_gain)
-    scale = command_scale(w_d, w_max)    # robust-eso's command limits (1 without them)
-    w_d = (w_d[0] * scale, w_d[1] * scale)
+    e1, Phi, J, w_d = virtual_wheel_command(s, Z, sr, sr_dot, delta_hat, theta_hat, eta,
+                                            eta_on, compensation, lam, sgn_width,
+                                            layer_gain, Gamma1, J_bar, w_max)
     filtered, w_c, w_c_dot, tau_c, tau_c_dot, xi1, xi2 = cmd
     if filtered:                         # command-filtered backstepping (Farrell et al.)
         e2 = (w[0] - w_c[0], w[1] - w_c[1])
@@ -211,8 +212,14 @@ def law_terms(s, Z, w, tau, sr, sr_dot, delta_hat, theta_hat, eta, eta_on, x1, x
     else:
         e2 = (w[0] - w_d[0], w[1] - w_d[1])
         w_d_dot = (command_rate(w_d[0], w_mem[0], gain), command_rate(w_d[1], w_mem[1], gain))
-        v1 = e1
+        v1 = e1      # (analytic: ϖ̇_d replaced below, after the robot ESO's correction)
     x1, x2, cov1 = observer_correction(x1, x2, e2, cov1, eso1, correction)
+    tau_d_dot = (0.0 * w[0], 0.0 * w[1])
+    if analytic[0]:                      # ϖ̇_d, τ̇_d along the model's flow
+        w_d_dot, tau_d_dot = analytic_rates(
+            s, Z, w, tau, delta_hat, sr, theta_hat, eta, eta_on, compensation, x2,
+            observers, lam, sgn_width, layer_gain, Gamma1, Gamma2, J_bar, M, B, c, sigma,
+            w_max, analytic)
     feedback2 = error_feedback(e2, Gamma2, transposed_product(J, v1), x2, observers, sigma)
     tau_d = torque_command(w, w_d_dot, feedback2, M, c)
     if filtered:
@@ -221,8 +228,9 @@ def law_terms(s, Z, w, tau, sr, sr_dot, delta_hat, theta_hat, eta, eta_on, x1, x
         v2 = (e2[0] - xi2[0], e2[1] - xi2[1])
     else:
         e3 = (tau[0] - tau_d[0], tau[1] - tau_d[1])
-        tau_d_dot = (command_rate(tau_d[0], tau_mem[0], gain),
-                     command_rate(tau_d[1], tau_mem[1], gain))
+        if not analytic[0]:
+            tau_d_dot = (command_rate(tau_d[0], tau_mem[0], gain),
+                         command_rate(tau_d[1], tau_mem[1], gain))
         v2 = e2
     z1, z2, cov2 = observer_correction(z1, z2, e3, cov2, eso2, correction)
     feedback3 = error_feedback(e3, Gamma3, transposed_product(B, v2), z2, observers, sigma)
@@ -242,12 +250,13 @@ def law_terms(s, Z, w, tau, sr, sr_dot, delta_hat, theta_hat, eta, eta_on, x1, x
 
 @kernel(inline=True)
 def law_sampled(flags, cv, s, Z, w, tau, sr, sr_dot, delta_hat, theta_hat, compensation, eta,
-                eta_on, obs, mem, cmd):
+                eta_on, obs, mem, cmd, analytic):
     """:func:`law_terms` on one run of the sampled step (a kernel): the model and gains
     from the float vector ``cv``, the observers' priors and gains ``obs`` (from
     :func:`~ibvt_ctrl.laws.parts.observers.observer_priors`) and the memories ``mem``
     (:func:`~ibvt_ctrl.laws.parts.memories.memory_priors`) or the command filters ``cmd``
-    (:func:`~ibvt_ctrl.laws.parts.command_filter.command_priors`)."""
+    (:func:`~ibvt_ctrl.laws.parts.command_filter.command_priors`), ``analytic`` of
+    :func:`~ibvt_ctrl.laws.parts.analytic.analytic_priors`."""
     observers, correction, x1, x2, z1, z2, cov1, cov2, gains1, gains2 = obs
     w_mem, tau_mem, gain = mem
     w_max = np.inf
@@ -258,7 +267,8 @@ def law_sampled(flags, cv, s, Z, w, tau, sr, sr_dot, delta_hat, theta_hat, compe
         layer_gain = cv[V_LAYER_GAIN]
     return law_terms(
         s, Z, w, tau, sr, sr_dot, delta_hat, theta_hat, eta, eta_on, x1, x2, z1, z2, cov1,
-        cov2, w_mem, tau_mem, gain, cmd, compensation, observers, correction, cv[V_LAM],
+        cov2, w_mem, tau_mem, gain, cmd, analytic, compensation, observers, correction,
+        cv[V_LAM],
         cv[V_SGN_WIDTH], layer_gain, quad(cv, V_GAMMA1), quad(cv, V_GAMMA2),
         quad(cv, V_GAMMA3), quad(cv, V_JBAR), quad(cv, V_M), cv[V_C], quad(cv, V_B),
         pair(cv, V_R), pair(cv, V_K1), pair(cv, V_K2), pair(cv, V_KAPPA), cv[V_SIGMA],
