@@ -9,12 +9,12 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import ibvt_ctrl as ib
+from ibvt_ctrl.kernels import components, matrix_components, stack
 from ibvt_ctrl.laws import ControllerCore, ControllerOptions
 from ibvt_ctrl.laws.backstepping import bound_rate
 from ibvt_ctrl.laws.robust import RobustTuning, bounded_rate
 from ibvt_ctrl.model.camera import depth, interaction_matrices
 from ibvt_ctrl.model.robot import wheel_acceleration
-from ibvt_ctrl.kernels import components, matrix_components, stack
 from ibvt_ctrl.sensing import CameraConditions
 
 

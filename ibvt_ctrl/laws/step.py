@@ -23,6 +23,7 @@ import numpy as np
 from ..kernels import kernel, layout_offsets
 from .backstepping import COMPENSATION_NONE, COMPENSATION_SGN, COMPENSATION_THETA
 from .parts.adaptation import bound_estimate_step, bound_prior, bound_update
+from .parts.analytic import analytic_priors
 from .parts.base import (
     F_WORK_SIZE,
     flag_names,
@@ -32,7 +33,6 @@ from .parts.base import (
     visual_outputs,
     visual_predict,
 )
-from .parts.analytic import analytic_priors
 from .parts.command_filter import command_priors, command_update
 from .parts.law import (
     CORRECTION_ESO,
