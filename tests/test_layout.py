@@ -20,10 +20,11 @@ CASES = {
     # The Kalman VSE: 4 states and 16 covariance entries (random walk) ...
     "kalman-vse": (IDEAL, ("vse_x", "vse_P", "x1_hat", "eps_hat", "z1_hat", "d_hat",
                            "w_mem", "tau_mem"), 4 + 16 + 8 + 4),
-    # robust-eso through a real camera: the gate's counters, the command filters
-    "robust-eso": (SAMPLED, ("delta_hat", "s_hat", "eta_hat", "x1_hat", "eps_hat", "z1_hat",
-                             "d_hat", "gate_count", "g_hat", "g_eta", "w_c", "w_c_dot", "tau_c",
-                             "tau_c_dot", "xi1", "xi2"), 2 + 4 + 8 + 3 + 4 + 12),
+    # robust-eso through a real camera told 0.5 px: the gate's counters, the command filters
+    "robust-eso": (ib.ControllerOptions(period=0.01, camera_noise_px=0.5),
+                   ("delta_hat", "s_hat", "eta_hat", "x1_hat", "eps_hat", "z1_hat",
+                    "d_hat", "gate_count", "g_hat", "g_eta", "w_c", "w_c_dot", "tau_c",
+                    "tau_c_dot", "xi1", "xi2"), 2 + 4 + 8 + 3 + 4 + 12),
 }
 
 

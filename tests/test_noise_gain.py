@@ -103,7 +103,13 @@ def test_operating_point_is_an_equilibrium_and_the_linear_step_predicts_the_step
     out, nxt = op.core.step(x, m)
     np.testing.assert_allclose(nxt[idx] - op.state[idx], K.A @ dx + K.B @ dm, rtol=0,
                                atol=1e-5 * np.abs(K.A @ dx + K.B @ dm).max() + 1e-20)
-    np.testing.assert_allclose(out[:2], K.C @ dx + K.D @ dm, rtol=1e-5, atol=1e-18)
+    # robust-eso's analytic derivatives carry δ̂̇ = W⁻¹|Φᵀe1| (eq. 19) into u, and |·| is
+    # not differentiable at the operating point e1 = 0: a kink whose share of the output's
+    # change is about 1e-4 whatever the offset's size (measured 2e-5-8e-5 from 1e-7 to
+    # 1e-10); the others are smooth there.
+    rtol = 5e-4 if op.core.analytic else 1e-5
+    lin = K.C @ dx + K.D @ dm
+    np.testing.assert_allclose(out[:2], lin, rtol=0, atol=rtol * np.abs(lin).max() + 1e-18)
 
 
 def test_operating_point_refuses_a_negative_delta(scenario):
@@ -111,8 +117,11 @@ def test_operating_point_refuses_a_negative_delta(scenario):
         ng.sampled_operating_point(scenario, "adaptive-eso", delta_hat=(-1.0, 0.0))
 
 
-def test_voltage_paths_add_up_to_the_voltage(scenario):
-    op = ng.sampled_operating_point(scenario, "robust-eso", _told(scenario, "robust-eso"),
+@pytest.mark.parametrize("name, blocks", [
+    ("robust-eso", {"s_hat", "eta_hat"}),              # (analytic at 0.05 px: no filters)
+    ("kalman-vse", {"tau_c", "w_c"})])
+def test_voltage_paths_add_up_to_the_voltage(scenario, name, blocks):
+    op = ng.sampled_operating_point(scenario, name, _told(scenario, name),
                                     delta_hat=(0.01, 0.05))
     K = ng.discrete_controller(op)
     K.core = op.core
@@ -121,7 +130,7 @@ def test_voltage_paths_add_up_to_the_voltage(scenario):
     rows = [list(loop.output_labels).index(s) for s in ("u1", "u2")]
     whole = np.hstack([np.asarray(loop.C)[rows], np.asarray(loop.D)[rows]])
     np.testing.assert_allclose(sum(paths.values()), whole, rtol=1e-12, atol=1e-12)
-    assert {"tau_c", "w_c", "image (direct)", "wheels (direct)"} <= set(paths)
+    assert blocks | {"image (direct)", "wheels (direct)"} <= set(paths)
 
 
 @pytest.mark.parametrize("name, limit", [("robust-eso", 12.0), ("kalman-vse", 12.0),

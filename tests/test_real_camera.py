@@ -89,10 +89,18 @@ def test_what_each_controller_resolves_to():
     p = paper_parameters()
     told_nothing = ControllerCore("robust-eso", p, ControllerOptions(period=0.01))
     assert (told_nothing.derivative_estimate, told_nothing.measurement,
-            told_nothing.law_point) == ("command-filtered", "gated", "estimate")
+            told_nothing.law_point) == ("analytic", "gated", "estimate")
     np.testing.assert_allclose(told_nothing.visual_bandwidth, (90.0, 9.0))
     assert told_nothing.layer_gain == 7.0
-    assert told_nothing.command_filter_bandwidth == camera_rule.COMMAND_FILTER_BANDWIDTH
+    assert told_nothing.command_filter_bandwidth is None
+    # the derivatives by the camera's noise: analytic below 0.5 px, command-filtered from it
+    for sigma, want in ((0.4, "analytic"), (0.5, "command-filtered"), (1.0, "command-filtered")):
+        core = ControllerCore("robust-eso", p, ControllerOptions(period=0.01,
+                                                                 camera_noise_px=sigma))
+        assert core.derivative_estimate == want
+    assert core.command_filter_bandwidth == camera_rule.COMMAND_FILTER_BANDWIDTH
+    assert ControllerCore("kalman-vse", p, ControllerOptions(period=0.01)).derivative_estimate \
+        == "command-filtered"
     ideal = ControllerCore("robust-eso", p, ControllerOptions(period=0.01, camera_noise_px=0.0))
     assert (ideal.derivative_estimate, ideal.measurement, ideal.law_point,
             ideal.visual_bandwidth, ideal.layer_gain) == ("backward", "raw", "measured",

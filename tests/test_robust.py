@@ -515,8 +515,9 @@ def test_without_the_visual_observer_the_robot_x_error_grows(robot_runs):
 
 
 def test_without_bounded_adaptation_delta_hat_grows_past_the_bound():
-    # Paper scenario, 20 s, ±12 V. Measured: with it δ̂ reaches delta_max = 4 m/s and
-    # stops; without it eq. 19 takes δ̂ to (108, 95) m/s and the x error to 97 px (vs 0.59).
+    # Paper scenario, 20 s, ±12 V, told nothing (the analytic derivatives). Measured: with
+    # it δ̂ stays below delta_max = 4 m/s (2.84) and the x error after 5 s is 2.75 px;
+    # without it eq. 19 takes δ̂1 to 126 m/s and the x error to 136 px.
     sc = ib.paper_scenario()
     on = ib.simulate(sc, "robust-eso", "sampled", options=ControllerOptions(voltage_limit=LIMIT))
     off = ib.simulate(sc, "robust-eso", "sampled",

@@ -58,8 +58,8 @@ def row_runs(changes: dict, known: int, seeds, t_final: float, grid=GRID,
             base = robot_scenario(d, x0, t_final=t_final)
             cam = dataclasses.replace(base.camera_conditions, seed=int(seed), **changes)
             told = changes.get("noise_px")          # (None: told nothing)
-            opts = dataclasses.replace(base.controller_options, known_latency_frames=known,
-                                       camera_noise_px=told, **(options or {}))
+            opts = dataclasses.replace(base.controller_options, **{
+                "known_latency_frames": known, "camera_noise_px": told, **(options or {})})
             runs.append(base.replace(camera_conditions=cam, controller_options=opts))
     return runs
 
@@ -94,15 +94,16 @@ def summarize_ensemble(rows, target: float) -> dict:
 
 
 def voltage_departure(controller: str, t_final: float, seeds, decimate: int,
-                      grid=GRID, options: dict | None = None) -> dict:
-    """RMS of u(0.5 px noise) - u(ideal) per motor over t >= 20 s, same start and seed [V]
-    (``options`` as :func:`row_runs`)."""
+                      grid=GRID, options: dict | None = None, noise_px: float = 0.5) -> dict:
+    """RMS of u(``noise_px`` of noise, told so) - u(ideal, told nothing) per motor over
+    t >= 20 s, same start and seed [V] (``options`` as :func:`row_runs`)."""
     ideal = simulate_batch(row_runs({}, 0, [0], t_final, grid, options), controller,
                            keep="traces", decimate=decimate)
     worst = float("nan")            # (NaN: no run kept the target in both cameras)
     lost = 0
     for seed in seeds:
-        noisy = simulate_batch(row_runs({"noise_px": 0.5}, 0, [seed], t_final, grid, options),
+        noisy = simulate_batch(row_runs({"noise_px": noise_px}, 0, [seed], t_final, grid,
+                                        options),
                                controller, keep="traces", decimate=decimate)
         m = noisy.t >= 20.0
         iu = [ideal.output_names.index(n) for n in ("u1", "u2")]

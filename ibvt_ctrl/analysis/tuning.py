@@ -244,6 +244,10 @@ def candidate_tables(controller: str, values) -> dict:
         else:
             pair = table.setdefault(t.key, [math.nan, math.nan])
             pair[0 if t.form == "pair0" else 1] = v
+    if "command_filter_bandwidth" in tables.get("controller", {}):
+        # (the filters' bandwidths are tuned: the derivatives are command-filtered, whatever
+        # the camera rule's default for the camera)
+        tables["controller"]["derivative"] = "command-filtered"
     return tables
 
 

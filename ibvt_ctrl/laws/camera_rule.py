@@ -24,6 +24,15 @@ scaled boundary layer
     The layer's gain on e1 acts on the noise as well: ``g_max = clip(v/σ)`` in
     :data:`LAYER_GAIN_RANGE`, so one σ of noise asks at most v = :data:`LAYER_NOISE_SPEED_PX`
     px/s of the sgn·δ̂ term.
+derivatives of the commands
+    robust-eso: the analytic derivatives (:mod:`~ibvt_ctrl.laws.analytic`) below
+    :data:`ANALYTIC_NOISE_LIMIT_PX`, command-filtered backstepping from it; kalman-vse:
+    command-filtered for every σ > 0 (:func:`derivative`). Measured on the robot grid
+    (``docs/real-camera.md``, "Analytic derivatives"): the analytic ones track 35–60 %
+    closer at 0.1–0.4 px for about 50 % more voltage noise (1.4–1.8 V against 0.9–1.2 V
+    RMS departure), equal at 0.5 px, and 2–3 times worse at 1 px and with Student-t
+    noise, where the noise's square reaches τ̇_d through the curvature of the command;
+    the Kalman VSE's θ̂ makes them worse at every noise level.
 command filters
     ``ω_ϖ, ω_τ`` of command-filtered backstepping: the same for every σ
     (:func:`command_filter_bandwidth`).
@@ -38,8 +47,9 @@ import numpy as np
 from ..validation import nonnegative_number
 
 __all__ = ["ASSUMED_NOISE_PX", "IDEAL_CAMERA", "is_ideal", "TARGET_ACCEL_PX", "VISUAL_BANDWIDTH_RANGE", "LAYER_GAIN_RANGE",
-           "LAYER_NOISE_SPEED_PX", "COMMAND_FILTER_BANDWIDTH", "KALMAN_COMMAND_FILTER_BANDWIDTH", "told_noise_px",
-           "visual_bandwidth", "layer_gain", "command_filter_bandwidth"]
+           "LAYER_NOISE_SPEED_PX", "COMMAND_FILTER_BANDWIDTH", "KALMAN_COMMAND_FILTER_BANDWIDTH",
+           "ANALYTIC_NOISE_LIMIT_PX", "told_noise_px", "visual_bandwidth", "layer_gain",
+           "command_filter_bandwidth", "derivative"]
 
 #: σ a controller assumes when told nothing about its camera [px].
 ASSUMED_NOISE_PX = 0.1
@@ -50,6 +60,9 @@ VISUAL_BANDWIDTH_RANGE = ((10.0, 150.0), (2.0, 15.0))
 #: The scaled layer's gain range [1/s] and the noise speed it may ask [px/s].
 LAYER_GAIN_RANGE = (1.0, 7.0)
 LAYER_NOISE_SPEED_PX = 1.0
+#: Told σ below this [px], robust-eso takes the analytic derivatives; from it, the command
+#: filters (:func:`derivative`).
+ANALYTIC_NOISE_LIMIT_PX = 0.5
 #: Command filters (ω_ϖ, ω_τ) [rad/s]: the same for every camera (the noise is filtered
 #: where it enters, by the visual observer; slower filters lose the saturated start).
 COMMAND_FILTER_BANDWIDTH = (40.0, 160.0)
@@ -110,3 +123,14 @@ def command_filter_bandwidth(kalman: bool = False) -> tuple:
     Kalman VSE's law."""
     return KALMAN_COMMAND_FILTER_BANDWIDTH if kalman else COMMAND_FILTER_BANDWIDTH
 
+
+def derivative(noise_px: float, kalman: bool = False) -> str:
+    """The derivative estimate of a real-camera controller told σ = ``noise_px`` > 0:
+    ``"analytic"`` for robust-eso below :data:`ANALYTIC_NOISE_LIMIT_PX`, else
+    ``"command-filtered"`` (the Kalman VSE's law, ``kalman``, at every σ); the ideal-camera
+    design's at σ = 0."""
+    if is_ideal(noise_px):
+        return IDEAL_CAMERA["derivative"]
+    if kalman or noise_px >= ANALYTIC_NOISE_LIMIT_PX:
+        return "command-filtered"
+    return "analytic"

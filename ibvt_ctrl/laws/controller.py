@@ -229,7 +229,9 @@ class ControllerCore:
                              f"period: give ControllerOptions(period=...) (e.g. 0.01 s) and "
                              f"use engine='sampled'")
         self.derivative_estimate = self.options.derivative or (
-            "filter" if not self.sampled else "command-filtered" if real else "backward")
+            "filter" if not self.sampled else
+            camera_rule.derivative(self.camera_noise_px, kalman=self.has_visual_kalman)
+            if real else "backward")
         if self.derivative_estimate == "backward" and not self.sampled:
             raise ValueError("derivative = 'backward' needs a sampled controller "
                              "(options.period = None is continuous); use 'filter'")

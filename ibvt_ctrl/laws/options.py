@@ -33,8 +33,9 @@ class ControllerKind:
         field of :data:`~ibvt_ctrl.laws.robust.MODIFICATIONS` left at None).
     real_camera : bool
         The real-camera defaults (``docs/real-camera.md``): a sampled controller of this
-        kind takes the gated measurement path and command-filtered derivatives unless
-        told otherwise (``measurement``, ``derivative`` left at None).
+        kind takes the gated measurement path and the camera rule's derivatives
+        (:func:`~ibvt_ctrl.laws.camera_rule.derivative`) unless told otherwise
+        (``measurement``, ``derivative`` left at None).
     visual_estimator : str or None
         A registered visual estimator (:func:`~ibvt_ctrl.laws.parts.register_visual_estimator`)
         for the law's image point, for a kind without the Kalman VSE and the visual
@@ -99,9 +100,11 @@ class ControllerOptions:
         Sample period of a sampled controller [s]; None for continuous time.
     derivative : {"filter", "backward", "command-filtered", "analytic"} or None
         Estimate of ϖ̇_d and τ̇_d. None: ``"filter"`` in continuous time; for a sampled
-        controller ``"backward"`` (the paper's designs, ``docs/design.md`` §4.6) or
-        ``"command-filtered"`` (robust-eso, kalman-vse: ``ControllerKind.real_camera``,
-        unless told ``camera_noise_px = 0``). ``"backward"`` needs a period.
+        controller ``"backward"`` (the paper's designs, ``docs/design.md`` §4.6), or for
+        robust-eso and kalman-vse (``ControllerKind.real_camera``) the camera rule's
+        (:func:`~ibvt_ctrl.laws.camera_rule.derivative`: robust-eso ``"analytic"`` below
+        0.5 px, ``"command-filtered"`` from it and for kalman-vse; ``"backward"`` told
+        ``camera_noise_px = 0``). ``"backward"`` needs a period.
         ``"command-filtered"``: command-filtered backstepping, the commands through
         second-order filters with compensating signals
         (:mod:`~ibvt_ctrl.laws.parts.command_filter`). ``"analytic"``: the derivatives

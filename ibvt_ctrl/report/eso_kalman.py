@@ -269,8 +269,9 @@ steady state from {0.25 * t_final:g} s; sampled engine, 10 ms camera) under each
   ESO that estimates the target's image motion, bounded adaptation, scaled boundary layer,
   stiff torque loop), at its defaults; no voltage limit here, as for the others. On a camera
   without noise its ideal-camera design (`docs/robust.md`); with noise its real-camera design
-  (`docs/real-camera.md`: command-filtered backstepping, the law on the visual observer's
-  estimate, observer bandwidths and layer gain from the noise).
+  (`docs/real-camera.md`: the analytic derivatives of the commands below 0.5 px of noise and
+  command-filtered backstepping from it, the law on the visual observer's estimate, observer
+  bandwidths and layer gain from the noise).
 
 Every controller is told the camera's noise (`ControllerOptions.camera_noise_px`: its
 standard deviation, Student-t's scale·√(ν/(ν−2)), with the quantization's 1/√12 px; 0 for

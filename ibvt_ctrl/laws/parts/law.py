@@ -201,9 +201,9 @@ def law_terms(s, Z, w, tau, sr, sr_dot, delta_hat, theta_hat, eta, eta_on, x1, x
         known1, known2)``, the observer entries posterior where corrected; e1 is
         ``s - sr``. J is not checked: a caller tests ``det J = 0``.
     """
-    e1, Phi, J, w_d = virtual_wheel_command(s, Z, sr, sr_dot, delta_hat, theta_hat, eta,
-                                            eta_on, compensation, lam, sgn_width,
-                                            layer_gain, Gamma1, J_bar, w_max)
+    e1, Phi, J, w_d, _, _ = virtual_wheel_command(s, Z, sr, sr_dot, delta_hat, theta_hat, eta,
+                                                  eta_on, compensation, lam, sgn_width,
+                                                  layer_gain, Gamma1, J_bar, w_max)
     filtered, w_c, w_c_dot, tau_c, tau_c_dot, xi1, xi2 = cmd
     if filtered:                         # command-filtered backstepping (Farrell et al.)
         e2 = (w[0] - w_c[0], w[1] - w_c[1])
