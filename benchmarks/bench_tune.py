@@ -75,6 +75,9 @@ def main(argv=None) -> int:
     ap.add_argument("--max-evals", type=int, default=300)
     ap.add_argument("--held-out-s", type=float, default=600.0)
     ap.add_argument("--no-pareto", action="store_true")
+    ap.add_argument("--spec", choices=[label for label, _ in TUNED_SPECS], default=None,
+                    help="only this camera; the other rows of --out are kept, marked with "
+                         "the date they were measured")
     ap.add_argument("--out", type=Path, default=ROOT / "reports" / "benchmark" / "tune.json")
     ap.add_argument("--replot", action="store_true",
                     help="only redraw pareto.png from the JSON of an earlier run")
@@ -88,6 +91,8 @@ def main(argv=None) -> int:
     TUNED_DIR.mkdir(parents=True, exist_ok=True)
     for controller in controllers:
         for label, spec in TUNED_SPECS:
+            if args.spec is not None and label != args.spec:
+                continue
             t0 = time.perf_counter()
             res = tu.tune(controller, spec, protocol, max_evals=args.max_evals, seed=0)
             default = tu.scenario_mapping(controller, res.default, spec, protocol)
@@ -112,7 +117,7 @@ def main(argv=None) -> int:
                   f"departure {d.rms_departure_V:.3f} -> {t.rms_departure_V:.3f} V, lost "
                   f"{d.lost}/{t.lost}; {res.evaluations} evals, {wall:.0f} s")
     pareto = {}
-    if not args.no_pareto and (args.only in (None, "robust-eso")):
+    if not args.no_pareto and args.spec is None and (args.only in (None, "robust-eso")):
         label, spec = TUNED_SPECS[1]
         for w in PARETO_WEIGHTS:
             pr = dataclasses.replace(protocol, weight_px_per_V=w, departure_cap=None)
@@ -120,7 +125,7 @@ def main(argv=None) -> int:
             held = tu.compare_held_out("robust-eso", {"tuned": res.mapping}, spec, pr,
                                        t_final=args.held_out_s)["tuned"]
             pareto[f"{w:g}"] = dict(training=res.tuned.__dict__, held_out=held.__dict__,
-                                    values=dict(zip([t.name for t in tu.TUNABLES["robust-eso"]],
+                                    values=dict(zip([t.name for t in tu.tunables("robust-eso", spec)],
                                                     map(float, res.values))))
             _line(f"pareto w = {w:g}: training {res.tuned.p95_max_error_px:.3f} px / "
                   f"{res.tuned.rms_departure_V:.3f} V, held out {held.p95_max_error_px:.3f} px / "
@@ -132,12 +137,21 @@ def main(argv=None) -> int:
         db = tu.evaluate(default, "robust-eso", spec, protocol)
         pareto["defaults"] = dict(training=db.__dict__, held_out=dh.__dict__)
         _pareto_plot(pareto, args.out.parent / "tune")
+    today = _dt.date.today().isoformat()
+    for row in rows.values():
+        row["measured"] = today
+    previous = json.loads(args.out.read_text()) if args.out.exists() else {}
+    notes = {k: previous[k] for k in ("pareto_note",) if k in previous and not pareto}
+    if not pareto:                         # (kept from the earlier run)
+        pareto = previous.get("pareto", {})
+    kept = {k: dict(v, measured=v.get("measured", previous.get("date")))
+            for k, v in previous.get("rows", {}).items() if k not in rows}
+    rows = {k: rows.get(k, kept.get(k)) for k in [*previous.get("rows", {}), *rows]}
     out = dict(
-        date=_dt.date.today().isoformat(), machine=dict(platform=platform.platform(),
-                                                        cpus=os.cpu_count(),
-                                                        python=sys.version.split()[0]),
+        date=today, machine=dict(platform=platform.platform(), cpus=os.cpu_count(),
+                                 python=sys.version.split()[0]),
         max_evals=args.max_evals, held_out_s=args.held_out_s, rows=rows, pareto=pareto,
-        wall_s=time.perf_counter() - t_all)
+        wall_s=time.perf_counter() - t_all, **notes)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(out, indent=2, default=float) + "\n")
     _line(f"wrote {args.out} ({out['wall_s']:.0f} s)")

@@ -49,6 +49,20 @@ def test_log_search_stops_on_time():
     assert out["stopped_by"] == "time" and out["evaluations"] >= 1
 
 
+def test_the_tunables_follow_the_derivative_the_defaults_take():
+    # robust-eso below 0.5 px takes the analytic derivatives: no command filter to tune
+    low, high = tu.CameraSpec(noise_px=0.2), tu.CameraSpec(noise_px=0.5)
+    names = {t.name for t in tu.tunables("robust-eso", low)}
+    assert "command_filter_w" not in names and "visual_bandwidth_x" in names
+    assert tu.tunables("robust-eso", high) == tu.TUNABLES["robust-eso"]
+    assert tu.tunables("kalman-vse", low) == tu.TUNABLES["kalman-vse"]
+    tables = tu.candidate_tables("robust-eso", tu.default_values("robust-eso", low), low)
+    assert tables["controller"]["derivative"] == "analytic"
+    assert "command_filter_bandwidth" not in tables["controller"]
+    tables = tu.candidate_tables("kalman-vse", tu.default_values("kalman-vse", low), low)
+    assert tables["controller"]["derivative"] == "command-filtered"
+
+
 @pytest.mark.parametrize("controller", sorted(tu.TUNABLES))
 def test_candidate_file_round_trip_is_bit_for_bit(controller):
     tun = tu.TUNABLES[controller]
@@ -96,19 +110,28 @@ def test_camera_spec_refuses(kw, match):
         tu.CameraSpec(**kw)
 
 
+#: The fastest corner of robust-eso's box (the y observer at 40 rad/s).
+FAST = {"visual_bandwidth_x": 300.0, "visual_bandwidth_y": 40.0, "rho": 200.0,
+        "command_filter_w": 400.0, "command_filter_tau": 1000.0, "Gamma1": 20.0,
+        "torque_gain": 100.0}
+
+
+def _fast(spec):
+    return np.array([FAST[t.name] for t in tu.tunables("robust-eso", spec)])
+
+
 def test_constraint_separates_stable_from_unstable_gains():
     default = tu.scenario_mapping("robust-eso", tu.default_values("robust-eso", SPEC), SPEC,
                                   SMALL)
     assert tu.latency_constraint(default, "robust-eso", SPEC) < 1.0
     # the fastest corner of the box loses stability with one frame of latency
-    fast = tu.scenario_mapping("robust-eso", np.array([300, 40, 200, 400, 1000, 20, 100.0]),
-                               SPEC, SMALL)
+    fast = tu.scenario_mapping("robust-eso", _fast(SPEC), SPEC, SMALL)
     assert tu.latency_constraint(fast, "robust-eso", SPEC) > 1.0
 
 
 def test_objective_ranks_an_infeasible_candidate_below_any_feasible_one():
     obj = tu.Objective("robust-eso", SPEC, SMALL)
-    fast = obj(np.log([300, 40, 200, 400, 1000, 20, 100.0]))
+    fast = obj(np.log(_fast(SPEC)))
     default = obj(np.log(tu.default_values("robust-eso", SPEC)))
     assert fast >= SMALL.fail_px > default
     assert obj.history[0][2] > 1.0 and obj.history[1][2] < 1.0

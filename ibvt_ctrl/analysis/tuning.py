@@ -27,7 +27,8 @@ from ..config import scenario_from_mapping
 from ..laws import camera_rule
 from ..laws.controller import CONTROLLERS
 
-__all__ = ["Tunable", "TUNABLES", "CameraSpec", "TuneProtocol", "candidate_tables",
+__all__ = ["Tunable", "TUNABLES", "tunables", "derivative_for", "CameraSpec", "TuneProtocol",
+           "candidate_tables",
            "default_values", "scenario_mapping", "training_runs", "training_scenarios",
            "Evaluation",
            "evaluate", "latency_constraint", "TuneResult", "tune", "held_out_starts",
@@ -213,7 +214,7 @@ def default_values(controller: str, spec: CameraSpec) -> np.ndarray:
              "command_filter_w": cmd[0], "command_filter_tau": cmd[1],
              "Gamma1": g.Gamma1[0][0], "torque_gain": RobustTuning().torque_gain,
              "target_accel_rms": KalmanVSEParams().target_accel_rms}
-    return np.array([known[t.name] for t in _tunables(controller)], dtype=float)
+    return np.array([known[t.name] for t in tunables(controller, spec)], dtype=float)
 
 
 def _tunables(controller: str) -> tuple:
@@ -223,9 +224,29 @@ def _tunables(controller: str) -> tuple:
     return TUNABLES[controller]
 
 
-def candidate_tables(controller: str, values) -> dict:
-    """The scenario-file tables of a candidate: ``{table: {key: value}}``."""
+def derivative_for(controller: str, spec: CameraSpec | None) -> str:
+    """The derivative estimate the controller's defaults take for the camera ``spec``
+    (:func:`~ibvt_ctrl.laws.camera_rule.derivative`; ``"command-filtered"`` without a
+    spec): the tuned file names it."""
+    if spec is None:
+        return "command-filtered"
+    return camera_rule.derivative(spec.noise_px, kalman=controller == "kalman-vse")
+
+
+def tunables(controller: str, spec: CameraSpec | None = None) -> tuple:
+    """The gains tuned for ``controller`` on the camera ``spec``: :data:`TUNABLES`, less
+    the command filters' bandwidths where the defaults take the analytic derivatives
+    (robust-eso below 0.5 px), which have no filter to tune."""
     tun = _tunables(controller)
+    if derivative_for(controller, spec) != "command-filtered":
+        tun = tuple(t for t in tun if t.key != "command_filter_bandwidth")
+    return tun
+
+
+def candidate_tables(controller: str, values, spec: CameraSpec | None = None) -> dict:
+    """The scenario-file tables of a candidate, a point of :func:`tunables` for ``spec``:
+    ``{table: {key: value}}``, with the derivative estimate named."""
+    tun = tunables(controller, spec)
     values = np.asarray(values, dtype=float)
     if values.shape != (len(tun),) or not np.all(np.isfinite(values)) or np.any(values <= 0):
         raise ValueError(f"values = {values!r} must be {len(tun)} positive numbers: "
@@ -244,10 +265,8 @@ def candidate_tables(controller: str, values) -> dict:
         else:
             pair = table.setdefault(t.key, [math.nan, math.nan])
             pair[0 if t.form == "pair0" else 1] = v
-    if "command_filter_bandwidth" in tables.get("controller", {}):
-        # (the filters' bandwidths are tuned: the derivatives are command-filtered, whatever
-        # the camera rule's default for the camera)
-        tables["controller"]["derivative"] = "command-filtered"
+    # (named: the file keeps its meaning if the camera rule's default changes)
+    tables.setdefault("controller", {})["derivative"] = derivative_for(controller, spec)
     return tables
 
 
@@ -267,7 +286,7 @@ def scenario_mapping(controller: str, values, spec: CameraSpec, protocol: TunePr
     ``base = "robot"`` (its ten minutes, the error window from 20 s), the camera, what the
     controller is told and the candidate's tables, on top of ``base`` (a scenario file's
     own mapping). The runs of :func:`evaluate` set their own horizon."""
-    tables = candidate_tables(controller, values)
+    tables = candidate_tables(controller, values, spec)
     nested = {"controller": {}}
     for name, table in tables.items():
         if name.startswith("controller."):
@@ -444,7 +463,7 @@ class TuneResult:
     spec : CameraSpec
     protocol : TuneProtocol
     values, default : ndarray
-        The tuned and the default point of ``TUNABLES[controller]``.
+        The tuned and the default point of :func:`tunables` for the camera.
     tuned, baseline : Evaluation
         On the training runs.
     constraint, baseline_constraint : float
@@ -511,7 +530,7 @@ def tune(controller: str, spec: CameraSpec, protocol: TuneProtocol | None = None
     ValueError
         For an unknown controller or a budget that is not positive.
     """
-    tun = _tunables(controller)
+    tun = tunables(controller, spec)
     protocol = protocol or TuneProtocol()
     if isinstance(max_evals, bool) or not isinstance(max_evals, int) or max_evals < 1:
         raise ValueError(f"max_evals = {max_evals!r} must be an integer >= 1")

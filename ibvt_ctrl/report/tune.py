@@ -43,7 +43,7 @@ def _eval_row(label, ev, rho=None):
 def tuned_file_text(result: tu.TuneResult) -> str:
     """The tuned scenario file with a header saying what it is and how it was made."""
     s = result.spec
-    names = [t.name for t in tu.TUNABLES[result.controller]]
+    names = [t.name for t in tu.tunables(result.controller, result.spec)]
     lines = [
         f"Tuned by `ibvt-ctrl tune` for {result.controller}: a camera with {s.noise_px:g} px "
         f"of Gaussian noise, {s.latency_frames} frames of known latency, {s.drop_prob:g} "
@@ -69,7 +69,7 @@ def write_tuning(result: tu.TuneResult, held_out: dict, out: Path, *,
     out.mkdir(parents=True, exist_ok=True)
     text = tuned_file_text(result)
     (out / "tuned.toml").write_text(text)
-    tun = tu.TUNABLES[result.controller]
+    tun = tu.tunables(result.controller, result.spec)
     scores = [h[3] for h in result.history]
     base_score = result.baseline.objective
     figs = {"convergence": convergence_figure(
