@@ -32,7 +32,7 @@ derivatives of the commands
     closer at 0.1–0.4 px for about 50 % more voltage noise (1.4–1.8 V against 0.9–1.2 V
     RMS departure), equal at 0.5 px, and 2–3 times worse at 1 px and with Student-t
     noise, where the noise's square reaches τ̇_d through the curvature of the command;
-    the Kalman VSE's θ̂ makes them worse at every noise level.
+    the Kalman VSE's θ̂ makes them worse at every noise level from 0.1 px.
 command filters
     ``ω_ϖ, ω_τ`` of command-filtered backstepping: the same for every σ
     (:func:`command_filter_bandwidth`).
