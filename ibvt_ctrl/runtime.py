@@ -38,8 +38,9 @@ def runtime_frame(x, io, sd, flags, cv, out, wx, wP):
     """One call of :meth:`RuntimeController.step` (a kernel): the last frame's move to this
     one over the time that elapsed (:func:`~ibvt_ctrl.laws.step.controller_step`, its
     outputs discarded), then this frame's law without a state update (the step's ``last``
-    mode), so that a frame's state moves over the interval that really came. Returns the
-    step's status (0: both ran)."""
+    mode), so that a frame's state moves over the interval that really came; when both ran,
+    this frame's entries become the last frame's (``io[0:9]``). Returns the step's status
+    (0: both ran)."""
     if io[21] > 0.5:
         code = controller_step(x, (io[0], io[1]), io[2], (io[3], io[4]), (io[5], io[6]), sd,
                                io[7] > 0.5, io[8], io[9], io[10], False, flags, cv, out, wx,
@@ -51,6 +52,10 @@ def runtime_frame(x, io, sd, flags, cv, out, wx, wP):
                            sd, io[18] > 0.5, io[9], io[19], io[20], True, flags, cv, out, wx,
                            wP)
     io[22] = 1.0
+    if code == 0:            # this frame becomes the last one, for the next call's move
+        for i in range(8):
+            io[i] = io[11 + i]
+        io[8] = io[9]
     return code
 
 
@@ -247,9 +252,7 @@ class RuntimeController:
             meas = np.array([io[k], io[k + 1], io[k + 2], io[k + 3], io[k + 4], io[k + 5],
                              io[k + 6], *self._sd])
             raise step_failure(self.core, int(code), self._x, meas, bool(io[k + 7] > 0.5))
-        io[0:9] = io[11:20]                  # this frame, for the next call's move
-        io[8] = elapsed
-        self._t = t
+        self._t = t                          # (the kernel moved this frame to io[0:9])
         self.frames += 1
         return self._out[0:2].copy()
 
@@ -258,7 +261,10 @@ def _pair(value, name: str, unit: str) -> tuple:
     """Two finite floats from a sequence of two (one unpacking: the fast path of a call
     per frame), else the error naming the argument."""
     try:
-        a, b = value
+        if type(value) is np.ndarray and value.shape == (2,):
+            a, b = value.tolist()            # (Python numbers at once: 0.2 µs, not 0.8)
+        else:
+            a, b = value
         a, b = float(a), float(b)
     except (TypeError, ValueError):
         shape = np.shape(value) if not isinstance(value, str) else ()
