@@ -151,3 +151,31 @@ def test_flat_closed_loop_is_the_nested_loop(world, controller):
         u = 1e-2 * rng.standard_normal(nested.ninputs)
         np.testing.assert_array_equal(flat._rhs(0.3, x, u), nested._rhs(0.3, x, u))
         np.testing.assert_array_equal(flat._out(0.3, x, u), nested._out(0.3, x, u))
+
+
+def test_last_output_caches_one_state_and_returns_copies():
+    from ibvt_ctrl.blocks._util import last_output
+
+    calls = []
+
+    @last_output
+    def out(t, x, u, params):
+        calls.append(1)
+        return np.asarray(x) + np.asarray(u)
+
+    a = out(0.0, np.array([1.0, 2.0]), np.array([3.0, 4.0]), {})
+    a[0] = 99.0                                   # the caller's copy
+    b = out(1.0, np.array([1.0, 2.0]), np.array([3.0, 4.0]), {})
+    np.testing.assert_array_equal(b, [4.0, 6.0])
+    assert len(calls) == 1
+    out(1.0, np.array([1.0, 2.0]), np.array([3.0, 5.0]), {})    # another input
+    assert len(calls) == 2
+
+    @last_output(inputs=False)
+    def state_only(t, x, u, params):
+        calls.append(1)
+        return np.asarray(x) * 2.0
+
+    state_only(0.0, np.array([1.0]), np.array([0.0]), {})
+    state_only(0.0, np.array([1.0]), np.array([7.0]), {})
+    assert len(calls) == 3

@@ -6,6 +6,7 @@ import numpy as np
 
 from ..laws.controller import CONTROLLER_INPUTS, ControllerCore, ControllerOptions
 from ..params import Parameters
+from ._util import last_output
 
 __all__ = ["make_controller", "make_closed_loop", "flat_closed_loop", "CLOSED_LOOP_INPUTS"]
 
@@ -58,6 +59,7 @@ def make_controller(name: str, p: Parameters, options: ControllerOptions | None 
                 cache["key"], cache["value"] = key, core.step(xc, meas)
             return cache["value"]
 
+        @last_output
         def outfcn(t, xc, meas, params):
             if not core.measurement_is_valid(meas):
                 return np.zeros(n_out)
@@ -67,6 +69,7 @@ def make_controller(name: str, p: Parameters, options: ControllerOptions | None 
             return frame(xc, meas)[1]
         dt = core.options.period
     else:
+        @last_output
         def outfcn(t, xc, meas, params):
             if not core.measurement_is_valid(meas):
                 return np.zeros(n_out)

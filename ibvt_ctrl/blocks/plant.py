@@ -13,7 +13,7 @@ from ..model.camera import camera_rhs, check_image_point, depth
 from ..model.motor import motor_rhs
 from ..model.robot import robot_rhs, wheel_to_body
 from ..params import CameraParams, MotorParams, Parameters, RobotParams
-from ._util import with_time
+from ._util import last_output, with_time
 
 __all__ = [
     "CAMERA_INPUTS", "CAMERA_OUTPUTS", "ROBOT_INPUTS", "ROBOT_OUTPUTS",
@@ -54,6 +54,7 @@ def make_camera(camera: CameraParams, *, fov_check: bool = True,
         v, omega, theta1, theta2 = u
         return camera_rhs(xs, (v, omega), (theta1, theta2), camera)
 
+    @last_output(inputs=False)
     @with_time
     def outfcn(t, xs, u, params):
         check_image_point(xs, camera, fov=fov_check)
@@ -75,6 +76,7 @@ def make_robot(robot: RobotParams, *, name: str = "robot") -> ct.NonlinearIOSyst
         tau1, tau2, eps1, eps2 = u
         return robot_rhs(w, (tau1, tau2), (eps1, eps2), robot)
 
+    @last_output(inputs=False)
     def outfcn(t, w, u, params):
         return np.concatenate([w, wheel_to_body(w, robot)])
 
