@@ -56,6 +56,17 @@ def _pole_summary(poles, gains):
             "stable": bool(np.all(poles.real < 0))}
 
 
+#: The keys of a :func:`_margin_set` result that ``mimo_delay`` adds.
+_MIMO_KEYS = ("mimo_delay_ms_voltages", "mimo_delay_ms_torques")
+
+
+def _as_if(m, mimo_delay):
+    """A :func:`_margin_set` result ``m`` (with its MIMO delays) as the same call with
+    ``mimo_delay`` gives it: the sweeps' rows at the nominal point (ρ = 45 /s, no
+    latency) are the nominal loop's, which is not computed again."""
+    return dict(m) if mimo_delay else {k: v for k, v in m.items() if k not in _MIMO_KEYS}
+
+
 def _margin_set(sc, controller, omega, latency=0.0, mimo_delay=True):
     blocks = lin.linear_blocks(sc, controller)
     Lu_ss = mg.loop_transfer(blocks, VOLTAGES, latency=latency)
@@ -118,12 +129,18 @@ def run_margins_study(quick: bool = False) -> StudyOutput:
     cam_margin_bs = mg.camera_latency_margin(blocks_bs)
     rho_rows = []
     for rho in (RHOS if not quick else (10.0, 180.0)):
-        m, _ = _margin_set(_with_gains(sc, rho1=rho, rho2=rho), "adaptive-eso", omega,
-                           mimo_delay=not quick)
+        if rho == gains.rho1 == gains.rho2:
+            m = _as_if(nominal, not quick)
+        else:
+            m, _ = _margin_set(_with_gains(sc, rho1=rho, rho2=rho), "adaptive-eso", omega,
+                               mimo_delay=not quick)
         rho_rows.append({"rho": rho} | m)
     lat_rows = []
     for lat in (LATENCIES_MS if not quick else (0.0, 5.0)):
-        m, _ = _margin_set(sc, "adaptive-eso", omega, latency=lat * 1e-3, mimo_delay=False)
+        if lat == 0.0:
+            m = _as_if(nominal, False)
+        else:
+            m, _ = _margin_set(sc, "adaptive-eso", omega, latency=lat * 1e-3, mimo_delay=False)
         lat_rows.append({"latency_ms": lat} | m)
 
     # ---- figures
