@@ -249,17 +249,29 @@ def frame_schedule(cond: CameraConditions, period: float, t_final: float,
     return FrameSchedule(t=t, delivered=~drop, source=source)
 
 
-def _camera_errors(cond: CameraConditions, shape, rng: np.random.Generator):
-    """One draw of the pixel noise and the outlier offsets [px] for points of ``shape``
-    (…, 2): a fixed number of variates per point, so a seed gives the same noise
+def _camera_draws(cond: CameraConditions, shape, rng: np.random.Generator):
+    """The variates of one draw for points of ``shape`` (…, 2), in the order they are
+    drawn: the unit noise (…, 2), the outlier lottery (…) and the unit outlier offsets
+    (…, 2). A fixed number of variates per point, so a seed gives the same noise
     whatever the options."""
     if cond.noise == "gaussian":
         base = rng.standard_normal(shape)
     else:
         base = rng.standard_t(cond.noise_dof, shape)
-    is_out = rng.uniform(0.0, 1.0, shape[:-1]) < cond.outlier_prob
-    offset = rng.uniform(-1.0, 1.0, shape) * cond.outlier_px
-    return cond.noise_px * base, np.where(is_out[..., None], offset, 0.0)
+    return base, rng.uniform(0.0, 1.0, shape[:-1]), rng.uniform(-1.0, 1.0, shape)
+
+
+def _scaled_errors(cond: CameraConditions, base, lottery, offset):
+    """The pixel noise and the outlier offsets [px] of the variates of
+    :func:`_camera_draws` (element by element: any stack of draws gives the same)."""
+    is_out = lottery < cond.outlier_prob
+    return cond.noise_px * base, np.where(is_out[..., None], offset * cond.outlier_px, 0.0)
+
+
+def _camera_errors(cond: CameraConditions, shape, rng: np.random.Generator):
+    """One draw of the pixel noise and the outlier offsets [px] for points of ``shape``
+    (…, 2) (:func:`_camera_draws`, :func:`_scaled_errors`)."""
+    return _scaled_errors(cond, *_camera_draws(cond, shape, rng))
 
 
 def measured_image_px(s_px, cond: CameraConditions, rng: np.random.Generator) -> np.ndarray:
@@ -284,8 +296,9 @@ def camera_errors_px(cond: CameraConditions, n_frames: int, rng: np.random.Gener
     noise, outlier : ndarray (n_frames, 2)
         ``measured = round?((s_px + noise) + outlier)``.
     """
-    noise = np.empty((n_frames, 2))
-    outlier = np.empty((n_frames, 2))
-    for k in range(n_frames):
-        noise[k], outlier[k] = _camera_errors(cond, (2,), rng)
-    return noise, outlier
+    base = np.empty((n_frames, 2))
+    lottery = np.empty(n_frames)
+    offset = np.empty((n_frames, 2))
+    for k in range(n_frames):       # the draws frame by frame, the arithmetic at once
+        base[k], lottery[k], offset[k] = _camera_draws(cond, (2,), rng)
+    return _scaled_errors(cond, base, lottery, offset)

@@ -154,10 +154,11 @@ def frame_grids(t_frames, max_substep, substeps):
         n_sub = np.full(dts.size, int(substeps))
     else:
         n_sub = np.maximum(1, np.ceil(dts / max_substep - 1e-9).astype(int))
-    offsets = np.concatenate([[0], np.cumsum(2 * n_sub + 1)])
-    grid = np.empty(offsets[-1])
-    for k, (t0, dt, m) in enumerate(zip(t_frames[:-1], dts, n_sub)):
-        grid[offsets[k]:offsets[k + 1]] = t0 + np.arange(2 * m + 1) * (dt / (2 * m))
+    points = 2 * n_sub + 1
+    offsets = np.concatenate([[0], np.cumsum(points)])
+    # interval k's points t_k + j·Δt_k/(2 m_k), j = 0 … 2 m_k, all intervals at once
+    j = np.arange(offsets[-1]) - np.repeat(offsets[:-1], points)
+    grid = np.repeat(t_frames[:-1], points) + j * np.repeat(dts / (2 * n_sub), points)
     return n_sub, offsets, grid
 
 
@@ -315,7 +316,8 @@ def prepare_run(scenario: Scenario, core: ControllerCore, n_sub: int, substeps,
         dts = np.diff(t)
         elapsed = np.concatenate([[Ts], dts])
         dt_next = np.concatenate([dts, [Ts]])
-        keep = np.array([core.memory_keep(dt) for dt in dt_next])
+        steps, which = np.unique(dt_next, return_inverse=True)   # (one per distinct Δt)
+        keep = np.array([core.memory_keep(dt) for dt in steps])[which]
         grid_key = ("frames", t.tobytes(), n_subs.tobytes())
     key = inputs_key(scenario, grid_key)
     cached = None if inputs_cache is None else inputs_cache.get(key)
