@@ -224,8 +224,8 @@ def run_case(case: CameraCase, controller: str, seed: int, t_final: float = 20.0
     return rec
 
 
-def _run_tuple(args):
-    return run_case(*args)
+def _run_group(jobs):
+    return [run_case(*job) for job in jobs]
 
 
 def run_cases(cases, seeds, t_final: float = 20.0, controllers=COMPARED_CONTROLLERS,
@@ -233,22 +233,41 @@ def run_cases(cases, seeds, t_final: float = 20.0, controllers=COMPARED_CONTROLL
     """Run every (case, controller, variant, seed): random cases with each seed, the others
     once; ``variants`` of :data:`VARIANTS`.
 
+    The runs of one case and seed (its controllers and variants) are one job of the
+    executor, so that one worker draws that camera's frames and noise once (memoized,
+    :func:`~ibvt_ctrl.sim.sampling.camera_draws`) and computes its exogenous inputs
+    once, instead of every worker that gets one of its runs.
+
     Parameters
     ----------
     executor : concurrent.futures.Executor, optional
         Default: a process pool with one worker per core.
     progress : callable, optional
-        ``progress(done, total)`` after each completed run.
+        ``progress(done, total)`` as the runs complete (the runs of a case and seed at
+        once).
 
     Returns
     -------
     list of CaseRecord
         In the order (case, controller, variant, seed), whatever order the runs finish in.
     """
-    jobs = [(case, ctrl, seed, t_final, None, var)
-            for case in cases for ctrl in controllers for var in variants
+    jobs = [(c, (case, ctrl, seed, t_final, None, var))
+            for c, case in enumerate(cases) for ctrl in controllers for var in variants
             for seed in (seeds if case.random else seeds[:1])]
-    return run_jobs(_run_tuple, jobs, executor, progress)
+    groups = {}
+    for i, (c, job) in enumerate(jobs):
+        groups.setdefault((c, job[2]), []).append(i)
+    groups = list(groups.values())
+    per_group = len(controllers) * len(variants)    # (every group has one run of each)
+    done = None if progress is None else (
+        lambda n, total: progress(min(n * per_group, len(jobs)), len(jobs)))
+    results = run_jobs(_run_group, [[jobs[i][1] for i in g] for g in groups], executor,
+                       done)
+    out = [None] * len(jobs)
+    for g, recs in zip(groups, results):
+        for i, rec in zip(g, recs):
+            out[i] = rec
+    return out
 
 
 def run_jobs(fn, jobs, executor: Executor | None = None, progress=None) -> list:
