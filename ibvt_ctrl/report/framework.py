@@ -4,7 +4,7 @@ A study is a function ``run(quick: bool) -> StudyOutput`` (optionally taking the
 ``progress``, a ``progress(done, total)`` that it calls as its work advances, and
 ``slow_demos``, true when the slow demonstrations it leaves out by default are wanted). :func:`write_reports`
 writes, for each study, ``<out>/<study>/report.md``, ``metrics.json`` (deterministic: the
-same seeds give the same file), ``timing.json`` (wall times) and the figures as PNG and SVG,
+same seeds give the same file), ``timing.json`` (wall and CPU times, the figures' write times) and the figures as PNG and SVG,
 and ``<out>/index.html``: one self-contained page with every study's text, tables and
 figures (images inlined). Every file is written to a temporary folder first and moved into
 place, so an interrupted run leaves the previous report intact. Only this module (and the
@@ -198,20 +198,29 @@ def save_gif(anim, path: Path, fps: int | None = None, dpi: int | None = None) -
                    loop=0)
 
 
-def _write_study(folder: Path, out: StudyOutput, wall: float, quick: bool = False) -> None:
+def _write_study(folder: Path, out: StudyOutput, wall: float, quick: bool = False,
+                 cpu: float | None = None) -> None:
     svg = not quick   # quick: draft PNGs only
     folder.mkdir(parents=True, exist_ok=True)
+    written = {}      # wall time [s] of each figure's and animation's files
     for stem, fig in out.figures.items():
+        start = time.perf_counter()
         save_figure(fig, folder / f"{stem}.png", dpi=110 if svg else 72)   # quick: drafts
         if svg:
             save_figure(fig, folder / f"{stem}.svg")
+        written[stem] = round(time.perf_counter() - start, 3)
     for stem, anim in out.animations.items():
+        start = time.perf_counter()
         save_gif(anim, folder / f"{stem}.gif")
+        written[stem] = round(time.perf_counter() - start, 3)
     metrics, _ = split_timing(out.metrics)
     (folder / "metrics.json").write_text(
         json.dumps(metrics, indent=2, sort_keys=True, default=_json_default) + "\n")
     timing = dict(out.timing)
     timing["study_wall_time_s"] = round(wall, 3)
+    if cpu is not None:
+        timing["study_cpu_time_s"] = round(cpu, 3)
+    timing["figures_wall_time_s"] = written
     timing["quick"] = bool(quick)
     timing["headline"] = out.headline
     (folder / "timing.json").write_text(
@@ -317,16 +326,27 @@ def _run_study(study: Study, quick: bool, progress, slow_demos: bool = False):
     return study.run(quick, **kwargs)
 
 
+def _cpu_time() -> float:
+    """CPU time [s] of this process (all its threads) and of its children that ended
+    (a study's process pool): on a machine shared with other work a study's wall time
+    says how busy the machine was, its CPU time what the study cost."""
+    import resource
+
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return time.process_time() + kids.ru_utime + kids.ru_stime
+
+
 def _run_and_write(study: Study, out_dir: Path, quick: bool, slow_demos: bool,
                    progress) -> dict:
     """Run one study and write its folder (aside, then moved into place)."""
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), _cpu_time()
     out = _run_study(study, quick, progress, slow_demos)
     wall = time.perf_counter() - start
+    cpu = _cpu_time() - cpu
     tmp = Path(tempfile.mkdtemp(prefix=f".{study.name}-", dir=out_dir))
     try:
         tmp.chmod(0o755)   # mkdtemp makes it private; a report is for reading
-        _write_study(tmp, out, wall, quick=quick)
+        _write_study(tmp, out, wall, quick=quick, cpu=cpu)
         _replace_dir(tmp, out_dir / study.name)
     finally:
         if tmp.exists():
