@@ -395,3 +395,17 @@ def test_a_worker_holds_a_compiled_study_until_the_loops_are_ready(tmp_path, fak
     while not messages.empty():
         kinds.append(messages.get()[0])
     assert kinds[0] == "start" and kinds[-1] == "done"
+
+
+def test_order_times_fall_back_on_the_committed_reports(tmp_path):
+    """A report into a new folder orders its studies by the committed report's times;
+    a folder's own report, of the same mode, comes first."""
+    committed = framework.previous_wall_time(framework.REFERENCE_REPORTS, "robust-eso", False)
+    assert committed is not None and committed > 10.0
+    assert framework.order_times(tmp_path, ["robust-eso", "no-such"], True) == {
+        "robust-eso": committed, "no-such": None}
+    (tmp_path / "robust-eso").mkdir()
+    (tmp_path / "robust-eso" / "timing.json").write_text(
+        json.dumps({"quick": True, "study_wall_time_s": 3.0}))
+    assert framework.order_times(tmp_path, ["robust-eso"], True) == {"robust-eso": 3.0}
+    assert framework.order_times(tmp_path, ["robust-eso"], False) == {"robust-eso": committed}

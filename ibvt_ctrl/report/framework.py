@@ -32,7 +32,8 @@ from .progress import eta_text
 
 __all__ = ["StudyOutput", "Study", "STUDIES", "register_study", "write_reports", "split_timing",
            "TIMING_KEYS", "SVG_HASH_SALT", "save_figure", "save_gif", "previous_wall_time",
-           "runs_in_worker", "schedule", "wait_for_compiled_loops"]
+           "runs_in_worker", "schedule", "wait_for_compiled_loops", "REFERENCE_REPORTS",
+           "order_times"]
 
 
 @dataclass
@@ -302,6 +303,25 @@ def previous_wall_time(out_dir: Path, name: str, quick: bool) -> float | None:
     return float(wall) if isinstance(wall, (int, float)) else None
 
 
+#: The committed reports (the repository's ``reports`` folder): their study times order the
+#: studies of a report written into a folder that holds no report yet (:func:`order_times`).
+REFERENCE_REPORTS = Path(__file__).resolve().parents[2] / "reports"
+
+
+def order_times(out_dir: Path, names, quick: bool) -> dict:
+    """The times [s] :func:`schedule` orders studies ``names`` by: each one's wall time in
+    the report already under ``out_dir`` (:func:`previous_wall_time`), else in the
+    committed full report (:data:`REFERENCE_REPORTS`; for a quick report too, where only
+    the order counts), else None. Without them a report into a new folder ran the studies
+    in the order they are listed: robust-eso, the longest, started after four others and
+    paper after six (measured 2026-12-18)."""
+    out = {}
+    for n in names:
+        t = previous_wall_time(out_dir, n, quick)
+        out[n] = t if t is not None else previous_wall_time(REFERENCE_REPORTS, n, False)
+    return out
+
+
 def _expectation(expected: dict, remaining: list, workers: int = 1) -> str:
     """`` (last run 71.7 s; about 2 min 30 s left in all)`` for the study about to run
     (the first of ``remaining``), from the previous report's times (their sum, shared by
@@ -442,15 +462,15 @@ def schedule(names, expected: dict, jobs: int) -> list:
 
 
 def _run_parallel(names, out_dir: Path, quick: bool, slow_demos: bool, jobs: int,
-                  expected: dict, announce, finish, study_progress, note) -> dict:
+                  times: dict, announce, finish, study_progress, note) -> dict:
     """Run studies ``names`` in ``jobs`` spawned worker processes in the order of
-    :func:`schedule`, after a first job that compiles the simulation loops, relaying
-    their progress to this process's callbacks."""
+    :func:`schedule` (by ``times``, :func:`order_times`), after a first job that compiles
+    the simulation loops, relaying their progress to this process's callbacks."""
     import multiprocessing as mp
     import queue as _queue
     from concurrent.futures import ProcessPoolExecutor
 
-    order = schedule(names, expected, jobs)
+    order = schedule(names, times, jobs)
     ctx = mp.get_context("spawn")     # no fork of a process that may hold numba threads
     messages = ctx.Queue()
     loops_ready = ctx.Event()       # set by the warm-up job (_LOOPS_READY)
@@ -562,7 +582,8 @@ def write_reports(out_dir, names=None, quick: bool = False, progress=None,
         finish(name, res["wall_time_s"])
     if in_workers:
         done.update(_run_parallel(in_workers, out_dir, quick, slow_demos,
-                                  min(jobs, len(in_workers)), expected, announce, finish,
+                                  min(jobs, len(in_workers)),
+                                  order_times(out_dir, in_workers, quick), announce, finish,
                                   study_progress, progress or (lambda message: None)))
     done = {n: done[n] for n in names}
     entries = []
