@@ -64,6 +64,47 @@ def _stage_ok(x, u, exo, q, world):
     return np.isfinite(total) and x[1] > 0.0
 
 
+@kernel(inline=True)
+def _plant_steps(x, u, exo_half, q_half, base, m, h, prm, world, nx, k1, k2, k3, k4, xs):
+    """``m`` RK4 steps of ``h`` [s] of the plant (and pose) state ``x`` (``nx``
+    components; ``world``: a world-frame run), in place, with the voltages ``u`` held and
+    the exogenous inputs of the half-step grid from row ``base`` on; ``k1`` … ``k4``,
+    ``xs``: work arrays. Returns -1, or the step at whose stage the state or an input was
+    not one the plant accepts (:func:`_stage_ok`; ``x`` is then the state at that step's
+    start).
+
+    Inlined into :func:`sampled_loop` at two call sites that pass ``world`` and ``nx`` as
+    constants, so the compiler unrolls the component loops and drops the other case's
+    branches: a 600 s run's loop took 0.099 s instead of 0.196 s with the steps written
+    out in the loop on run-time ``world`` and ``nx`` (the same arithmetic, the same
+    results to the last bit; measured 2026-12-18). The four stages are written out: as a
+    loop over a stage array, or with the check and the failure record in helper kernels,
+    the compiled loop ran 1.6-1.8× slower (measured 2026-12-13)."""
+    for j in range(m):
+        i0 = base + 2 * j
+        if not _stage_ok(x, u, exo_half[i0], q_half[i0], world):
+            return j
+        _stage(x, u, exo_half[i0], q_half[i0], prm, world, k1)
+        for i in range(nx):
+            xs[i] = rk4_stage_point(x[i], k1[i], h / 2)
+        if not _stage_ok(xs, u, exo_half[i0 + 1], q_half[i0 + 1], world):
+            return j
+        _stage(xs, u, exo_half[i0 + 1], q_half[i0 + 1], prm, world, k2)
+        for i in range(nx):
+            xs[i] = rk4_stage_point(x[i], k2[i], h / 2)
+        if not _stage_ok(xs, u, exo_half[i0 + 1], q_half[i0 + 1], world):
+            return j
+        _stage(xs, u, exo_half[i0 + 1], q_half[i0 + 1], prm, world, k3)
+        for i in range(nx):
+            xs[i] = rk4_stage_point(x[i], k3[i], h)
+        if not _stage_ok(xs, u, exo_half[i0 + 2], q_half[i0 + 2], world):
+            return j
+        _stage(xs, u, exo_half[i0 + 2], q_half[i0 + 2], prm, world, k4)
+        for i in range(nx):
+            x[i] = rk4_update(x[i], k1[i], k2[i], k3[i], k4[i], h)
+    return -1
+
+
 @kernel
 def sample_status(x, fov, half_x, half_y, factor):
     """What a sample state ``x`` violates, as a status code (:data:`STATUS_NAMES`): 1 not
@@ -268,38 +309,17 @@ def sampled_loop(x0, xc0, held0, exo_half, q_half, n_sub, offsets, elapsed, dt_n
             break
         u[0] = row[0]
         u[1] = row[1]
-        # ---- the plant: n_sub[k] RK4 steps with u held. The four stages are written
-        # out: as a loop over a stage array, or with the check and the failure record in
-        # helper kernels, the compiled loop ran 1.6-1.8× slower (measured 2026-12-13).
-        m = n_sub[k]
-        h = dt_next[k] / m
-        base = offsets[k]
-        for j in range(m):
-            i0 = base + 2 * j
-            if not _stage_ok(x, u, exo_half[i0], q_half[i0], world):
-                _fail(fail, x, xc, u, held, fresh)
-                return 5, k, j, rejected
-            _stage(x, u, exo_half[i0], q_half[i0], prm, world, k1)
-            for i in range(nx):
-                xs[i] = rk4_stage_point(x[i], k1[i], h / 2)
-            if not _stage_ok(xs, u, exo_half[i0 + 1], q_half[i0 + 1], world):
-                _fail(fail, x, xc, u, held, fresh)
-                return 5, k, j, rejected
-            _stage(xs, u, exo_half[i0 + 1], q_half[i0 + 1], prm, world, k2)
-            for i in range(nx):
-                xs[i] = rk4_stage_point(x[i], k2[i], h / 2)
-            if not _stage_ok(xs, u, exo_half[i0 + 1], q_half[i0 + 1], world):
-                _fail(fail, x, xc, u, held, fresh)
-                return 5, k, j, rejected
-            _stage(xs, u, exo_half[i0 + 1], q_half[i0 + 1], prm, world, k3)
-            for i in range(nx):
-                xs[i] = rk4_stage_point(x[i], k3[i], h)
-            if not _stage_ok(xs, u, exo_half[i0 + 2], q_half[i0 + 2], world):
-                _fail(fail, x, xc, u, held, fresh)
-                return 5, k, j, rejected
-            _stage(xs, u, exo_half[i0 + 2], q_half[i0 + 2], prm, world, k4)
-            for i in range(nx):
-                x[i] = rk4_update(x[i], k1[i], k2[i], k3[i], k4[i], h)
+        # ---- the plant: n_sub[k] RK4 steps with u held (world and nx as constants:
+        # _plant_steps)
+        if world:
+            j = _plant_steps(x, u, exo_half, q_half, offsets[k], n_sub[k],
+                             dt_next[k] / n_sub[k], prm, True, 9, k1, k2, k3, k4, xs)
+        else:
+            j = _plant_steps(x, u, exo_half, q_half, offsets[k], n_sub[k],
+                             dt_next[k] / n_sub[k], prm, False, 6, k1, k2, k3, k4, xs)
+        if j >= 0:
+            _fail(fail, x, xc, u, held, fresh)
+            return 5, k, j, rejected
     _fail(fail, x, xc, u, held, fresh)   # where the run ended (a run driven frame by frame
     return 0, n, 0, rejected             # resumes from it: ibvt_ctrl.sim.rendered)
 
