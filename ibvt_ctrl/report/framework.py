@@ -4,7 +4,7 @@ A study is a function ``run(quick: bool) -> StudyOutput`` (optionally taking the
 ``progress``, a ``progress(done, total)`` that it calls as its work advances, and
 ``slow_demos``, true when the slow demonstrations it leaves out by default are wanted). :func:`write_reports`
 writes, for each study, ``<out>/<study>/report.md``, ``metrics.json`` (deterministic: the
-same seeds give the same file), ``timing.json`` (wall times) and the figures as PNG and SVG,
+same seeds give the same file), ``timing.json`` (wall and CPU times, the figures' write times) and the figures as PNG and SVG,
 and ``<out>/index.html``: one self-contained page with every study's text, tables and
 figures (images inlined). Every file is written to a temporary folder first and moved into
 place, so an interrupted run leaves the previous report intact. Only this module (and the
@@ -32,7 +32,8 @@ from .progress import eta_text
 
 __all__ = ["StudyOutput", "Study", "STUDIES", "register_study", "write_reports", "split_timing",
            "TIMING_KEYS", "SVG_HASH_SALT", "save_figure", "save_gif", "previous_wall_time",
-           "runs_in_worker", "schedule", "wait_for_compiled_loops"]
+           "runs_in_worker", "schedule", "wait_for_compiled_loops", "REFERENCE_REPORTS",
+           "order_times"]
 
 
 @dataclass
@@ -198,20 +199,29 @@ def save_gif(anim, path: Path, fps: int | None = None, dpi: int | None = None) -
                    loop=0)
 
 
-def _write_study(folder: Path, out: StudyOutput, wall: float, quick: bool = False) -> None:
+def _write_study(folder: Path, out: StudyOutput, wall: float, quick: bool = False,
+                 cpu: float | None = None) -> None:
     svg = not quick   # quick: draft PNGs only
     folder.mkdir(parents=True, exist_ok=True)
+    written = {}      # wall time [s] of each figure's and animation's files
     for stem, fig in out.figures.items():
+        start = time.perf_counter()
         save_figure(fig, folder / f"{stem}.png", dpi=110 if svg else 72)   # quick: drafts
         if svg:
             save_figure(fig, folder / f"{stem}.svg")
+        written[stem] = round(time.perf_counter() - start, 3)
     for stem, anim in out.animations.items():
+        start = time.perf_counter()
         save_gif(anim, folder / f"{stem}.gif")
+        written[stem] = round(time.perf_counter() - start, 3)
     metrics, _ = split_timing(out.metrics)
     (folder / "metrics.json").write_text(
         json.dumps(metrics, indent=2, sort_keys=True, default=_json_default) + "\n")
     timing = dict(out.timing)
     timing["study_wall_time_s"] = round(wall, 3)
+    if cpu is not None:
+        timing["study_cpu_time_s"] = round(cpu, 3)
+    timing["figures_wall_time_s"] = written
     timing["quick"] = bool(quick)
     timing["headline"] = out.headline
     (folder / "timing.json").write_text(
@@ -293,6 +303,25 @@ def previous_wall_time(out_dir: Path, name: str, quick: bool) -> float | None:
     return float(wall) if isinstance(wall, (int, float)) else None
 
 
+#: The committed reports (the repository's ``reports`` folder): their study times order the
+#: studies of a report written into a folder that holds no report yet (:func:`order_times`).
+REFERENCE_REPORTS = Path(__file__).resolve().parents[2] / "reports"
+
+
+def order_times(out_dir: Path, names, quick: bool) -> dict:
+    """The times [s] :func:`schedule` orders studies ``names`` by: each one's wall time in
+    the report already under ``out_dir`` (:func:`previous_wall_time`), else in the
+    committed full report (:data:`REFERENCE_REPORTS`; for a quick report too, where only
+    the order counts), else None. Without them a report into a new folder ran the studies
+    in the order they are listed: robust-eso, the longest, started after four others and
+    paper after six (measured 2026-12-18)."""
+    out = {}
+    for n in names:
+        t = previous_wall_time(out_dir, n, quick)
+        out[n] = t if t is not None else previous_wall_time(REFERENCE_REPORTS, n, False)
+    return out
+
+
 def _expectation(expected: dict, remaining: list, workers: int = 1) -> str:
     """`` (last run 71.7 s; about 2 min 30 s left in all)`` for the study about to run
     (the first of ``remaining``), from the previous report's times (their sum, shared by
@@ -317,16 +346,27 @@ def _run_study(study: Study, quick: bool, progress, slow_demos: bool = False):
     return study.run(quick, **kwargs)
 
 
+def _cpu_time() -> float:
+    """CPU time [s] of this process (all its threads) and of its children that ended
+    (a study's process pool): on a machine shared with other work a study's wall time
+    says how busy the machine was, its CPU time what the study cost."""
+    import resource
+
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return time.process_time() + kids.ru_utime + kids.ru_stime
+
+
 def _run_and_write(study: Study, out_dir: Path, quick: bool, slow_demos: bool,
                    progress) -> dict:
     """Run one study and write its folder (aside, then moved into place)."""
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), _cpu_time()
     out = _run_study(study, quick, progress, slow_demos)
     wall = time.perf_counter() - start
+    cpu = _cpu_time() - cpu
     tmp = Path(tempfile.mkdtemp(prefix=f".{study.name}-", dir=out_dir))
     try:
         tmp.chmod(0o755)   # mkdtemp makes it private; a report is for reading
-        _write_study(tmp, out, wall, quick=quick)
+        _write_study(tmp, out, wall, quick=quick, cpu=cpu)
         _replace_dir(tmp, out_dir / study.name)
     finally:
         if tmp.exists():
@@ -422,15 +462,15 @@ def schedule(names, expected: dict, jobs: int) -> list:
 
 
 def _run_parallel(names, out_dir: Path, quick: bool, slow_demos: bool, jobs: int,
-                  expected: dict, announce, finish, study_progress, note) -> dict:
+                  times: dict, announce, finish, study_progress, note) -> dict:
     """Run studies ``names`` in ``jobs`` spawned worker processes in the order of
-    :func:`schedule`, after a first job that compiles the simulation loops, relaying
-    their progress to this process's callbacks."""
+    :func:`schedule` (by ``times``, :func:`order_times`), after a first job that compiles
+    the simulation loops, relaying their progress to this process's callbacks."""
     import multiprocessing as mp
     import queue as _queue
     from concurrent.futures import ProcessPoolExecutor
 
-    order = schedule(names, expected, jobs)
+    order = schedule(names, times, jobs)
     ctx = mp.get_context("spawn")     # no fork of a process that may hold numba threads
     messages = ctx.Queue()
     loops_ready = ctx.Event()       # set by the warm-up job (_LOOPS_READY)
@@ -542,7 +582,8 @@ def write_reports(out_dir, names=None, quick: bool = False, progress=None,
         finish(name, res["wall_time_s"])
     if in_workers:
         done.update(_run_parallel(in_workers, out_dir, quick, slow_demos,
-                                  min(jobs, len(in_workers)), expected, announce, finish,
+                                  min(jobs, len(in_workers)),
+                                  order_times(out_dir, in_workers, quick), announce, finish,
                                   study_progress, progress or (lambda message: None)))
     done = {n: done[n] for n in names}
     entries = []
