@@ -100,17 +100,25 @@ def noise_path_section(quick: bool = False) -> tuple[str, dict, dict]:
         eso = list(res["sweeps"].values())[1]["curves"]
         fin = [(x, e, u) for x, e, u in zip(*vis) if math.isfinite(u)]
         rob = [u for u in eso["robust-eso"][2] if math.isfinite(u)]
+        vis_fold = fin[-1][2] / fin[0][2]
+        eso_fold = max(rob) / min(rob)
+        if eso_fold < 0.25 * vis_fold:
+            verdict = ("So the noise reaches the motors through the visual bandwidth (the "
+                       "camera rule's ρ = √(a/σ) is that trade-off) far more than through the "
+                       "torque-loop observers.")
+        else:
+            verdict = ("So both bandwidths carry the noise to the motors: the torque-loop "
+                       "observers' ε̂ and ẑ enter the law's model (the analytic derivatives "
+                       "take ϖ̇ = B(τ - C̄ϖ) + ε̂), and a noise-aware structure for them "
+                       "(the cascade ESO) has something to cut.")
         sweep_note = (
             f"Against the visual observer's bandwidth robust-eso's voltage gain goes from "
             f"{fin[0][2]:.1f} V/px (ρ_x = {fin[0][0]:.0f} rad/s) to {fin[-1][2]:.1f} V/px "
-            f"(ρ_x = {fin[-1][0]:.0f} rad/s), while its image-error gain stays within "
-            f"{min(e[0] for _, e, _ in fin):.2f}–{max(e[0] for _, e, _ in fin):.2f} px/px on x. "
-            f"Against the bandwidth ρ1 = ρ2 of the robot and motor ESOs it moves only "
-            f"{min(rob):.1f}–{max(rob):.1f} V/px over {eso['robust-eso'][0][0]:g}–"
-            f"{eso['robust-eso'][0][-1]:g} rad/s. So the noise reaches the motors through the "
-            f"visual bandwidth (the camera rule's ρ = √(a/σ) is that trade-off), not through the "
-            f"torque-loop observers: a noise-aware structure for those (the cascade ESO) has "
-            f"little to cut here.")
+            f"(ρ_x = {fin[-1][0]:.0f} rad/s, ×{vis_fold:.1f}), while its image-error gain stays "
+            f"within {min(e[0] for _, e, _ in fin):.2f}–{max(e[0] for _, e, _ in fin):.2f} px/px "
+            f"on x. Against the bandwidth ρ1 = ρ2 of the robot and motor ESOs it goes "
+            f"{min(rob):.1f}–{max(rob):.1f} V/px (×{eso_fold:.1f}) over "
+            f"{eso['robust-eso'][0][0]:g}–{eso['robust-eso'][0][-1]:g} rad/s. " + verdict)
     md = f"""
 ## The pixel-noise path of the sampled controllers, linearized
 
