@@ -272,11 +272,11 @@ steady state from {0.25 * t_final:g} s; sampled engine, 10 ms camera) under each
   (`docs/real-camera.md`: the analytic derivatives of the commands below 0.5 px of noise and
   command-filtered backstepping from it, the law on the visual observer's estimate, observer
   bandwidths and layer gain from the noise).
+- **backstepping**: the paper's standard backstepping baseline.
 
 Every controller is told the camera's noise (`ControllerOptions.camera_noise_px`: its
 standard deviation, Student-t's scale·√(ν/(ν−2)), with the quantization's 1/√12 px; 0 for
 a camera without noise); only robust-eso and kalman-vse use it.
-- **backstepping**: the paper's standard backstepping baseline.
 
 Lost frames: on the raw path the ESO controllers hold the last image; on the gated path the
 prediction stands in for up to 5 frames, then the held image; the Kalman VSE predicts only.
