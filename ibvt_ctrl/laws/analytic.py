@@ -4,13 +4,12 @@ The classic backstepping way (``docs/real-camera.md``, "Analytic derivatives"): 
 derivatives the torque and voltage laws need are the time derivatives of the virtual
 commands α1 = ϖ_d (step 1, eq. 39, with robust-eso's command limits) and α2 = τ_d (step 2,
 eq. 40) along the controller's own model of the loop, with its estimates in place of what
-it does not know:
+it does not know::
 
     ṡ = Jϖ + m̂          (eq. 7; m̂ the estimate of the target's image motion: robust-eso's
                           η̂, the Kalman VSE's Φθ̂, none for the paper's designs)
     Ż = -Z ẏ / y         (the depth of the row, Z = λh/y)
-    ϖ̇ = B(τ - C̄ϖ) + ε̂    (eq. 13 with the robot ESO's ε̂, :func:`~ibvt_ctrl.model.robot.
-                          wheel_acceleration`)
+    ϖ̇ = B(τ - C̄ϖ) + ε̂    (eq. 13 with the robot ESO's ε̂: model.robot.wheel_acceleration)
     δ̂̇                    (the adaptation law: eq. 19, or robust-eso's bounded one)
     ṡ_r                  (robust-eso's reference trajectory, when on)
 
@@ -23,9 +22,9 @@ it is written out (:func:`_wheel_command_rate`): the chain rule through J and Φ
 entries and the depth's rate), the compensation (the boundary layer's tanh and its scaled
 width, or Φθ̂) and the command scale, each max() or min() on the branch where it is
 attained (at a switch the derivative is one-sided). For α2, which contains ϖ̇_d, it is a
-central difference along f,
+central difference along f, with h = :data:`ANALYTIC_STEP_S`::
 
-    τ̇_d ≈ [α2(x + h f(x)) - α2(x - h f(x))] / (2h),     h = :data:`ANALYTIC_STEP_S`,
+    τ̇_d ≈ [α2(x + h f(x)) - α2(x - h f(x))] / (2h),
 
 exact to O(h²): a truncation of about (hω)²/6 for a command that moves at the rate ω [1/s]
 along the flow (1e-6 at 25 /s, robust-eso's layer and torque gains), a round-off of about

@@ -236,7 +236,8 @@ class ControllerCore:
             raise ValueError("derivative = 'backward' needs a sampled controller "
                              "(options.period = None is continuous); use 'filter'")
         self.command_filtered = self.derivative_estimate == "command-filtered"
-        #: ϖ̇_d, τ̇_d along the controller's model (:mod:`.analytic`): no memories.
+        #: ϖ̇_d, τ̇_d along the controller's model (:mod:`~ibvt_ctrl.laws.analytic`): no
+        #: memories.
         self.analytic = self.derivative_estimate == "analytic"
         #: (ω_ϖ, ω_τ) of command-filtered backstepping [rad/s] (None without it).
         self.command_filter_bandwidth = None
