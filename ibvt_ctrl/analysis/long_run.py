@@ -288,19 +288,27 @@ def motor_gain_factor(params, model, omega: float) -> float:
 MISMATCH_SEEDS = ((20240606, 12), (3, 20), (11, 20), (101, 25), (202, 25))
 
 
-def voltage_needed(reference, params, t_from: float = 20.0) -> float:
+def _reference_motion(reference) -> tuple:
+    """What :func:`voltage_needed` reads of the reference run, the same for every plant:
+    its times, the robot's (ν, ω), and ε(t), d(t)."""
+    sc, t = reference.scenario, reference.t
+    vel = reference.stack(("w1", "w2")) @ sc.controller_params.robot.J_bar_matrix.T
+    return t, vel, sc.eps(t), sc.d(t)
+
+
+def voltage_needed(reference, params, t_from: float = 20.0, *, motion=None) -> float:
     """The largest motor voltage [V] a plant with ``params`` needs from ``t_from`` [s] to
     move the camera as it moves in ``reference`` (a run on the nominal plant), inverting
     eqs. 5, 13 and 14 along it: the robot's (ν, ω) of the reference run, ϖ = J̄⁻¹(ν, ω) with
     this plant's wheels, τ = M̄(ϖ̇ - ε) + C̄ϖ, u = K2⁻¹(τ̇ + Rτ + K1ϖ - d). Above the
-    supply's limit, no controller tracks that plant as the reference run does."""
-    sc, t = reference.scenario, reference.t
-    vel = reference.stack(("w1", "w2")) @ sc.controller_params.robot.J_bar_matrix.T
+    supply's limit, no controller tracks that plant as the reference run does.
+    ``motion``: :func:`_reference_motion` of ``reference``, for many plants computed once."""
+    t, vel, eps, d = _reference_motion(reference) if motion is None else motion
     w = vel @ np.linalg.inv(params.robot.J_bar_matrix).T
     cw = np.stack(coriolis_torque(w[:, 0], w[:, 1], params.robot.coriolis_coeff), axis=-1)
-    tau = (np.gradient(w, t, axis=0) - sc.eps(t)) @ params.robot.M_matrix.T + cw
+    tau = (np.gradient(w, t, axis=0) - eps) @ params.robot.M_matrix.T + cw
     R, K1, K2 = params.motor.diagonals
-    u = (np.gradient(tau, t, axis=0) + R * tau + K1 * w - sc.d(t)) / K2
+    u = (np.gradient(tau, t, axis=0) + R * tau + K1 * w - d) / K2
     return float(np.max(np.abs(u[t >= t_from - 1e-12])))
 
 
@@ -323,7 +331,9 @@ def mismatch_check(level: float = 0.3, seeds=MISMATCH_SEEDS, t_final: float = 60
     samples = mismatch_samples(level, seeds, paper_scenario())
     nominal = paper_scenario(t_final=t_final, steady_state_from=min(20.0, 0.25 * t_final))
     reference = simulate(nominal, "robust-eso", options=ControllerOptions(camera_noise_px=0.0, voltage_limit=limit))
-    need = [voltage_needed(reference, sc.params, min(20.0, 0.25 * t_final)) for sc, _ in samples]
+    motion = _reference_motion(reference)
+    need = [voltage_needed(reference, sc.params, min(20.0, 0.25 * t_final), motion=motion)
+            for sc, _ in samples]
     summary, per_run = {}, {}
     for c in controllers:
         for lim in (limit, None):
@@ -358,7 +368,8 @@ def mismatch_check(level: float = 0.3, seeds=MISMATCH_SEEDS, t_final: float = 60
                                      if feasible else None)
     return {"level": level, "seeds": [list(s) for s in seeds], "n": len(samples),
             "nominal_voltage_needed_V": voltage_needed(reference, nominal.params,
-                                                       min(20.0, 0.25 * t_final)),
+                                                       min(20.0, 0.25 * t_final),
+                                                       motion=motion),
             "threshold_px": threshold_px, "limit_V": limit, "omega": omega,
             "summary": summary, "runs": rows}
 
