@@ -117,9 +117,9 @@ def test_the_derivatives_are_those_of_the_commands_along_the_model(controller, e
     capped = np.isclose(np.abs(t0.w_d), core.wheel_speed_limit, rtol=1e-12)
     assert capped.any() == (e1_px[0] == 20.0)
     assert np.all(np.abs(w_d_dot[~capped]) > 0.01)
-    # The kernel's central differences (h = 2e-5 s) against the trajectory's extrapolated
-    # ones (δ = 2 ms, O(δ⁴)): round-off and truncation of both below 1e-6 of the largest
-    # entry (the nested difference's round-off, ε|α|/h², is absolute).
+    # The kernel's chain rule (ϖ̇_d) and central difference (τ̇_d, h = 1e-4 s) against the
+    # trajectory's extrapolated differences (δ = 2 ms, O(δ⁴)): round-off and truncation of
+    # both below 1e-6 of the largest entry.
     for got, want in ((t0.w_d_dot, w_d_dot), (t0.tau_d_dot, tau_d_dot)):
         np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-6 * np.abs(want).max())
 

@@ -105,10 +105,10 @@ def model_flow(s, Z, w, tau, delta_hat, e1, Phi, J, theta_hat, eta, eta_on, comp
         m2 = m2 + (Phi[2] * theta_hat[0] + Phi[3] * theta_hat[1])
     s_dot = (J[0] * w[0] + J[1] * w[1] + m1, J[2] * w[0] + J[3] * w[1] + m2)
     Z_dot = -Z * s_dot[1] / s[1]
-    e1_ = (0.0 * w[0], 0.0 * w[1])
+    eps = (0.0 * w[0], 0.0 * w[1])        # (ε̂ where the controller has the robot ESO)
     if observers:
-        e1_ = (eps_hat[0] + e1_[0], eps_hat[1] + e1_[1])
-    w_dot = wheel_acceleration(w[0], w[1], tau[0], tau[1], e1_[0], e1_[1], c, B)
+        eps = (eps_hat[0] + eps[0], eps_hat[1] + eps[1])
+    w_dot = wheel_acceleration(w[0], w[1], tau[0], tau[1], eps[0], eps[1], c, B)
     d_dot = (0.0 * delta_hat[0], 0.0 * delta_hat[1])
     if analytic[2]:
         r1, r2 = bound_rate_components(Phi, e1, analytic[4])

@@ -9,8 +9,6 @@ law the adaptation's and the reference's entries the model's flow needs
 """
 from __future__ import annotations
 
-import numpy as np
-
 from ...kernels import kernel, matrix_components
 from ..analytic import ANALYTIC_STEP_S, NO_ANALYTIC
 from .adaptation import F_BOUND, F_BOUNDED, V_DEAD_ZONE, V_DELTA_MAX, V_LEAKAGE
@@ -55,6 +53,6 @@ def law_argument(core, sd):
     return (True, ANALYTIC_STEP_S, core.has_bound_estimator,
             core.has_bound_estimator and core.modifications["bounded_adaptation"],
             matrix_components(core.W_inv), cam.from_px(rob.dead_zone_px), rob.leakage,
-            tuple(float(v) for v in np.broadcast_to(rob.delta_max, (2,))),
+            rob.delta_max,
             core.has_reference, rob.reference_gain, cam.from_px(rob.reference_speed_px),
             (sd[0], sd[1]))
