@@ -42,6 +42,35 @@ def test_the_planted_cases():
     assert e.high - e.low < 1e-9 and ro.range_text(e) == f"{e.nominal:.2f} px"
 
 
+def test_a_checked_runs_own_batch_stands_for_it_in_its_ensemble():
+    # ensemble_check(nominal=(batch, indices)) reads the runs themselves from the batch they
+    # were run in and runs only the reruns: the same verdicts and ranges to the last bit
+    # (a run of a batch does not depend on the other runs in it), a failed run among them.
+    from ibvt_ctrl.sim.batch import simulate_batch
+
+    scs = [ib.robot_scenario(1.0, 0.0, t_final=30.0), ib.robot_scenario(2.0, 150.0, t_final=30.0),
+           ib.robot_scenario(1.0, 150.0, t_final=30.0)]
+    # ±6 V, the reference trajectory and the paper's torque loop: the run from 1 m at
+    # 150 px loses the target in every member, the centred one limit-cycles (chaotic)
+    off = ib.ControllerOptions(voltage_limit=6.0, scaled_layer=False, camera_noise_px=0.0,
+                               reference_trajectory=True, stiff_torque_loop=False)
+    batch = simulate_batch(scs, "robust-eso", options=off)
+    picked = [2, 0]
+    full = ro.ensemble_check([scs[i] for i in picked], "robust-eso", options=off)
+    reused = ro.ensemble_check([scs[i] for i in picked], "robust-eso", options=off,
+                               nominal=(batch, picked))
+    assert reused == full
+    assert (reused[0]["status"], reused[0]["max_abs_error_px_x"].lost) == ("target_lost", 6)
+    assert reused[1]["status"] == "ok" and reused[1]["chaotic"]
+    assert [r["status"] for r in reused] == [str(batch.status[i]) for i in picked]
+    assert reused[1]["max_abs_error_px_x"].nominal == batch.metrics["max_abs_error_px_x"][0]
+    with pytest.raises(ValueError, match=r"must hold the 2 scenarios checked"):
+        ro.ensemble_check([scs[i] for i in picked], "robust-eso", options=off,
+                          nominal=(batch, [0, 2]))
+    with pytest.raises(ValueError, match=r"controller 'robust-eso' must be the one checked"):
+        ro.ensemble_check([scs[0]], "adaptive-eso", options=off, nominal=(batch, [0]))
+
+
 def test_the_studies_records_check_the_runs_at_the_limit_and_judge_over_the_ensemble():
     # analysis.long_run's batch records (the robust-eso study's robot grid, ablation and
     # mismatch columns): the planted chaotic run reaches ±12 V after its steady-state start

@@ -18,6 +18,7 @@ import numpy as np
 
 from ..scenario import Scenario
 from ..sim.batch import simulate_batch
+from ..sim.engines import start_perturbation
 
 __all__ = ["PERTURBATIONS", "SPREAD_REL", "SPREAD_PX", "NEAR_LOSS_PX", "perturbed",
            "EnsembleMetric", "ensemble_metric", "ensemble_check", "range_text"]
@@ -89,7 +90,7 @@ def ensemble_metric(values, ok, pixels: bool = True) -> EnsembleMetric:
 def ensemble_check(scenarios, controller: str, metrics=("max_abs_error_px_x",
                                                         "max_abs_error_px_y"), *,
                    options=None, perturbations=PERTURBATIONS,
-                   substeps: int | None = None) -> list:
+                   substeps: int | None = None, nominal=None) -> list:
     """Run each scenario and its reruns (one compiled batch) and judge each metric.
 
     Parameters
@@ -103,25 +104,59 @@ def ensemble_check(scenarios, controller: str, metrics=("max_abs_error_px_x",
         As :func:`~ibvt_ctrl.sim.batch.simulate_batch`.
     substeps : int, optional
         RK4 substeps per frame (as the runs being checked had).
+    nominal : tuple (BatchResult, sequence of int), optional
+        The batch the scenarios themselves were run in (by
+        :func:`~ibvt_ctrl.sim.batch.simulate_batch`, with this ``controller``, ``options``
+        and ``substeps``) and each scenario's index in it: the runs' own status and metrics
+        are read from it instead of being run again. A run of a batch does not depend on
+        the other runs in it or on the threads, so the verdicts are the same to the last
+        bit (``tests/test_roundoff.py``); only the reruns are run.
 
     Returns
     -------
     list of dict
         Per scenario: ``{metric: EnsembleMetric}``, ``"chaotic"`` (any metric chaotic) and
         ``"status"`` (the run's own status).
+
+    Raises
+    ------
+    ValueError
+        ``nominal`` does not hold these scenarios.
     """
     scenarios = list(scenarios)
-    m = 1 + len(perturbations)
-    runs = [r for sc in scenarios for r in [sc] + [perturbed(sc, p) for p in perturbations]]
-    batch = simulate_batch(runs, controller, options=options, substeps=substeps)
+    m = len(perturbations)
+    if nominal is not None:
+        own, index = nominal[0], [int(i) for i in nominal[1]]
+        rel = start_perturbation()      # the batch holds its runs as the test hook moved them
+        held = [sc.perturbed_start(rel) if rel else sc for sc in scenarios]
+        if len(index) != len(scenarios) or any(
+                not 0 <= i < len(own) or own.scenarios[i] != sc
+                for i, sc in zip(index, held)):
+            raise ValueError(f"nominal = (a batch of {len(own)} runs, indices {index}) must "
+                             f"hold the {len(scenarios)} scenarios checked, at those indices")
+        if own.controller != controller:
+            raise ValueError(f"nominal's controller {own.controller!r} must be the one "
+                             f"checked, {controller!r}")
+        runs = [perturbed(sc, p) for sc in scenarios for p in perturbations]
+        reruns = simulate_batch(runs, controller, options=options, substeps=substeps)
+        status = [np.concatenate([own.status[i:i + 1], reruns.status[k * m:(k + 1) * m]])
+                  for k, i in enumerate(index)]
+        values = {name: [np.concatenate([own.metrics[name][i:i + 1],
+                                         reruns.metrics[name][k * m:(k + 1) * m]])
+                         for k, i in enumerate(index)] for name in metrics}
+    else:
+        runs = [r for sc in scenarios for r in [sc] + [perturbed(sc, p) for p in perturbations]]
+        batch = simulate_batch(runs, controller, options=options, substeps=substeps)
+        sl = [slice(k * (m + 1), (k + 1) * (m + 1)) for k in range(len(scenarios))]
+        status = [batch.status[s] for s in sl]
+        values = {name: [batch.metrics[name][s] for s in sl] for name in metrics}
     out = []
-    for i in range(len(scenarios)):
-        sl = slice(i * m, (i + 1) * m)
-        ok = batch.status[sl] == "ok"
-        row = {"status": str(batch.status[sl][0])}
+    for k in range(len(scenarios)):
+        ok = status[k] == "ok"
+        row = {"status": str(status[k][0])}
         chaotic_any = False
         for name in metrics:
-            row[name] = ensemble_metric(batch.metrics[name][sl], ok, pixels="px" in name)
+            row[name] = ensemble_metric(values[name][k], ok, pixels="px" in name)
             chaotic_any |= row[name].chaotic
         row["chaotic"] = chaotic_any
         out.append(row)
