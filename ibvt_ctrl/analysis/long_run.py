@@ -25,7 +25,8 @@ from .robustness import perturb_parameters
 __all__ = ["TARGET_X_PX", "TARGET_Y_PX", "window_table", "growth_check", "saturated_fraction",
            "long_run_record", "long_run_runs", "ablation_variants", "ablation_runs", "ablation_grid",
            "robot_grid", "initial_point_grid", "mismatch_samples", "motor_gain_factor",
-           "MISMATCH_SEEDS", "voltage_needed", "mismatch_check", "delta_max_sweep", "operating_point_margins",
+           "MISMATCH_SEEDS", "BATCH_SUBSTEPS", "voltage_needed", "mismatch_check",
+           "delta_max_sweep", "operating_point_margins",
            "visual_observer_lag", "AT_THE_LIMIT", "NEAR_LOSS_PX", "worst_error", "kept_within",
            "lost_any"]
 
@@ -215,6 +216,15 @@ def _batch_records(scenarios, controller, options=None) -> list:
     return copy.deepcopy(_RECENT_BATCHES[key])
 
 
+#: RK4 substeps per camera frame of the batch records (:func:`_run_batch_records`: the robot
+#: grid, the starts across the image, the ablation's and the mismatch check's columns):
+#: 2 ms steps at 10 ms, against the engines' 1 ms. The records of settled runs agree with
+#: 1 ms steps to 2.1e-9 px over 600 s (the robot grid's nine robust-eso runs at ±12 V,
+#: measured 2026-12-24), and the loop takes 35 % less time (nine 600 s runs on one thread:
+#: 1.16 → 0.76 s). A round-off-chaotic run is another member of its range
+#: (``docs/reproducibility.md``). The mismatch and actuator-limits studies take the same
+#: (``report/robustness.py``).
+BATCH_SUBSTEPS = 5
 #: A run whose voltage reaches this fraction of its limit after the steady-state start may
 #: limit-cycle against it, and is checked for round-off chaos (:func:`_run_batch_records`).
 AT_THE_LIMIT = 1.0 - 1e-9
@@ -236,7 +246,7 @@ def _run_batch_records(scenarios, controller, options=None) -> list:
     worst over the members that kept the target), which the studies' worst errors and
     success rates take (:func:`worst_error`, :func:`kept_within`)."""
     scenarios = list(scenarios)
-    res = simulate_batch(scenarios, controller, options=options)
+    res = simulate_batch(scenarios, controller, options=options, substeps=BATCH_SUBSTEPS)
     out = []
     suspects = []
     for i in range(len(scenarios)):
@@ -259,7 +269,8 @@ def _run_batch_records(scenarios, controller, options=None) -> list:
             out[-1].update(round_off_chaotic=False, round_off_check="settled")
     if suspects:
         checked = ro.ensemble_check([scenarios[i] for i in suspects], controller,
-                                    options=options)
+                                    options=options, substeps=BATCH_SUBSTEPS,
+                                    nominal=(res, suspects))
         for i, row in zip(suspects, checked):
             mx, my = row["max_abs_error_px_x"], row["max_abs_error_px_y"]
             rec = out[i]
