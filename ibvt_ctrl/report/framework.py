@@ -485,17 +485,20 @@ def _warm_up_job() -> float:
 
 
 def schedule(names, expected: dict, jobs: int) -> list:
-    """The order the worker processes take the studies in: the longest first (by the
-    ``expected`` times; unknown ones first of all), except that the first ``jobs - 1``
-    places go to the longest studies registered with ``compiled_start=False``: while one
-    worker compiles the simulation loops (:func:`_warm_up_job`, the first job), the others
-    start studies whose first part does not need them (python-control runs, linear
-    analysis), instead of compiling the loops a second time."""
+    """The order the worker processes take the studies in: those registered with
+    ``compiled_start=False`` first, then the others, each group longest first (by the
+    ``expected`` times; unknown ones first of all). While one worker compiles the
+    simulation loops (:func:`_warm_up_job`, the first job), the others run studies whose
+    first part does not need them (python-control runs, linear analysis) instead of
+    compiling the loops a second time, or waiting for them: from a fresh clone the compile
+    took 34 s on the AMD EPYC machine (2026-12-24), longer than the paper study's 16 s, and
+    the margins study (10 s) fills the rest. With ``jobs`` = 1 the warm-up job and the
+    studies run in turn, and the order is the same."""
     def longest_first(ns):
         return sorted(ns, key=lambda n: -(expected.get(n) if expected.get(n) is not None
                                           else float("inf")))
 
-    early = longest_first([n for n in names if not STUDIES[n].compiled_start])[:jobs - 1]
+    early = longest_first([n for n in names if not STUDIES[n].compiled_start])
     return early + longest_first([n for n in names if n not in early])
 
 
