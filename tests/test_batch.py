@@ -361,38 +361,3 @@ def test_single_runs_call_the_loop_with_the_batch_loops_argument_types():
     assert all(a.flags.writeable and a.flags.c_contiguous for a in arrays), \
         [i for i, a in enumerate(seen[0]) if isinstance(a, np.ndarray)
          and not (a.flags.writeable and a.flags.c_contiguous)]
-
-
-def test_one_numba_thread_runs_the_serial_loop(monkeypatch):
-    """Where numba has one thread (a parallel report's workers,
-    ``report.framework.worker_threads``), the default batch runs the loop's serial variant:
-    from a cold cache it compiled in 2.3 s against 6.4-9.4 s for the parallel one
-    (2026-12-24, the AMD EPYC machine). The runs are the same either way."""
-    pytest.importorskip("numba")
-    from ibvt_ctrl.sim import batch as B
-
-    chosen = []
-    real = B.loop_function
-
-    def spy(fn, backend, *, parallel=False):
-        chosen.append(parallel)
-        return real(fn, backend, parallel=parallel)
-
-    monkeypatch.setattr(B, "loop_function", spy)
-    runs = [ib.robot_scenario(d, x, t_final=2.0) for d, x in ((1.0, 150.0), (2.0, 0.0))]
-    numba = B.numba_module()
-    before = numba.get_num_threads()
-    try:
-        numba.set_num_threads(1)
-        one = B.simulate_batch(runs, "robust-eso", backend="compiled")
-    finally:
-        numba.set_num_threads(before)
-    assert chosen == [False]
-    many = min(2, numba.config.NUMBA_NUM_THREADS)
-    if many < 2:
-        pytest.skip("numba has one thread here: no parallel variant to compare with")
-    chosen.clear()
-    par = B.simulate_batch(runs, "robust-eso", backend="compiled", threads=many)
-    assert chosen == [True]
-    for name in ("max_abs_error_px_x", "max_abs_error_px_y", "max_abs_voltage_V"):
-        np.testing.assert_array_equal(one.metrics[name], par.metrics[name], err_msg=name)

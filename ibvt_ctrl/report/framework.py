@@ -464,10 +464,9 @@ def _worker_job(name: str, out_dir: str, quick: bool, slow_demos: bool) -> dict:
 
 def _warm_up_job() -> float:
     """A worker's first job: compile the simulation loops, or load them from numba's disk
-    cache (the sampled loop, then the batch loop's variant the studies will run: the
-    serial one where the worker's numba has one thread, :func:`worker_threads`), so that
-    the studies that need them find them compiled, and sets ``_LOOPS_READY`` for the
-    workers holding such studies; seconds taken (0 without numba)."""
+    cache (the sampled loop, then the parallel batch loop), so that the studies that need
+    them find them compiled, and sets ``_LOOPS_READY`` for the workers holding such studies;
+    seconds taken (0 without numba)."""
     from ..kernels import numba_available
 
     start = time.perf_counter()

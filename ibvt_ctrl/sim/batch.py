@@ -336,9 +336,7 @@ def simulate_batch(scenarios: Sequence[Scenario] | Scenario, controller: str = "
         ``"numpy"``: the same loop run as Python, one run after the other (slow: a
         fallback without numba); ``"auto"`` (default): compiled when numba is installed.
     threads : int, optional
-        Threads of the compiled backend (default: numba's, one per CPU; where numba has
-        one thread, as in a parallel report's workers, the loop's serial variant, which
-        compiles in a fraction of the parallel one's time and gives the same runs).
+        Threads of the compiled backend (default: numba's, one per CPU).
 
     Returns
     -------
@@ -420,7 +418,6 @@ def simulate_batch(scenarios: Sequence[Scenario] | Scenario, controller: str = "
     # numba's thread pool takes one caller at a time: a batch that finds it busy (another
     # thread of a thread-pool sweep) or is asked for one thread runs its runs in turn.
     parallel = (backend == "compiled" and threads != 1
-                and (threads is not None or numba_module().get_num_threads() > 1)
                 and _PARALLEL_LOCK.acquire(blocking=False))
     # A chunk holds at least MIN_RUNS_PER_THREAD runs per thread, whatever the budget: a
     # long run (600 s: about 100 MB of traces and inputs) would otherwise make chunks of one

@@ -25,7 +25,7 @@ import sys
 import time
 from typing import Callable, Sequence
 
-from ..kernels import numba_available, numba_module
+from ..kernels import numba_available
 from ..laws.controller import ControllerOptions
 from ..scenario import Scenario, paper_scenario
 from .batch import (
@@ -239,9 +239,8 @@ def warm_up(threads: int | None = 1, backend: str = "auto") -> dict:
     ----------
     threads : int or None
         The variant to prepare, as ``simulate_batch(threads=...)``: 1 (default, what
-        :func:`run_sweep` gives each worker) the serial loop; more than 1 the parallel
-        one (numba's threads); None the one ``simulate_batch(threads=None)`` runs (the
-        parallel one, or the serial one where numba has one thread).
+        :func:`run_sweep` gives each worker) the serial loop; None or more than 1 the
+        parallel one (numba's threads).
     backend : {"auto", "compiled", "numpy"}
         As for :func:`~ibvt_ctrl.sim.batch.simulate_batch`; nothing to compile for
         ``"numpy"``.
@@ -260,8 +259,7 @@ def warm_up(threads: int | None = 1, backend: str = "auto") -> dict:
     run = paper_scenario(t_final=0.02)
     res = simulate_batch([run], "adaptive-eso", threads=threads, backend=backend)
     wall = time.perf_counter() - start
-    parallel = (backend == "compiled" and threads != 1
-                and (threads is not None or numba_module().get_num_threads() > 1))
+    parallel = backend == "compiled" and threads != 1
     cache = "none"
     if backend == "compiled" and numba_available():
         jit = loop_function(batch_loop, backend, parallel=parallel)
