@@ -25,7 +25,7 @@ import types
 
 import numpy as np
 
-__all__ = ["kernel", "is_kernel", "KernelSlot", "slot_lock", "compiled", "numba_available", "numba_module",
+__all__ = ["kernel", "is_kernel", "KernelSlot", "slot_lock", "compiled", "disk_cached", "numba_available", "numba_module",
            "code_digest", "layout_offsets", "components", "matrix_components", "stack", "prange",
            "NUMBA_DISABLE_ENV"]
 
@@ -195,6 +195,27 @@ def compiled(fn, *, parallel: bool = False):
                          inline=inline)(clone)
         _COMPILED[key] = jit
         return jit
+
+
+def disk_cached(fn, *, parallel: bool = False) -> bool:
+    """Whether numba's disk cache holds machine code of the kernel ``fn``'s current code
+    (:func:`code_digest`) made for this machine's CPU, so that its first call loads it
+    instead of compiling. Nothing is compiled. False without numba, or where numba's cache
+    cannot be read (this reads numba's cache index, an internal of numba 0.5x–0.6x: the
+    answer may order work, as the report's scheduler does, and must never change a
+    result)."""
+    if not numba_available():
+        return False
+    try:
+        from numba.core.registry import cpu_target
+
+        jit = compiled(fn, parallel=parallel)
+        magic = cpu_target.target_context.codegen().magic_tuple()
+        index = jit._cache._cache_file._load_index()
+        return any(isinstance(key, tuple) and len(key) > 1 and key[1] == magic
+                   for key in index)
+    except Exception:       # noqa: BLE001 - numba's internals moved: "not known cached"
+        return False
 
 
 def _kernel_closure(fn, seen) -> set:

@@ -457,3 +457,29 @@ def test_each_loop_is_compiled_once_whoever_calls_it():
 
     # (the step's dispatcher: none when every loop came from the cache, one when compiled)
     assert len(compiled(controller_step).signatures) <= 1
+
+
+@kernel
+def _cache_probe(x):
+    """A kernel only test_disk_cached_tells_a_compiled_kernel_from_a_new_one compiles."""
+    return 2.0 * x + 1.0
+
+
+def test_disk_cached_tells_a_compiled_kernel_from_a_new_one(monkeypatch, tmp_path):
+    # the report's scheduler asks it whether the loops must be compiled
+    # (report.framework.loops_cached); it reads numba's index, compiling nothing
+    pytest.importorskip("numba")
+    import numba
+
+    from ibvt_ctrl.kernels import disk_cached
+
+    monkeypatch.setattr(numba.config, "CACHE_DIR", str(tmp_path))   # an empty cache
+    assert not disk_cached(_cache_probe)
+    assert not compiled(_cache_probe).signatures          # (nothing compiled by asking)
+    assert compiled(_cache_probe)(1.5) == 4.0             # compiled, and written to the cache
+    assert disk_cached(_cache_probe)
+    assert list(tmp_path.rglob("*_cache_probe*.nbi"))
+    monkeypatch.undo()
+    # the loop every single run takes: on disk (numba's own cache) once a run was simulated
+    ib.simulate(ib.paper_scenario(t_final=0.05), "adaptive-eso", "sampled", backend="compiled")
+    assert disk_cached(L.sampled_loop)

@@ -339,16 +339,20 @@ def test_gifs_drawn_once_per_frame_match_matplotlibs_writer(tmp_path):
 
 
 def test_schedule_starts_python_only_studies_while_the_loops_compile(monkeypatch):
-    """One worker compiles the loops first; the others take the studies that start
-    without them, longest first, then every other study goes longest first (unknown times
-    first)."""
+    """One worker compiles the loops first; the others take the longest study that starts
+    without them (all such studies, longest first, when the loops must be compiled: cold),
+    then every other study goes longest first (unknown times first)."""
     fake = {n: framework.Study(n, n, lambda quick: None, compiled_start=c)
             for n, c in (("robust", True), ("paper", False), ("margins", False),
                          ("kalman", True), ("new", True))}
     monkeypatch.setattr(framework, "STUDIES", fake)
     expected = {"robust": 53.0, "paper": 31.0, "margins": 9.0, "kalman": 13.0, "new": None}
+    assert framework.schedule(list(fake), expected, 2) == \
+        ["paper", "new", "robust", "kalman", "margins"]
+    assert framework.schedule(list(fake), expected, 3) == \
+        ["paper", "margins", "new", "robust", "kalman"]
     for jobs in (1, 2, 3):
-        assert framework.schedule(list(fake), expected, jobs) == \
+        assert framework.schedule(list(fake), expected, jobs, cold=True) == \
             ["paper", "margins", "new", "robust", "kalman"]
     assert framework.schedule(["robust", "kalman"], expected, 2) == ["robust", "kalman"]
 

@@ -33,7 +33,7 @@ from .progress import eta_text
 __all__ = ["StudyOutput", "Study", "STUDIES", "register_study", "write_reports", "split_timing",
            "worker_threads",
            "TIMING_KEYS", "SVG_HASH_SALT", "save_figure", "save_gif", "previous_wall_time",
-           "runs_in_worker", "schedule", "wait_for_compiled_loops", "REFERENCE_REPORTS",
+           "runs_in_worker", "schedule", "loops_cached", "wait_for_compiled_loops", "REFERENCE_REPORTS",
            "project_folder",
            "order_times"]
 
@@ -484,22 +484,36 @@ def _warm_up_job() -> float:
     return time.perf_counter() - start
 
 
-def schedule(names, expected: dict, jobs: int) -> list:
-    """The order the worker processes take the studies in: those registered with
-    ``compiled_start=False`` first, then the others, each group longest first (by the
-    ``expected`` times; unknown ones first of all). While one worker compiles the
-    simulation loops (:func:`_warm_up_job`, the first job), the others run studies whose
-    first part does not need them (python-control runs, linear analysis) instead of
-    compiling the loops a second time, or waiting for them: from a fresh clone the compile
-    took 34 s on the AMD EPYC machine (2026-12-24), longer than the paper study's 16 s, and
-    the margins study (10 s) fills the rest. With ``jobs`` = 1 the warm-up job and the
-    studies run in turn, and the order is the same."""
+def schedule(names, expected: dict, jobs: int, cold: bool = False) -> list:
+    """The order the worker processes take the studies in, longest first (by the
+    ``expected`` times; unknown ones first of all), except for the studies registered with
+    ``compiled_start=False`` (their first part needs no compiled loop: python-control runs,
+    linear analysis). One worker compiles the simulation loops first
+    (:func:`_warm_up_job`); meanwhile the others run such studies instead of compiling the
+    loops a second time. With numba's cache warm (the loops load in 0.5 s) the first
+    ``jobs - 1`` places go to the longest of them; with ``cold`` (:func:`loops_cached` is
+    False: the compile took 28.8–35 s on the AMD EPYC machine, 2026-12-24, longer than the
+    paper study's 16 s) all of them go first, so that no worker waits for the compile.
+    All of them first in a warm report too started robust-eso, the longest study, 15 s
+    later, behind margins (2026-12-24)."""
     def longest_first(ns):
         return sorted(ns, key=lambda n: -(expected.get(n) if expected.get(n) is not None
                                           else float("inf")))
 
     early = longest_first([n for n in names if not STUDIES[n].compiled_start])
+    if not cold:
+        early = early[:jobs - 1]
     return early + longest_first([n for n in names if n not in early])
+
+
+def loops_cached() -> bool:
+    """Whether numba's disk cache holds the sampled loop for this machine (the warm-up job
+    then loads the loops in about half a second instead of compiling them):
+    :func:`~ibvt_ctrl.kernels.disk_cached`."""
+    from ..kernels import disk_cached
+    from ..sim.loop import sampled_loop
+
+    return disk_cached(sampled_loop)
 
 
 def _run_parallel(names, out_dir: Path, quick: bool, slow_demos: bool, jobs: int,
@@ -511,7 +525,7 @@ def _run_parallel(names, out_dir: Path, quick: bool, slow_demos: bool, jobs: int
     import queue as _queue
     from concurrent.futures import ProcessPoolExecutor
 
-    order = schedule(names, times, jobs)
+    order = schedule(names, times, jobs, cold=not loops_cached())
     ctx = mp.get_context("spawn")     # no fork of a process that may hold numba threads
     messages = ctx.Queue()
     loops_ready = ctx.Event()       # set by the warm-up job (_LOOPS_READY)
