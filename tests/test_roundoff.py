@@ -42,7 +42,7 @@ def test_the_planted_cases():
     assert e.high - e.low < 1e-9 and ro.range_text(e) == f"{e.nominal:.2f} px"
 
 
-def test_a_checked_runs_own_batch_stands_for_it_in_its_ensemble():
+def test_a_checked_runs_own_batch_stands_for_it_in_its_ensemble(monkeypatch):
     # ensemble_check(nominal=(batch, indices)) reads the runs themselves from the batch they
     # were run in and runs only the reruns: the same verdicts and ranges to the last bit
     # (a run of a batch does not depend on the other runs in it), a failed run among them.
@@ -64,6 +64,31 @@ def test_a_checked_runs_own_batch_stands_for_it_in_its_ensemble():
     assert reused[1]["status"] == "ok" and reused[1]["chaotic"]
     assert [r["status"] for r in reused] == [str(batch.status[i]) for i in picked]
     assert reused[1]["max_abs_error_px_x"].nominal == batch.metrics["max_abs_error_px_x"][0]
+    # only the reruns run: one batch of 2 × 5 perturbed starts, none of them a run itself
+    calls = []
+    real = ro.simulate_batch
+
+    def spy(runs, *args, **kwargs):
+        calls.append(list(runs))
+        return real(runs, *args, **kwargs)
+
+    monkeypatch.setattr(ro, "simulate_batch", spy)
+    again = ro.ensemble_check([scs[i] for i in picked], "robust-eso", options=off,
+                              nominal=(batch, picked))
+    assert again == full and len(calls) == 1 and len(calls[0]) == 2 * len(ro.PERTURBATIONS)
+    assert not any(r == sc for r in calls[0] for sc in scs)
+    monkeypatch.undo()
+    # the 2 ms substeps of the studies' batch records, the same to the last bit
+    at5 = simulate_batch(scs, "robust-eso", options=off, substeps=5)
+    assert ro.ensemble_check([scs[0]], "robust-eso", options=off, substeps=5,
+                             nominal=(at5, [0])) == \
+        ro.ensemble_check([scs[0]], "robust-eso", options=off, substeps=5)
+    # a batch run otherwise is refused: other substeps, other options
+    with pytest.raises(ValueError, match=r"nominal's substeps = 5 must be the reruns' 10"):
+        ro.ensemble_check([scs[0]], "robust-eso", options=off, nominal=(at5, [0]))
+    with pytest.raises(ValueError, match=r"run with the options checked"):
+        ro.ensemble_check([scs[0]], "robust-eso", nominal=(batch, [0]),
+                          options=ib.ControllerOptions(voltage_limit=12.0, camera_noise_px=0.0))
     with pytest.raises(ValueError, match=r"must hold the 2 scenarios checked"):
         ro.ensemble_check([scs[i] for i in picked], "robust-eso", options=off,
                           nominal=(batch, [0, 2]))
@@ -120,3 +145,29 @@ def test_the_comparison_reruns_its_failed_and_near_lost_runs():
     s = cmp.summarize(recs)["jitter-20"]["adaptive-eso"]
     assert s["round_off_chaotic"] == 1
     assert s["failures"] == (0 if chaotic.judged_ok else 1)
+
+
+def test_the_batch_records_take_2_ms_steps_only_with_a_voltage_limit(monkeypatch):
+    # analysis.long_run.BATCH_SUBSTEPS: at ±12 V settled runs agree with 1 ms steps to
+    # 5.2e-3 px or better; with the ideal supply (thousands of volts) 2 ms moved settled
+    # runs by up to 5 px, so those keep 1 ms. The reruns take the runs' substeps.
+    from ibvt_ctrl.analysis import long_run as lr
+
+    sc = ib.robot_scenario(1.0, 0.0, t_final=30.0)
+    off = ib.ControllerOptions(voltage_limit=12.0, scaled_layer=False, camera_noise_px=0.0)
+    ideal = ib.ControllerOptions(camera_noise_px=0.0)
+    assert lr.batch_substeps([sc], off) == lr.BATCH_SUBSTEPS == 5
+    assert lr.batch_substeps([sc], ideal) is None
+    assert lr.batch_substeps([sc, sc.replace(controller_options=ideal)]) is None
+    seen = {"batch": [], "check": []}
+    real_batch, real_check = lr.simulate_batch, lr.ro.ensemble_check
+    monkeypatch.setattr(lr, "simulate_batch", lambda runs, c, **kw: (
+        seen["batch"].append(kw.get("substeps")), real_batch(runs, c, **kw))[1])
+    monkeypatch.setattr(lr.ro, "ensemble_check", lambda runs, c, **kw: (
+        seen["check"].append((kw.get("substeps"), kw.get("nominal") is not None)),
+        real_check(runs, c, **kw))[1])
+    (rec,) = lr._run_batch_records([sc], "robust-eso", off)       # chaotic: checked
+    assert rec["round_off_check"] == "ensemble"
+    assert seen == {"batch": [5], "check": [(5, True)]}
+    lr._run_batch_records([sc], "robust-eso", ideal)
+    assert seen["batch"][-1] is None

@@ -18,14 +18,14 @@ from ..laws.robust import MODIFICATIONS, ROBUST_DEFAULTS, RobustTuning
 from ..model.robot import coriolis_torque
 from ..scenario import Scenario, paper_scenario, robot_scenario
 from ..sim.batch import simulate_batch
-from ..sim.engines import simulate
+from ..sim.engines import simulate, start_perturbation
 from . import roundoff as ro
 from .robustness import perturb_parameters
 
 __all__ = ["TARGET_X_PX", "TARGET_Y_PX", "window_table", "growth_check", "saturated_fraction",
            "long_run_record", "long_run_runs", "ablation_variants", "ablation_runs", "ablation_grid",
            "robot_grid", "initial_point_grid", "mismatch_samples", "motor_gain_factor",
-           "MISMATCH_SEEDS", "BATCH_SUBSTEPS", "voltage_needed", "mismatch_check",
+           "MISMATCH_SEEDS", "BATCH_SUBSTEPS", "batch_substeps", "voltage_needed", "mismatch_check",
            "delta_max_sweep", "operating_point_margins",
            "visual_observer_lag", "AT_THE_LIMIT", "NEAR_LOSS_PX", "worst_error", "kept_within",
            "lost_any"]
@@ -208,7 +208,8 @@ _RECENT_BATCHES_SIZE = 64
 
 def _batch_records(scenarios, controller, options=None) -> list:
     scenarios = tuple(scenarios)
-    key = (scenarios, controller, tuple(sc.options_for_run(options) for sc in scenarios))
+    key = (scenarios, controller, tuple(sc.options_for_run(options) for sc in scenarios),
+           BATCH_SUBSTEPS, start_perturbation())
     if key not in _RECENT_BATCHES:
         _RECENT_BATCHES[key] = _run_batch_records(scenarios, controller, options)
         while len(_RECENT_BATCHES) > _RECENT_BATCHES_SIZE:
@@ -216,15 +217,25 @@ def _batch_records(scenarios, controller, options=None) -> list:
     return copy.deepcopy(_RECENT_BATCHES[key])
 
 
-#: RK4 substeps per camera frame of the batch records (:func:`_run_batch_records`: the robot
-#: grid, the starts across the image, the ablation's and the mismatch check's columns):
-#: 2 ms steps at 10 ms, against the engines' 1 ms. The records of settled runs agree with
-#: 1 ms steps to 2.1e-9 px over 600 s (the robot grid's nine robust-eso runs at ±12 V,
-#: measured 2026-12-24), and the loop takes 35 % less time (nine 600 s runs on one thread:
-#: 1.16 → 0.76 s). A round-off-chaotic run is another member of its range
-#: (``docs/reproducibility.md``). The mismatch and actuator-limits studies take the same
-#: (``report/robustness.py``).
+#: RK4 substeps per camera frame of the batch records whose runs all have a voltage limit
+#: (:func:`batch_substeps`; the robot grid, the starts, the ablation's columns and the
+#: mismatch check's ±12 V rows): 2 ms steps at 10 ms, against the engines' 1 ms. On the
+#: robust-eso study's 24 batches (2026-12-24, ``docs/performance.md``) the runs at ±12 V that
+#: settle agree with 1 ms steps to 2.1e-9 px (robust-eso's robot grid) … 5.2e-3 px (the
+#: backstepping baseline on the mismatched plants), and no status changed; the loop takes 35 %
+#: less time (nine 600 s runs on one thread: 1.16 → 0.76 s). With the ideal supply the
+#: voltages reach thousands of volts and 2 ms steps are not fine enough: settled runs moved by
+#: up to 5.0 px (adaptive-eso) and 0.14 px (robust-eso), and one run's status changed, so those
+#: keep 1 ms. A round-off-chaotic run is another member of its range
+#: (``docs/reproducibility.md``).
 BATCH_SUBSTEPS = 5
+
+
+def batch_substeps(scenarios, options=None) -> int | None:
+    """The RK4 substeps of a batch record's runs: :data:`BATCH_SUBSTEPS` when every run has
+    a voltage limit, else None (the engines' 1 ms steps)."""
+    limited = all(sc.options_for_run(options).voltage_limit is not None for sc in scenarios)
+    return BATCH_SUBSTEPS if limited else None
 #: A run whose voltage reaches this fraction of its limit after the steady-state start may
 #: limit-cycle against it, and is checked for round-off chaos (:func:`_run_batch_records`).
 AT_THE_LIMIT = 1.0 - 1e-9
@@ -246,7 +257,8 @@ def _run_batch_records(scenarios, controller, options=None) -> list:
     worst over the members that kept the target), which the studies' worst errors and
     success rates take (:func:`worst_error`, :func:`kept_within`)."""
     scenarios = list(scenarios)
-    res = simulate_batch(scenarios, controller, options=options, substeps=BATCH_SUBSTEPS)
+    substeps = batch_substeps(scenarios, options)
+    res = simulate_batch(scenarios, controller, options=options, substeps=substeps)
     out = []
     suspects = []
     for i in range(len(scenarios)):
@@ -269,7 +281,7 @@ def _run_batch_records(scenarios, controller, options=None) -> list:
             out[-1].update(round_off_chaotic=False, round_off_check="settled")
     if suspects:
         checked = ro.ensemble_check([scenarios[i] for i in suspects], controller,
-                                    options=options, substeps=BATCH_SUBSTEPS,
+                                    options=options, substeps=substeps,
                                     nominal=(res, suspects))
         for i, row in zip(suspects, checked):
             mx, my = row["max_abs_error_px_x"], row["max_abs_error_px_y"]

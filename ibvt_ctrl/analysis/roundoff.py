@@ -108,7 +108,8 @@ def ensemble_check(scenarios, controller: str, metrics=("max_abs_error_px_x",
         The batch the scenarios themselves were run in (by
         :func:`~ibvt_ctrl.sim.batch.simulate_batch`, with this ``controller``, ``options``
         and ``substeps``) and each scenario's index in it: the runs' own status and metrics
-        are read from it instead of being run again. A run of a batch does not depend on
+        are read from it instead of being run again (a batch run with another period,
+        substeps, backend or options is refused once the reruns have run). A run of a batch does not depend on
         the other runs in it or on the threads, so the verdicts are the same to the last
         bit (``tests/test_roundoff.py``); only the reruns are run.
 
@@ -121,7 +122,7 @@ def ensemble_check(scenarios, controller: str, metrics=("max_abs_error_px_x",
     Raises
     ------
     ValueError
-        ``nominal`` does not hold these scenarios.
+        ``nominal`` does not hold these scenarios, or was run otherwise.
     """
     scenarios = list(scenarios)
     m = len(perturbations)
@@ -139,6 +140,16 @@ def ensemble_check(scenarios, controller: str, metrics=("max_abs_error_px_x",
                              f"checked, {controller!r}")
         runs = [perturbed(sc, p) for sc in scenarios for p in perturbations]
         reruns = simulate_batch(runs, controller, options=options, substeps=substeps)
+        # the reruns must have been run as the runs were: the same period, substeps,
+        # backend and options (each run's, as the batch resolved them)
+        for key in ("period", "substeps", "backend"):
+            if own.info.get(key) != reruns.info.get(key):
+                raise ValueError(f"nominal's {key} = {own.info.get(key)!r} must be the "
+                                 f"reruns' {reruns.info.get(key)!r}")
+        mine = own.info.get("run_options")
+        theirs = reruns.info["run_options"]
+        if mine is None or any(mine[i] != theirs[k * m] for k, i in enumerate(index)):
+            raise ValueError("nominal's runs must have been run with the options checked")
         status = [np.concatenate([own.status[i:i + 1], reruns.status[k * m:(k + 1) * m]])
                   for k, i in enumerate(index)]
         values = {name: [np.concatenate([own.metrics[name][i:i + 1],

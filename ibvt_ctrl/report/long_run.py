@@ -418,9 +418,9 @@ The robot and mismatch columns: every run that loses the target, nearly loses it
 {lr.NEAR_LOSS_PX:g} px) or whose voltage reaches the limit after the steady-state start is rerun so too, and its worst error and its verdict
 are taken over its ensemble; a run within the limit settles and differs between machines by
 round-off only ({_grid_checked(abl_grid)}). These columns, the robot grid, the starts and the
-mismatch check run the compiled batch engine with {lr.BATCH_SUBSTEPS} RK4 substeps per 10 ms frame
-(2 ms, against the engines' 1 ms: a settled run agrees with 1 ms steps to 2e-9 px,
-`analysis.long_run.BATCH_SUBSTEPS`).
+mismatch check's ±12 V rows run the compiled batch engine with {lr.BATCH_SUBSTEPS} RK4 substeps per
+10 ms frame (2 ms, against the engines' 1 ms: settled runs at ±12 V agree with 1 ms steps to
+5.2e-3 px or better; the ideal-supply rows keep 1 ms, `analysis.long_run.BATCH_SUBSTEPS`).
 
 What switching each modification from its default changed (thresholds: 10 % or 0.05 px on the
 paper run, 2 points of the mismatch share):

@@ -461,7 +461,8 @@ def simulate_batch(scenarios: Sequence[Scenario] | Scenario, controller: str = "
         info=dict(period=Ts, substeps=n_sub, decimate=decimate, keep=keep,
                   eso_form=_one_or_all([o.eso_form for o, _ in run_opts]),
                   derivative=_one_or_all([c.derivative_estimate for c in run_cores]),
-                  backend=backend, jit_s=jit, frames_lost=lost, frames_rejected=rejected),
+                  backend=backend, jit_s=jit, frames_lost=lost, frames_rejected=rejected,
+                  run_options=tuple(o for o, _ in run_opts)),
         output_names=core0.output_names)
 
 
