@@ -435,7 +435,10 @@ def test_a_parallel_reports_workers_share_the_cores(monkeypatch):
 
     assert [framework.worker_threads(j, 2) for j in (1, 2, 3)] == [2, 1, 1]
     assert framework.worker_threads(2, 8) == 4 and framework.worker_threads(0, 1) == 1
-    monkeypatch.delenv("NUMBA_NUM_THREADS", raising=False)
+    # (setenv first: monkeypatch then restores the variable's absence, and the value
+    # _init_worker writes does not leak into later tests' numba configuration)
+    monkeypatch.setenv("NUMBA_NUM_THREADS", "0")
+    monkeypatch.delenv("NUMBA_NUM_THREADS")
     monkeypatch.setattr(framework, "_WORKER_QUEUE", None)
     monkeypatch.setattr(framework, "_LOOPS_READY", None)
     framework._init_worker(None, None, 1)

@@ -507,13 +507,13 @@ def schedule(names, expected: dict, jobs: int, cold: bool = False) -> list:
 
 
 def loops_cached() -> bool:
-    """Whether numba's disk cache holds the sampled loop for this machine (the warm-up job
-    then loads the loops in about half a second instead of compiling them):
-    :func:`~ibvt_ctrl.kernels.disk_cached`."""
+    """Whether numba's disk cache holds the loops the warm-up job prepares, the sampled loop
+    and the parallel batch loop, for this machine (it then loads them in about half a second
+    instead of compiling them): :func:`~ibvt_ctrl.kernels.disk_cached`."""
     from ..kernels import disk_cached
-    from ..sim.loop import sampled_loop
+    from ..sim.loop import batch_loop, sampled_loop
 
-    return disk_cached(sampled_loop)
+    return disk_cached(sampled_loop) and disk_cached(batch_loop, parallel=True)
 
 
 def _run_parallel(names, out_dir: Path, quick: bool, slow_demos: bool, jobs: int,

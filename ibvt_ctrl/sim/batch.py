@@ -462,7 +462,7 @@ def simulate_batch(scenarios: Sequence[Scenario] | Scenario, controller: str = "
                   eso_form=_one_or_all([o.eso_form for o, _ in run_opts]),
                   derivative=_one_or_all([c.derivative_estimate for c in run_cores]),
                   backend=backend, jit_s=jit, frames_lost=lost, frames_rejected=rejected,
-                  run_options=tuple(o for o, _ in run_opts)),
+                  run_options=tuple(o for o, _ in run_opts), parallel=bool(parallel)),
         output_names=core0.output_names)
 
 

@@ -69,8 +69,8 @@ class RunFailure:
 
 #: ``BatchResult.info`` entries that hold one value per run (lists), and entries that hold
 #: one value for the batch or, where its runs differ, a list of each run's.
-_PER_RUN_INFO = ("frames_lost", "frames_rejected")
-_SHARED_OR_PER_RUN_INFO = ("eso_form", "derivative")
+_PER_RUN_INFO = ("frames_lost", "frames_rejected", "run_options")
+_SHARED_OR_PER_RUN_INFO = ("eso_form", "derivative", "parallel")
 
 
 # --------------------------------------------------------------------------- result
@@ -100,7 +100,9 @@ class BatchResult:
     wall_time_s : float
         Wall-clock time of the simulation [s].
     info : dict
-        Period, substeps, decimation, backend, frames lost and rejected per run.
+        Period, substeps, decimation, backend, whether the parallel loop ran
+        (``parallel``), frames lost and rejected per run, each run's options as the batch
+        resolved them (``run_options``).
     output_names : tuple of str
         Names of the controller outputs (``ControllerCore.output_names``).
     """
@@ -197,7 +199,8 @@ class BatchResult:
         position in the merged result of the j-th run of the concatenation.
 
         ``info`` is the first part's, with the per-run entries (``frames_lost``,
-        ``frames_rejected``, and ``eso_form``/``derivative`` where the runs differ) merged
+        ``frames_rejected``, ``run_options``, and ``eso_form``/``derivative``/``parallel``
+        where the parts differ) merged
         run by run, ``jit_s`` summed over the parts, ``n_parts`` and
         ``part_wall_times_s``."""
         parts = list(parts)

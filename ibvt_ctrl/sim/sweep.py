@@ -259,7 +259,7 @@ def warm_up(threads: int | None = 1, backend: str = "auto") -> dict:
     run = paper_scenario(t_final=0.02)
     res = simulate_batch([run], "adaptive-eso", threads=threads, backend=backend)
     wall = time.perf_counter() - start
-    parallel = backend == "compiled" and threads != 1
+    parallel = bool(res.info["parallel"])     # (serial when numba's pool was busy)
     cache = "none"
     if backend == "compiled" and numba_available():
         jit = loop_function(batch_loop, backend, parallel=parallel)
