@@ -361,3 +361,31 @@ def test_single_runs_call_the_loop_with_the_batch_loops_argument_types():
     assert all(a.flags.writeable and a.flags.c_contiguous for a in arrays), \
         [i for i, a in enumerate(seen[0]) if isinstance(a, np.ndarray)
          and not (a.flags.writeable and a.flags.c_contiguous)]
+
+
+def test_a_single_compiled_run_is_a_batch_of_one_unless_the_pool_is_held(monkeypatch):
+    """The sampled engine runs a compiled run through the parallel batch loop (a batch of
+    one: 15-30 % less time in the loop, sim.engines._batch_of_one); where numba's pool is
+    held (a batch running in another thread) it calls the sampled loop itself. The same run
+    either way, and the pool's lock is released after a run that fails."""
+    pytest.importorskip("numba")
+    from ibvt_ctrl.sim import engines
+
+    sc = ib.robot_scenario(1.0, 150.0, t_final=3.0)
+    calls = []
+    real = engines._batch_of_one
+    monkeypatch.setattr(engines, "_batch_of_one",
+                        lambda *a: (calls.append(len(a)), real(*a))[1])
+    free = ib.simulate(sc, "robust-eso", "sampled", backend="compiled")
+    assert calls == [6] and not engines.PARALLEL_LOCK.locked()
+    with engines.PARALLEL_LOCK:
+        held = ib.simulate(sc, "robust-eso", "sampled", backend="compiled")
+    assert calls == [6]
+    for name in free.signals:
+        np.testing.assert_array_equal(free[name], held[name], err_msg=name)
+    lost = ib.ControllerOptions(voltage_limit=6.0, scaled_layer=False, camera_noise_px=0.0,
+                                reference_trajectory=True, stiff_torque_loop=False)
+    with pytest.raises(ib.TargetLostError, match="target left"):
+        ib.simulate(sc.replace(t_final=30.0), "robust-eso", "sampled", options=lost,
+                    backend="compiled")
+    assert calls == [6, 6] and not engines.PARALLEL_LOCK.locked()

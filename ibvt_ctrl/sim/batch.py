@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import threading
 import time
 from typing import Callable, Sequence
 
@@ -31,7 +30,13 @@ from ..model.plant import plant_vector
 from ..scenario import Scenario
 from .batch_result import BATCH_METRICS, RUN_STATUSES, BatchResult, RunFailure
 from .budget import check_size, run_size
-from .engines import loop_function, register_engine, resolve_backend, start_perturbation
+from .engines import (
+    PARALLEL_LOCK,
+    loop_function,
+    register_engine,
+    resolve_backend,
+    start_perturbation,
+)
 from .loop import batch_loop
 from .result import SimulationResult, window_metrics
 from .sampling import (
@@ -53,7 +58,9 @@ __all__ = ["BATCH_METRICS", "KEEP_MODES", "RUN_STATUSES", "RunFailure", "BatchRe
 #: What a batch keeps: per-run metrics only, or metrics and (decimated) traces.
 KEEP_MODES = ("metrics", "traces")
 
-_PARALLEL_LOCK = threading.Lock()
+#: numba's thread pool takes one caller at a time (the single-run engine's batch of one
+#: holds it too: :data:`~ibvt_ctrl.sim.engines.PARALLEL_LOCK`).
+_PARALLEL_LOCK = PARALLEL_LOCK
 
 #: Default memory budget [bytes] of the exogenous samples and traces held at a time.
 DEFAULT_CHUNK_BYTES = 64 * 2**20
