@@ -236,6 +236,8 @@ def batch_substeps(scenarios, options=None) -> int | None:
     a voltage limit, else None (the engines' 1 ms steps)."""
     limited = all(sc.options_for_run(options).voltage_limit is not None for sc in scenarios)
     return BATCH_SUBSTEPS if limited else None
+
+
 #: A run whose voltage reaches this fraction of its limit after the steady-state start may
 #: limit-cycle against it, and is checked for round-off chaos (:func:`_run_batch_records`).
 AT_THE_LIMIT = 1.0 - 1e-9

@@ -109,9 +109,9 @@ def ensemble_check(scenarios, controller: str, metrics=("max_abs_error_px_x",
         :func:`~ibvt_ctrl.sim.batch.simulate_batch`, with this ``controller``, ``options``
         and ``substeps``) and each scenario's index in it: the runs' own status and metrics
         are read from it instead of being run again (a batch run with another period,
-        substeps, backend or options is refused once the reruns have run). A run of a batch does not depend on
-        the other runs in it or on the threads, so the verdicts are the same to the last
-        bit (``tests/test_roundoff.py``); only the reruns are run.
+        substeps, backend or options is refused once the reruns have run). A run of a
+        batch does not depend on the other runs in it or on the threads, so the verdicts
+        are the same to the last bit (``tests/test_roundoff.py``); only the reruns run.
 
     Returns
     -------

@@ -33,8 +33,8 @@ from .progress import eta_text
 __all__ = ["StudyOutput", "Study", "STUDIES", "register_study", "write_reports", "split_timing",
            "worker_threads",
            "TIMING_KEYS", "SVG_HASH_SALT", "save_figure", "save_gif", "previous_wall_time",
-           "runs_in_worker", "schedule", "loops_cached", "wait_for_compiled_loops", "REFERENCE_REPORTS",
-           "project_folder",
+           "runs_in_worker", "schedule", "loops_cached", "wait_for_compiled_loops",
+           "REFERENCE_REPORTS", "project_folder",
            "order_times"]
 
 

@@ -58,10 +58,6 @@ __all__ = ["BATCH_METRICS", "KEEP_MODES", "RUN_STATUSES", "RunFailure", "BatchRe
 #: What a batch keeps: per-run metrics only, or metrics and (decimated) traces.
 KEEP_MODES = ("metrics", "traces")
 
-#: numba's thread pool takes one caller at a time (the single-run engine's batch of one
-#: holds it too: :data:`~ibvt_ctrl.sim.engines.PARALLEL_LOCK`).
-_PARALLEL_LOCK = PARALLEL_LOCK
-
 #: Default memory budget [bytes] of the exogenous samples and traces held at a time.
 DEFAULT_CHUNK_BYTES = 64 * 2**20
 
@@ -425,7 +421,7 @@ def simulate_batch(scenarios: Sequence[Scenario] | Scenario, controller: str = "
     # numba's thread pool takes one caller at a time: a batch that finds it busy (another
     # thread of a thread-pool sweep) or is asked for one thread runs its runs in turn.
     parallel = (backend == "compiled" and threads != 1
-                and _PARALLEL_LOCK.acquire(blocking=False))
+                and PARALLEL_LOCK.acquire(blocking=False))
     # A chunk holds at least MIN_RUNS_PER_THREAD runs per thread, whatever the budget: a
     # long run (600 s: about 100 MB of traces and inputs) would otherwise make chunks of one
     # run, and the threads would have nothing to share (measured 2026-12-16: a 9-run batch
@@ -455,7 +451,7 @@ def simulate_batch(scenarios: Sequence[Scenario] | Scenario, controller: str = "
         if parallel:
             if old_threads is not None:
                 numba_module().set_num_threads(old_threads)
-            _PARALLEL_LOCK.release()
+            PARALLEL_LOCK.release()
     status = np.array(["ok" if f is None else f.status for f in failures], dtype="<U11")
     return BatchResult(
         scenarios=tuple(runs), controller=controller, status=status, failures=tuple(failures),

@@ -286,15 +286,15 @@ def run_loop(loop, run, scenario: Scenario, core: ControllerCore):
                     run.latency, *fixed, states, outs, measured, fail)
 
     one = None
+    # (the numpy backend's loop is the Python function itself: no py_func, no numba here)
     if getattr(loop, "py_func", None) is not None and loop is compiled(sampled_loop) \
             and PARALLEL_LOCK.acquire(blocking=False):
         one = _batch_of_one(run, fixed, states, outs, measured, fail)
+    go = call if one is None else one
     try:
-        if one is not None:
-            call = one          # noqa: F811 - the same run, through the batch loop
-        jit = jit_warm_up(one.loop if one is not None else loop, lambda: call(0))
+        jit = jit_warm_up(loop if one is None else one.loop, lambda: go(0))
         start = time.perf_counter()
-        code, k, j, rejected = call(n)
+        code, k, j, rejected = go(n)
         wall = time.perf_counter() - start
     finally:
         if one is not None:
@@ -309,9 +309,10 @@ def _batch_of_one(run, fixed, states, outs, measured, fail):
     through the parallel batch loop (:func:`~ibvt_ctrl.sim.loop.batch_loop`), its arrays
     with a leading axis of one and the argument types of the batch engine's call (one
     compiled specialization for both). The same run to the last bit
-    (``tests/test_batch.py``), and 15–30 % less time in the loop than the direct call
-    (300 s runs, one thread, 2026-12-24: robust-eso on the robot scenario 0.092 against
-    0.128 s, adaptive-eso 0.066 against 0.095 s, kalman-vse 0.128 against 0.149 s): numba
+    (``tests/test_batch.py``), and 30–47 % less time in the loop than the direct call
+    (300 s runs, one thread, interleaved with the commit before, 2026-12-24: robust-eso on
+    the robot scenario 0.055–0.059 against 0.092 s, adaptive-eso 0.039–0.042 against
+    0.076 s, kalman-vse 0.079–0.084 against 0.117 s; ``docs/performance.md``): numba
     compiles a parallel loop's body with no-alias arguments when it finds no aliasing. The
     caller holds :data:`PARALLEL_LOCK`."""
     from .loop import batch_loop
