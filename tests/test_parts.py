@@ -154,10 +154,10 @@ def test_the_tables_are_the_parts_rows_in_registration_order():
                           "visual-eso", "kalman-vse", "observers", "memories", "measurement",
                           "command-filter", "analytic"]
     assert [b[0] for b in STATE_BLOCKS] == [
-        "delta_hat", "s_ref", "s_hat", "eta_hat", "vse_x", "vse_P", "x1_hat", "eps_hat",
+        "delta_hat", "s_ref", "s_hat", "eta_hat", "eta_rate_hat", "vse_x", "vse_P", "x1_hat", "eps_hat",
         "z1_hat", "d_hat", "do_cov", "cascade", "w_mem", "tau_mem", "gate_count", "g_hat", "g_eta",
         "w_hist", "w_c", "w_c_dot", "tau_c", "tau_c_dot", "xi1", "xi2"]
-    assert len(set(CONTROLLER_FLAGS)) == len(CONTROLLER_FLAGS) == 52     # 28 + 24 blocks
+    assert len(set(CONTROLLER_FLAGS)) == len(CONTROLLER_FLAGS) == 54     # 29 + 25 blocks
     assert len({n for n, _ in CONTROLLER_VECTOR}) == len(CONTROLLER_VECTOR)
     assert visual_estimator_names() == ("none", "visual-eso", "kalman-vse")
 

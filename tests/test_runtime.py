@@ -25,6 +25,10 @@ CASES = [
      dict(camera_noise_px=0.5, known_latency_frames=2)),
     ("adaptive-eso", dict(noise_px=0.02, jitter=0.3, seed=5), {}),
     ("backstepping", {}, {}),
+    # the ramp model of robust-eso's visual observer, its gains placed for the told latency
+    ("robust-eso", dict(noise_px=0.5, latency_frames=2, seed=6),
+     dict(camera_noise_px=0.5, known_latency_frames=2,
+          robust=ib.RobustTuning(visual_motion_model="ramp"))),
 ]
 
 

@@ -52,7 +52,7 @@ from .backstepping import (
     lyapunov,
     motor_zoh_rate_gain,
 )
-from .eso import DiscreteESO
+from .eso import DiscreteESO, DiscreteRampESO
 from .kalman import KalmanDisturbanceObserver, vse_dim
 from .layout import ControllerLayout
 from .options import (
@@ -75,6 +75,7 @@ from .parts.base import (
     visual_estimator,
 )
 from .parts.law import law_constants
+from .parts.visual_eso import delay_frames as visual_delay_frames
 from .robust import reference_velocity
 from .step import (
     bound_estimate_step,
@@ -129,6 +130,7 @@ class LawTerms(NamedTuple):
     cov2: tuple | None = None
     s_hat: np.ndarray | None = None     # robust-eso's visual observer (posterior)
     eta_hat: np.ndarray | None = None
+    eta_rate_hat: np.ndarray | None = None  # the ramp model's η̂ rate [m/s²] (posterior)
     s_ref_dot: np.ndarray | None = None  # robust-eso's reference velocity ṡ_r
     image_error: np.ndarray | None = None  # s - s_d [m] (e1 is s - s_r under a reference)
 
@@ -278,9 +280,20 @@ class ControllerCore:
         #: observer's estimate (the measured point told σ = 0).
         self.law_point = rob.law_point or ("measured" if ideal else "estimate")
         #: The visual observer of each image axis, x and y (sampled; None without it).
+        #: robust-eso's visual observer models the target's image velocity as a ramp
+        #: (``RobustTuning.visual_motion_model = "ramp"``: the ramp ESO, three states).
+        self.visual_ramp = self.has_visual_observer and rob.visual_motion_model == "ramp"
+        if self.visual_ramp and self.sampled and self.options.eso_form != "current":
+            raise ValueError(f"RobustTuning.visual_motion_model = 'ramp' with eso_form = "
+                             f"{self.options.eso_form!r}: the ramp ESO has the 'current' "
+                             f"form only")
         self.visual_esos = None
         self.gate_eso = None
-        if self.sampled and self.has_visual_observer:
+        if self.sampled and self.visual_ramp:
+            delay_s = visual_delay_frames(self, "visual") * Ts
+            self.visual_esos = tuple(DiscreteRampESO(rho, Ts, delay_s)
+                                     for rho in self.visual_bandwidth)
+        elif self.sampled and self.has_visual_observer:
             self.visual_esos = tuple(DiscreteESO(rho, Ts, self.options.eso_form)
                                      for rho in self.visual_bandwidth)
         if self.sampled and self.has_gate_predictor:
@@ -340,6 +353,7 @@ class ControllerCore:
             ("bound_estimator", self.has_bound_estimator),
             ("reference_trajectory", self.has_reference),
             ("visual_observer", self.has_visual_observer),
+            ("visual_ramp", self.visual_ramp),
             ("measurement_gate", self.gated),
             ("gate_predictor", self.has_gate_predictor),
             ("latency_compensation", self.latency_frames > 0),

@@ -20,6 +20,16 @@ Discrete forms at period ``Ts`` (for the sampled controller), selected by name:
 ``"euler"``
     Forward Euler of (25), for comparison only: its poles ``1 - ρTs`` (double) leave the
     unit circle for ``ρTs > 2``.
+
+The *ramp* ESO (a generalized ESO, not in the paper) adds the disturbance's rate as a third
+state: ``ẋ1 = F + x2``, ``ẋ2 = x3``, ``ẋ3 = 0``,
+
+    x̂1̇ = F + x̂2 - 3ρ(x̂1 - y),   x̂2̇ = x̂3 - 3ρ²(x̂1 - y),   x̂3̇ = -ρ³(x̂1 - y),
+
+with the triple error pole ``-ρ``. It follows a disturbance that changes at a constant rate
+without a steady error; the two-state ESO lags a disturbance of frequency ω by about
+``2ω/ρ`` of its size, this one by about ``3(ω/ρ)²`` (``docs/robust.md``, "The ramp model of
+the visual observer"). Only the ``"current"`` form (:class:`DiscreteRampESO`).
 """
 from __future__ import annotations
 
@@ -39,6 +49,11 @@ __all__ = [
     "eso_correct",
     "eso_predict_current",
     "eso_predict_linear",
+    "ramp_eso_rhs",
+    "ramp_eso_correct",
+    "ramp_eso_predict",
+    "current_form_gains",
+    "DiscreteRampESO",
 ]
 
 
@@ -64,7 +79,89 @@ def eso_predict_linear(x1, x2, y, known, Ad, Bd):
     return (Ad[0] * x1 + Ad[1] * x2 + Bd[0] * known + Bd[1] * y,
             Ad[2] * x1 + Ad[3] * x2 + Bd[2] * known + Bd[3] * y)
 
+
+@kernel
+def ramp_eso_correct(x1_prior, x2_prior, x3_prior, y, k1, k2_per_s, k3_per_s2):
+    """The ramp ESO's current-form correction ``x̂ += [k1, k2/Ts, k3/Ts²](y - x̂1)`` (a
+    kernel, elementwise; the gains of :func:`current_form_gains` in those units)."""
+    innov = y - x1_prior
+    return (x1_prior + k1 * innov, x2_prior + k2_per_s * innov,
+            x3_prior + k3_per_s2 * innov)
+
+
+@kernel
+def ramp_eso_predict(x1, x2, x3, known, step):
+    """The ramp ESO's current-form prediction over ``step`` [s] (a kernel, elementwise):
+    ``x̂1 += step (F + x̂2) + step²/2 x̂3``, ``x̂2 += step x̂3``, x̂3 held (F held over the
+    step)."""
+    return x1 + step * (known + x2) + 0.5 * step * step * x3, x2 + step * x3, x3
+
+
 ESO_FORMS = ("current", "zoh", "euler")
+
+
+def current_form_gains(rho: float, period: float, order: int = 2,
+                       delay_s: float = 0.0) -> np.ndarray:
+    """The current-form corrector gains that put every pole of the estimation error at
+    ``p = exp(-ρTs)``, by Ackermann's formula.
+
+    The model holds ``x1`` (measured), the disturbance ``x2`` and, for ``order = 3``, its
+    rate ``x3`` over a frame: ``Φ = [[1, Ts, Ts²/2], [0, 1, Ts], [0, 0, 1]]`` (its leading
+    ``order × order`` block). The measurement is ``x1`` seen ``delay_s`` late and moved
+    forward by ``delay_s·x̂2``, so that its model is ``H = [1, -D, 0]`` (D = ``delay_s``;
+    ``H = [1, 0, 0]`` without a delay). The corrected error evolves as ``(I - KH)Φ``, whose
+    poles are those of ``Φ - K(HΦ)``: the observer pair ``(Φ, HΦ)``.
+
+    Parameters
+    ----------
+    rho : float
+        The error pole in continuous time [rad/s], > 0.
+    period : float
+        Ts [s], > 0.
+    order : {2, 3}
+        States of the observer: 2 (the ESO of eqs. 25, 34) or 3 (the ramp ESO).
+    delay_s : float
+        The known delay D [s], >= 0.
+
+    Returns
+    -------
+    ndarray (order,)
+        ``K`` in the units of the states: dimensionless, [1/s] and [1/s²]. For ``order = 2``
+        and ``D = 0``: ``(1 - p², (1 - p)²/Ts)``, with D: ``(1 - p² + (D/Ts)(1 - p)²,
+        (1 - p)²/Ts)`` (:func:`~ibvt_ctrl.laws.parts.visual_eso.delay_frames`).
+
+    Raises
+    ------
+    ValueError
+        A bound outside its range, or an order other than 2 or 3.
+    """
+    if order not in (2, 3):
+        raise ValueError(f"current_form_gains: order = {order!r} must be 2 or 3")
+    for name, v, low in (("rho", rho, "> 0"), ("period", period, "> 0"),
+                         ("delay_s", delay_s, ">= 0")):
+        v = float(v)
+        if not np.isfinite(v) or (v < 0.0 if low == ">= 0" else v <= 0.0):
+            raise ValueError(f"current_form_gains: {name} = {v!r} must be finite and {low}")
+    Ts, D = float(period), float(delay_s)
+    Phi = np.array([[1.0, Ts, 0.5 * Ts * Ts], [0.0, 1.0, Ts], [0.0, 0.0, 1.0]])[:order, :order]
+    H = np.array([1.0, -D, 0.0])[:order]
+    C = H @ Phi
+    O = np.vstack([C @ np.linalg.matrix_power(Phi, k) for k in range(order)])
+    p = np.exp(-float(rho) * Ts)
+    coeffs = np.poly(np.full(order, p))            # (z - p)^order
+    alpha = sum(c * np.linalg.matrix_power(Phi, order - k) for k, c in enumerate(coeffs))
+    unit = np.zeros(order)
+    unit[-1] = 1.0
+    return alpha @ np.linalg.solve(O, unit)
+
+
+def ramp_eso_rhs(x1_hat, x2_hat, x3_hat, y, known, rho):
+    """The continuous ramp ESO (module docstring): ``x̂1̇, x̂2̇, x̂3̇``, the error's triple
+    pole at ``-rho`` [rad/s] (a scalar or one per channel); arrays ``(..., 2)``."""
+    rho = np.asarray(rho, dtype=float)
+    err = np.asarray(x1_hat, dtype=float) - np.asarray(y, dtype=float)
+    return (np.asarray(known, dtype=float) + x2_hat - 3.0 * rho * err,
+            np.asarray(x3_hat, dtype=float) - 3.0 * rho**2 * err, -(rho**3) * err)
 
 
 def eso_rhs(x1_hat, x2_hat, y, known, rho: float):
@@ -165,6 +262,52 @@ class DiscreteESO:
                                   np.asarray(known, dtype=float),
                                   (Ad[0, 0], Ad[0, 1], Ad[1, 0], Ad[1, 1]),
                                   (Bd[0, 0], Bd[0, 1], Bd[1, 0], Bd[1, 1]))
+
+
+@dataclass(frozen=True)
+class DiscreteRampESO:
+    """The ramp ESO (module docstring) of pole ``rho`` [rad/s] at period ``period`` [s], in
+    the current form, for a measurement ``delay_s`` [s] late (:func:`current_form_gains`).
+
+    Attributes
+    ----------
+    gains : ndarray (3,)
+        ``(k1, k2/Ts, k3/Ts²)``: dimensionless, [1/s], [1/s²].
+    form : str
+        ``"current"`` (the only form).
+    """
+
+    rho: float
+    period: float
+    delay_s: float = 0.0
+    form: str = "current"
+
+    def __post_init__(self):
+        if self.form != "current":
+            raise ValueError(f"DiscreteRampESO.form = {self.form!r}: the ramp ESO has the "
+                             f"'current' form only")
+        object.__setattr__(self, "gains", current_form_gains(self.rho, self.period, 3,
+                                                             self.delay_s))
+
+    @property
+    def poles(self) -> np.ndarray:
+        """The poles of the corrected estimation error, ``(I - KH)Φ``."""
+        Ts, D = self.period, self.delay_s
+        Phi = np.array([[1.0, Ts, 0.5 * Ts * Ts], [0.0, 1.0, Ts], [0.0, 0.0, 1.0]])
+        K = self.gains.reshape(3, 1)
+        return np.linalg.eigvals((np.eye(3) - K @ np.array([[1.0, -D, 0.0]])) @ Phi)
+
+    def correct(self, x1_prior, x2_prior, x3_prior, y):
+        """The correction with this sample's measurement ``y`` (moved forward by the delay
+        times the prior ``x2``, as the measurement path does)."""
+        k1, k2, k3 = self.gains
+        return ramp_eso_correct(x1_prior, x2_prior, x3_prior, np.asarray(y, dtype=float),
+                                k1, k2, k3)
+
+    def predict(self, x1, x2, x3, known, dt: float | None = None):
+        """The estimate at the next sample, over ``dt`` [s] (default the period)."""
+        return ramp_eso_predict(x1, x2, x3, np.asarray(known, dtype=float),
+                                self.period if dt is None else dt)
 
 
 def robot_eso_rhs(w_hat, eps_hat, w, tau, robot, rho: float):

@@ -43,11 +43,14 @@ import numpy as np
 from ..kernels import kernel
 from ..validation import positive_number, positive_pair, real_number, set_positive_fields
 
-__all__ = ["LAW_POINTS", "MODIFICATIONS", "ROBUST_DEFAULTS", "RobustTuning", "reference_velocity", "reference_step",
+__all__ = ["LAW_POINTS", "VISUAL_MOTION_MODELS", "MODIFICATIONS", "ROBUST_DEFAULTS", "RobustTuning", "reference_velocity", "reference_step",
            "bounded_rate", "bounded_bound_step", "command_scale"]
 
 #: The image points robust-eso's law may take (``RobustTuning.law_point``).
 LAW_POINTS = ("estimate", "measured")
+#: What robust-eso's visual observer assumes of η between frames
+#: (``RobustTuning.visual_motion_model``).
+VISUAL_MOTION_MODELS = ("constant", "ramp")
 #: The switchable modifications, as named ``ControllerOptions`` fields.
 MODIFICATIONS = ("visual_observer", "bounded_adaptation", "scaled_layer", "stiff_torque_loop",
                  "command_limits", "reference_trajectory")
@@ -102,6 +105,14 @@ class RobustTuning:
         or the measured point. None (default): the estimate, the measured point for a
         controller told its camera is ideal (``camera_noise_px = 0``). The continuous controller (an ideal camera)
         takes the measured point.
+    visual_motion_model : {"constant", "ramp"}
+        What the visual observer assumes of η between frames: ``"constant"`` (default; the
+        two-state ESO of eqs. 25, 34 on the image, the double pole ``visual_bandwidth``) or
+        ``"ramp"`` (the ramp ESO, :class:`~ibvt_ctrl.laws.eso.DiscreteRampESO`: η's rate
+        a third state, the triple pole ``visual_bandwidth``; the current form only). A
+        target whose image velocity varies at ω lags by about 2ω/ρ of it with the first,
+        3(ω/ρ)² with the second, for more noise at the same ρ (``docs/robust.md``, "The
+        ramp model of the visual observer").
     reference_gain : float
         k_r of the reference trajectory [1/s]. Default 2 /s.
     reference_speed_px : float
@@ -126,6 +137,7 @@ class RobustTuning:
     speed_margin: float = 0.85
     torque_gain: float = 24.0
     law_point: str | None = None
+    visual_motion_model: str = "constant"
 
     def __post_init__(self):
         o = "RobustTuning"
@@ -138,6 +150,9 @@ class RobustTuning:
                                                                    self.layer_gain))
         if self.law_point is not None and self.law_point not in LAW_POINTS:
             raise ValueError(f"{o}.law_point = {self.law_point!r} must be one of {LAW_POINTS}")
+        if self.visual_motion_model not in VISUAL_MOTION_MODELS:
+            raise ValueError(f"{o}.visual_motion_model = {self.visual_motion_model!r} must be "
+                             f"one of {VISUAL_MOTION_MODELS}")
         for name in ("leakage", "dead_zone_px"):       # 0: no leakage, no dead zone
             v = real_number(o, name, getattr(self, name))
             if v < 0.0:
