@@ -192,8 +192,44 @@ def test_one_lost_run_ranks_worse_than_any_kept_set(monkeypatch):
     monkeypatch.setattr(batch_mod, "simulate_batch", fake)
     m = tu.scenario_mapping("robust-eso", tu.default_values("robust-eso", spec), spec, protocol)
     ev = tu.evaluate(m, "robust-eso", spec, protocol)
-    assert ev.lost == 1 and ev.p95_max_error_px == 1.0
+    assert ev.lost == 1 and ev.p95_max_error_px == 1.0 and ev.p95_kept_px == 1.0
     assert ev.objective >= protocol.fail_px * 2
+
+
+def test_candidates_that_lose_alike_rank_by_the_runs_they_keep(monkeypatch):
+    # 27 runs, three lost: the 95th percentile over all runs is fail_px for any candidate
+    # (the 26th of 27 is lost), so it cannot tell them apart; the objective takes the kept
+    # runs' percentile, so the candidate that tracks them at 2 px ranks below the one at 1 px
+    # by the 1 px (the same voltage departure: zero in both).
+    import types
+
+    import ibvt_ctrl.sim.batch as batch_mod
+
+    protocol = dataclasses.replace(tu.TuneProtocol(), t_final=25.0)
+    spec = tu.CameraSpec(noise_px=0.2)
+    kept_error = [1.0]
+
+    def fake(runs, controller, **kw):
+        n = len(runs)
+        status = np.array(["ok"] * n, dtype=object)
+        if n == 27:
+            status[[2, 11, 20]] = "target_lost"
+        t = np.arange(0.0, 25.0, 0.01)
+        err = np.full(n, kept_error[0])
+        return types.SimpleNamespace(
+            status=status, t=t, output_names=("u1", "u2"), outputs=np.zeros((t.size, n, 2)),
+            metrics={"max_abs_error_px_x": err, "max_abs_error_px_y": err})
+
+    monkeypatch.setattr(batch_mod, "simulate_batch", fake)
+    m = tu.scenario_mapping("robust-eso", tu.default_values("robust-eso", spec), spec, protocol)
+    good = tu.evaluate(m, "robust-eso", spec, protocol)
+    kept_error[0] = 2.0
+    worse = tu.evaluate(m, "robust-eso", spec, protocol)
+    assert good.lost == worse.lost == 3
+    assert good.p95_max_error_px == worse.p95_max_error_px == protocol.fail_px
+    assert (good.p95_kept_px, worse.p95_kept_px) == (1.0, 2.0)
+    assert worse.objective - good.objective == pytest.approx(1.0, abs=1e-12)
+    assert good.objective >= protocol.fail_px * 4        # (any loss still ranks worst)
 
 
 def test_tune_refuses_bad_budgets():

@@ -5,10 +5,12 @@ A candidate is a point of the controller's :data:`TUNABLES` (log-scaled bounds).
 the tables of a scenario file (:func:`candidate_tables`), read by
 :func:`~ibvt_ctrl.config.scenario_from_mapping` like any file, so the file the tuning writes
 runs exactly what was tuned. The objective (:func:`evaluate`) runs the compiled batch engine
-on the training runs of :class:`TuneProtocol`: the 95th percentile over the runs of the
-worst image error after the steady-state start, a lost run counting as
-:attr:`TuneProtocol.fail_px`, plus a weight on the RMS voltage departure from the same gains
-through an ideal camera (same start). The constraint (:func:`latency_constraint`) is the
+on the training runs of :class:`TuneProtocol`: the 95th percentile over the runs the
+candidate kept of the worst image error after the steady-state start, plus a weight on the
+RMS voltage departure from the same gains through an ideal camera (same start), plus
+:attr:`TuneProtocol.fail_px` · (1 + lost) when it lost any: a loss ranks a candidate worst,
+and among candidates that lose the same number the better tracking of the others ranks
+first. The constraint (:func:`latency_constraint`) is the
 sampled linearization of :mod:`~ibvt_ctrl.analysis.noise_gain`: the loop must stay stable
 with one frame of latency beyond the known one. The search is scipy's
 :func:`~scipy.optimize.differential_evolution`, seeded, with the defaults in its first
@@ -339,13 +341,21 @@ class Evaluation:
     Attributes
     ----------
     objective : float
-        ``p95_max_error_px + weight · rms_departure_V``, plus ``fail_px · (1 + lost)`` when
-        any run was lost (so that one lost run of 27 ranks worse than any candidate that
-        keeps them all, which the percentile alone would not do), plus the penalty of an
-        infeasible candidate (:func:`tune`).
+        ``p95_kept_px + weight · rms_departure_V``, plus ``fail_px · (1 + lost)`` when any
+        run was lost (so that one lost run of 27 ranks worse than any candidate that keeps
+        them all, which the percentile alone would not do), plus the penalty of an
+        infeasible candidate (:func:`tune`). The kept runs' percentile, not
+        ``p95_max_error_px``: where every candidate loses a run or two (kalman-vse at 1 px,
+        4 frames and 10 % drops loses the same start 0.27 s in, whatever its gains), the
+        percentile over all runs is ``fail_px`` for all of them, and the search ranked them
+        by the voltage departure alone (2026-12-24: a tuned file with 34 px of error where
+        the defaults keep 4 px, ``docs/tuning.md``).
     p95_max_error_px : float
         95th percentile over the runs of max(max |e_x|, max |e_y|) after ``steady_from``
         (a lost run counts as ``fail_px``) [px].
+    p95_kept_px : float
+        The same over the runs kept (in both cameras) alone [px]; ``fail_px`` when none
+        was.
     max_error_px : float
         The worst of those [px].
     rms_departure_V : float
@@ -362,6 +372,7 @@ class Evaluation:
     rms_departure_V: float
     lost: int
     runs: int
+    p95_kept_px: float = math.nan
 
 
 def evaluate(mapping: dict, controller: str, spec: CameraSpec, protocol: TuneProtocol, *,
@@ -380,8 +391,10 @@ def evaluate(mapping: dict, controller: str, spec: CameraSpec, protocol: TunePro
     ib = simulate_batch(ideal, controller, keep="traces")
     ok = nb.status == "ok"
     worst = np.maximum(nb.metrics["max_abs_error_px_x"], nb.metrics["max_abs_error_px_y"])
+    kept = ok & np.isfinite(worst) & (ib.status == "ok")[which]
     worst = np.where(ok & np.isfinite(worst), worst, protocol.fail_px)
     p95 = float(np.percentile(worst, 95))
+    p95_kept = float(np.percentile(worst[kept], 95)) if kept.any() else protocol.fail_px
     w = nb.t >= protocol.steady_from
     iu = [nb.output_names.index(n) for n in ("u1", "u2")]
     both = ok & (ib.status == "ok")[which]
@@ -392,11 +405,11 @@ def evaluate(mapping: dict, controller: str, spec: CameraSpec, protocol: TunePro
         dep = float(np.sqrt(np.mean(du ** 2)))
     lost = int((~ok).sum() + (ib.status != "ok").sum())
     dep_term = protocol.fail_px if not math.isfinite(dep) else protocol.weight_px_per_V * dep
-    objective = p95 + dep_term
+    objective = p95_kept + dep_term
     if lost:        # any lost run ranks worst (a percentile alone would hide one of 27)
         objective += protocol.fail_px * (1 + lost)
     return Evaluation(objective, p95, float(worst.max()), dep, lost,
-                      len(noisy) + len(ideal))
+                      len(noisy) + len(ideal), p95_kept)
 
 
 def latency_constraint(mapping: dict, controller: str, spec: CameraSpec) -> float:

@@ -52,7 +52,11 @@ def tuned_file_text(result: tu.TuneResult) -> str:
         f"evaluations (stopped by {result.stopped_by}).",
         f"Training: p95 max |e| {result.tuned.p95_max_error_px:.3f} px (defaults "
         f"{result.baseline.p95_max_error_px:.3f}), RMS voltage departure "
-        f"{result.tuned.rms_departure_V:.3f} V (defaults {result.baseline.rms_departure_V:.3f}).",
+        f"{result.tuned.rms_departure_V:.3f} V (defaults {result.baseline.rms_departure_V:.3f})"
+        + ("." if not (result.tuned.lost or result.baseline.lost) else
+           f"; lost {result.tuned.lost} of {result.tuned.runs} runs (defaults "
+           f"{result.baseline.lost}), p95 over the kept ones {result.tuned.p95_kept_px:.3f} px "
+           f"(defaults {result.baseline.p95_kept_px:.3f})."),
         "Tuned: " + ", ".join(f"{n} = {v:.4g}" for n, v in zip(names, result.values)),
         "Run it: ibvt-ctrl simulate --controller " + result.controller
         + " --scenario <this file> (one start of the robot grid; distance and x0_px pick "
