@@ -229,6 +229,9 @@ def _tune(args) -> int:
     print(f"  held out ({args.held_out_s:g} s): defaults {d.p95_max_error_px:.3f} px / "
           f"{d.rms_departure_V:.3f} V, tuned {t.p95_max_error_px:.3f} px / "
           f"{t.rms_departure_V:.3f} V (p95 max |e| / RMS voltage departure)")
+    if d.lost or t.lost:
+        print(f"  held out, lost: defaults {d.lost}, tuned {t.lost}; p95 over the kept runs: "
+              f"defaults {d.p95_kept_px:.3f} px, tuned {t.p95_kept_px:.3f} px")
     print(f"  wrote {args.out / 'tuned.toml'}, {args.out / 'report.md'}")
     return 0
 

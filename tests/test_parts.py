@@ -154,7 +154,8 @@ def test_the_tables_are_the_parts_rows_in_registration_order():
                           "visual-eso", "kalman-vse", "observers", "memories", "measurement",
                           "command-filter", "analytic"]
     assert [b[0] for b in STATE_BLOCKS] == [
-        "delta_hat", "s_ref", "s_hat", "eta_hat", "eta_rate_hat", "vse_x", "vse_P", "x1_hat", "eps_hat",
+        "delta_hat", "s_ref", "s_hat", "eta_hat", "eta_rate_hat", "vse_x", "vse_P", "x1_hat",
+        "eps_hat",
         "z1_hat", "d_hat", "do_cov", "cascade", "w_mem", "tau_mem", "gate_count", "g_hat", "g_eta",
         "w_hist", "w_c", "w_c_dot", "tau_c", "tau_c_dot", "xi1", "xi2"]
     assert len(set(CONTROLLER_FLAGS)) == len(CONTROLLER_FLAGS) == 54     # 29 + 25 blocks

@@ -47,47 +47,85 @@ def test_ramp_eso_poles_are_the_image_of_the_triple_pole(rho, Ts, frames):
     np.testing.assert_allclose(e.poles, p, rtol=0, atol=1e-4)
     # the characteristic polynomial itself, (z - p)³, to round-off
     Phi = np.array([[1.0, Ts, 0.5 * Ts * Ts], [0.0, 1.0, Ts], [0.0, 0.0, 1.0]])
-    M = (np.eye(3) - e.gains.reshape(3, 1) @ np.array([[1.0, -frames * Ts, 0.0]])) @ Phi
+    D = frames * Ts      # x1(t - D) = x1 - D·x2 + (D²/2)·x3: the ramp's delayed point
+    M = (np.eye(3) - e.gains.reshape(3, 1) @ np.array([[1.0, -D, 0.5 * D * D]])) @ Phi
     np.testing.assert_allclose(np.poly(M), np.poly([p, p, p]), rtol=0, atol=1e-12)
 
 
 def test_ramp_eso_rhs_has_the_triple_pole():
-    # The error dynamics of the continuous ramp ESO (laws/eso.py) are linear: their matrix,
-    # read column by column from the right-hand side, has the polynomial (s + ρ)³.
+    # The estimation error of the continuous ramp ESO (laws/eso.py) with a true state at
+    # rest (x = 0, y = 0, F = 0) is the estimate itself, so the error dynamics' matrix is
+    # read column by column from the right-hand side: its polynomial is (s + ρ)³.
     rho = 7.0
     A = np.zeros((3, 3))
     for j in range(3):
         x = np.zeros(3)
-        x[j] = 1.0          # an estimation error of one state, F = 0, y = 0
+        x[j] = 1.0
         A[:, j] = [np.ravel(v)[0] for v in ramp_eso_rhs([x[0]], [x[1]], [x[2]], [0.0],
                                                          [0.0], rho)]
-    A[0, 1], A[1, 2] = 1.0, 1.0     # (the plant's chain x1' = x2, x2' = x3: the error's)
-    A[0, 0], A[1, 0], A[2, 0] = -3 * rho, -3 * rho**2, -(rho**3)
-    got = np.array([np.ravel(v)[0] for v in ramp_eso_rhs([1.0], [0.0], [0.0], [0.0], [0.0],
-                                                         rho)])
-    np.testing.assert_allclose(got, [-3 * rho, -3 * rho**2, -(rho**3)], rtol=1e-15)
+    np.testing.assert_allclose(A, [[-3 * rho, 1.0, 0.0], [-3 * rho**2, 0.0, 1.0],
+                                   [-(rho**3), 0.0, 0.0]], rtol=1e-15)
     np.testing.assert_allclose(np.poly(A), [1.0, 3 * rho, 3 * rho**2, rho**3], rtol=1e-12)
+    # per-channel bandwidths and the known part F: x̂1̇ = F + x̂2 - 3ρ(x̂1 - y)
+    a, b, c = ramp_eso_rhs(np.array([[1.0, 2.0]]), np.array([[0.5, 0.0]]),
+                           np.array([[0.0, 3.0]]), np.array([[0.0, 2.0]]),
+                           np.array([[0.25, -1.0]]), np.array([2.0, 5.0]))
+    np.testing.assert_allclose(a, [[0.25 + 0.5 - 6.0, -1.0]], rtol=1e-15)
+    np.testing.assert_allclose(b, [[-12.0, 3.0]], rtol=1e-15)
+    np.testing.assert_allclose(c, [[-8.0, 0.0]], rtol=1e-15)
 
 
-def test_the_ramp_eso_follows_a_ramp_the_two_state_eso_lags():
-    # y = s(t) with ṡ = η = a + b·t (F = 0): the ramp ESO's model is exact for it, so its
-    # η̂ error decays as p^k to round-off; the two-state ESO holds η̂ over a frame and lags
-    # by a constant, about b·(2/ρ) (the error transfer s(s + 2ρ)/(s + ρ)² at low frequency).
-    rho, Ts, a, b = 20.0, 0.01, 0.3, 0.05
-    ramp, two = DiscreteRampESO(rho, Ts), DiscreteESO(rho, Ts)
-    r = (0.0, 0.0, 0.0)
-    q = (0.0, 0.0)
-    for k in range(1500):                    # 15 s: p^1500 = exp(-300)
+def _follow_ramp(obs, frames, a=0.3, b=0.05, n=1500, Ts=0.01):
+    """Run a discrete observer (two-state or ramp) on x1 = a·t + b·t²/2 (η = a + b·t, F = 0)
+    seen ``frames`` late and moved forward by D·x̂2⁻, as the measurement path does; the
+    errors (x̂ - x) at the last frame, after its correction."""
+    D = frames * Ts
+    x = (0.0,) * (3 if isinstance(obs, DiscreteRampESO) else 2)
+    for k in range(n):
         t = k * Ts
-        y = a * t + 0.5 * b * t * t
-        r = ramp.correct(*r, y)
-        q = two.correct(*q, y)
-        eta = a + b * t
-        err_ramp, err_two = r[1] - eta, q[1] - eta
-        r = ramp.predict(*r, 0.0)
-        q = two.predict(*q, y, 0.0)
-    assert abs(err_ramp) < 1e-9
-    assert err_two == pytest.approx(-2.0 * b / rho, rel=0.05)
+        y = a * (t - D) + 0.5 * b * (t - D) ** 2 + D * x[1]
+        x = obs.correct(*x, y)
+        err = (x[0] - (a * t + 0.5 * b * t * t), x[1] - (a + b * t)) + (
+            (x[2] - b,) if len(x) == 3 else ())
+        x = obs.predict(*x, 0.0) if len(x) == 3 else obs.predict(*x, y, 0.0)
+    return np.array(err)
+
+
+@pytest.mark.parametrize("frames", [0, 2, 4])
+def test_the_ramp_eso_follows_a_ramp_the_two_state_eso_lags(frames):
+    # The ramp ESO's model is exact for a ramp of η (with the delay's D²/2·x̂3 in its
+    # innovation), so all three of its errors decay as p^k, to round-off (p^1500 =
+    # exp(-300)). The two-state ESO holds η̂ over a frame: its error settles at the steady
+    # state of its error recursion e = (I - KH)(Φe + g) - K·D²b/2, g the ramp's step over
+    # a frame [bTs²/2, bTs] (about -2b/ρ of η at low ρTs).
+    rho, Ts, b = 20.0, 0.01, 0.05
+    D = frames * Ts
+    err = _follow_ramp(DiscreteRampESO(rho, Ts, D), frames, b=b)
+    np.testing.assert_allclose(err, 0.0, rtol=0, atol=1e-9)
+    two = DiscreteESO(rho, Ts)
+    K = current_form_gains(rho, Ts, 2, D).reshape(2, 1)
+    M = np.eye(2) - K @ np.array([[1.0, -D]])
+    e_ss = np.linalg.solve(np.eye(2) - M @ np.array([[1.0, Ts], [0.0, 1.0]]),
+                           M @ np.array([0.5 * b * Ts * Ts, b * Ts])
+                           - K[:, 0] * (0.5 * D * D * b))   # (its point's D²/2·η̇ unmodelled)
+    two_err = _follow_ramp(_DelayedESO(two, D), frames, b=b)
+    np.testing.assert_allclose(two_err, -e_ss, rtol=1e-9)
+    assert abs(two_err[1]) > 0.9 * 2 * b / rho           # a lag the ramp ESO does not have
+
+
+class _DelayedESO:
+    """The two-state current-form ESO with the gains placed for a delay D (what the visual
+    observer's configure puts in the kernel: l1 + (D/Ts)l2, l2/Ts)."""
+
+    def __init__(self, eso, D):
+        self.eso, self.k = eso, current_form_gains(eso.rho, eso.period, 2, D)
+
+    def correct(self, x1, x2, y):
+        innov = y - x1
+        return x1 + self.k[0] * innov, x2 + self.k[1] * innov
+
+    def predict(self, x1, x2, y, known):
+        return self.eso.predict(x1, x2, y, known)
 
 
 # =========================================================================== the controller
@@ -112,8 +150,10 @@ def test_the_ramp_model_adds_its_states_and_refuses_other_forms():
         RobustTuning(visual_motion_model="quadratic")
     with pytest.raises(ValueError, match=r"order = 4 must be 2 or 3"):
         current_form_gains(10.0, 0.01, 4)
-    with pytest.raises(ValueError, match=r"delay_s = -0\.01 must be finite and >= 0"):
+    with pytest.raises(ValueError, match=r"current_form_gains\.delay_s = -0\.01 must be >= 0"):
         current_form_gains(10.0, 0.01, 3, -0.01)
+    with pytest.raises(ValueError, match=r"DiscreteRampESO\.rho = True is not a real number"):
+        DiscreteRampESO(True, 0.01)
     with pytest.raises(ValueError, match=r"DiscreteRampESO\.form = 'zoh'"):
         DiscreteRampESO(10.0, 0.01, form="zoh")
 
@@ -136,13 +176,16 @@ def _engines_agree(sc, o, backends):
 
 
 def test_compiled_numpy_and_reference_engines_agree_with_the_ramp_model():
-    # 2 s of the robot scenario at ±12 V through a camera 2 frames late, the ramp model on:
-    # the compiled and numpy loops run the same kernels, the reference restates the update
-    # in numpy (the raw path, the latency not told); with the latency told (the observer's
-    # gains placed for it, the point moved across it), compiled against numpy. They differ
-    # in rounding only; 1e-8 px/V is far below what the model changes (> 1e-3 V).
+    # 2 s of the robot scenario at ±12 V through a camera 2 frames late that drops a fifth
+    # of its frames, the ramp model on: the compiled and numpy loops run the same kernels;
+    # the reference engine restates the loop (camera, step order, state update, plant) in
+    # numpy and calls the observer through DiscreteRampESO, the same kernels (their maths
+    # is tested above), on the raw path with the latency not told; with it told (the gains
+    # placed for it, the point moved across it), compiled against numpy. They differ in
+    # rounding only; 1e-8 px/V is far below what the model changes (> 1e-3 V).
     sc = robot_scenario(2.0, 60.0, t_final=2.0)
-    sc = sc.replace(camera_conditions=CameraConditions(latency_frames=2))
+    sc = sc.replace(camera_conditions=CameraConditions(latency_frames=2, drop_prob=0.2,
+                                                       seed=5))
     tuning = RobustTuning(visual_bandwidth=(40.0, 8.0), visual_motion_model="ramp")
     o = ControllerOptions(voltage_limit=12.0, camera_noise_px=0.0, measurement="raw",
                           robust=tuning)
@@ -173,8 +216,8 @@ def test_the_ramp_model_cuts_the_lag_on_the_walking_target():
 
 def test_the_continuous_controller_takes_the_ramp_model():
     # The python-control block of robust-eso with the ramp model has the η̂ rate among its
-    # states, follows ramp_eso_rhs, and 1 s of the paper scenario runs and differs from the
-    # constant model's (the controllers' observers start alike, so the first steps agree).
+    # states (their rates are ramp_eso_rhs's, tested above), and 1 s of the paper scenario
+    # runs and differs from the constant model's.
     sc = ib.paper_scenario(t_final=1.0)
     runs = {}
     for model in ("constant", "ramp"):

@@ -182,7 +182,9 @@ class TuneProtocol:
         defaults do), a number, or None (no cap). A candidate above it is penalized by
         :attr:`cap_penalty_px_per_V` per volt of excess.
     fail_px : float
-        What a lost run counts as [px].
+        What a lost run counts as in ``p95_max_error_px`` [px], and the objective's price
+        of each lost run (:class:`Evaluation`); also the kept runs' percentile when none
+        was kept, and the voltage term when no run gave a voltage departure.
     held_out_n, held_out_seeds, held_out_t_final, held_out_start_seed
         Held-out validation: random starts (1–3 m, |x0| ≤ 150 px, drawn with
         ``held_out_start_seed``), one camera seed each, the horizon [s].
@@ -346,7 +348,7 @@ class Evaluation:
         them all, which the percentile alone would not do), plus the penalty of an
         infeasible candidate (:func:`tune`). The kept runs' percentile, not
         ``p95_max_error_px``: where every candidate loses a run or two (kalman-vse at 1 px,
-        4 frames and 10 % drops loses the same start 0.27 s in, whatever its gains), the
+        4 frames and 10 % drops loses 3 of 36 training runs with any gains tried), the
         percentile over all runs is ``fail_px`` for all of them, and the search ranked them
         by the voltage departure alone (2026-12-24: a tuned file with 34 px of error where
         the defaults keep 4 px, ``docs/tuning.md``).
@@ -389,10 +391,10 @@ def evaluate(mapping: dict, controller: str, spec: CameraSpec, protocol: TunePro
         mapping, runs, t_final=protocol.t_final if t_final is None else t_final)
     nb = simulate_batch(noisy, controller, keep="traces")
     ib = simulate_batch(ideal, controller, keep="traces")
-    ok = nb.status == "ok"
     worst = np.maximum(nb.metrics["max_abs_error_px_x"], nb.metrics["max_abs_error_px_y"])
-    kept = ok & np.isfinite(worst) & (ib.status == "ok")[which]
-    worst = np.where(ok & np.isfinite(worst), worst, protocol.fail_px)
+    ok = (nb.status == "ok") & np.isfinite(worst)     # (a run without an error is lost)
+    kept = ok & (ib.status == "ok")[which]
+    worst = np.where(ok, worst, protocol.fail_px)
     p95 = float(np.percentile(worst, 95))
     p95_kept = float(np.percentile(worst[kept], 95)) if kept.any() else protocol.fail_px
     w = nb.t >= protocol.steady_from

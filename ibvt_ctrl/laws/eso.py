@@ -27,18 +27,20 @@ state: ``ẋ1 = F + x2``, ``ẋ2 = x3``, ``ẋ3 = 0``,
     x̂1̇ = F + x̂2 - 3ρ(x̂1 - y),   x̂2̇ = x̂3 - 3ρ²(x̂1 - y),   x̂3̇ = -ρ³(x̂1 - y),
 
 with the triple error pole ``-ρ``. It follows a disturbance that changes at a constant rate
-without a steady error; the two-state ESO lags a disturbance of frequency ω by about
-``2ω/ρ`` of its size, this one by about ``3(ω/ρ)²`` (``docs/robust.md``, "The ramp model of
-the visual observer"). Only the ``"current"`` form (:class:`DiscreteRampESO`).
+without a steady error (with a known measurement delay too: :func:`current_form_gains`);
+the two-state ESO lags a disturbance of frequency ω by about ``2ω/ρ`` of its size, this one
+by about ``3(ω/ρ)²`` (``docs/robust.md``, "The ramp model of the visual observer"). Only the
+``"current"`` form (:class:`DiscreteRampESO`).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.linalg import expm
 
 from ..kernels import kernel
+from ..validation import nonnegative_number, positive_number
 
 __all__ = [
     "ESO_FORMS",
@@ -53,6 +55,8 @@ __all__ = [
     "ramp_eso_correct",
     "ramp_eso_predict",
     "current_form_gains",
+    "frame_transition",
+    "delayed_measurement",
     "DiscreteRampESO",
 ]
 
@@ -81,23 +85,45 @@ def eso_predict_linear(x1, x2, y, known, Ad, Bd):
 
 
 @kernel
-def ramp_eso_correct(x1_prior, x2_prior, x3_prior, y, k1, k2_per_s, k3_per_s2):
-    """The ramp ESO's current-form correction ``x̂ += [k1, k2/Ts, k3/Ts²](y - x̂1)`` (a
-    kernel, elementwise; the gains of :func:`current_form_gains` in those units)."""
-    innov = y - x1_prior
+def ramp_eso_correct(x1_prior, x2_prior, x3_prior, y, k1, k2_per_s, k3_per_s2, half_d2):
+    """The ramp ESO's current-form correction ``x̂ += [k1, k2/Ts, k3/Ts²]·r`` with the
+    innovation ``r = y - x̂1 - (D²/2)·x̂3`` (a kernel, elementwise): ``y`` is the point seen
+    D late and moved forward by ``D·x̂2`` (the measurement path's), ``half_d2`` = D²/2 [s²]
+    (0 without a delay); the gains of :func:`current_form_gains` in those units."""
+    innov = y - x1_prior - half_d2 * x3_prior
     return (x1_prior + k1 * innov, x2_prior + k2_per_s * innov,
             x3_prior + k3_per_s2 * innov)
 
 
 @kernel
-def ramp_eso_predict(x1, x2, x3, known, step):
+def ramp_eso_predict(x1, x2, x3, known, step, image):
     """The ramp ESO's current-form prediction over ``step`` [s] (a kernel, elementwise):
     ``x̂1 += step (F + x̂2) + step²/2 x̂3``, ``x̂2 += step x̂3``, x̂3 held (F held over the
-    step)."""
-    return x1 + step * (known + x2) + 0.5 * step * step * x3, x2 + step * x3, x3
+    step). After a frame without an image (``image`` False) the prediction is the two-state
+    ESO's, ``x̂1 += step (F + x̂2)`` with x̂2 and x̂3 held: a gap of N frames moves ŝ by
+    N·Ts·η̂, not by the (N·Ts)²/2·η̂̇ more that integrating the rate open loop would add."""
+    if image:
+        return x1 + step * (known + x2) + 0.5 * step * step * x3, x2 + step * x3, x3
+    return x1 + step * (known + x2), x2, x3
 
 
 ESO_FORMS = ("current", "zoh", "euler")
+
+
+def frame_transition(period: float, order: int) -> np.ndarray:
+    """Φ of the ESOs' model over a frame of ``period`` [s]: x1 (measured), the disturbance
+    x2 held or, ``order = 3``, moving at the rate x3: the leading ``order × order`` block of
+    ``[[1, Ts, Ts²/2], [0, 1, Ts], [0, 0, 1]]``."""
+    Ts = float(period)
+    return np.array([[1.0, Ts, 0.5 * Ts * Ts], [0.0, 1.0, Ts], [0.0, 0.0, 1.0]])[:order, :order]
+
+
+def delayed_measurement(delay_s: float, order: int) -> np.ndarray:
+    """H of a measurement of x1 seen ``delay_s`` = D [s] late: ``x1(t - D) = x1 - D·x2 +
+    (D²/2)·x3`` (exact for the ramp model), the leading ``order`` entries of
+    ``[1, -D, D²/2]``."""
+    D = float(delay_s)
+    return np.array([1.0, -D, 0.5 * D * D])[:order]
 
 
 def current_form_gains(rho: float, period: float, order: int = 2,
@@ -106,11 +132,12 @@ def current_form_gains(rho: float, period: float, order: int = 2,
     ``p = exp(-ρTs)``, by Ackermann's formula.
 
     The model holds ``x1`` (measured), the disturbance ``x2`` and, for ``order = 3``, its
-    rate ``x3`` over a frame: ``Φ = [[1, Ts, Ts²/2], [0, 1, Ts], [0, 0, 1]]`` (its leading
-    ``order × order`` block). The measurement is ``x1`` seen ``delay_s`` late and moved
-    forward by ``delay_s·x̂2``, so that its model is ``H = [1, -D, 0]`` (D = ``delay_s``;
-    ``H = [1, 0, 0]`` without a delay). The corrected error evolves as ``(I - KH)Φ``, whose
-    poles are those of ``Φ - K(HΦ)``: the observer pair ``(Φ, HΦ)``.
+    rate ``x3`` over a frame (:func:`frame_transition`). The measurement is ``x1`` seen
+    ``delay_s`` = D late (:func:`delayed_measurement`: ``H = [1, -D]``, ``[1, -D, D²/2]``;
+    the measurement path moves the point forward by ``D·x̂2``, and the ramp ESO's
+    innovation takes off the ``(D²/2)·x̂3`` left, :func:`ramp_eso_correct`). The corrected
+    error evolves as ``(I - KH)Φ``, whose poles are those of ``Φ - K(HΦ)``: the observer
+    pair ``(Φ, HΦ)``.
 
     Parameters
     ----------
@@ -135,19 +162,16 @@ def current_form_gains(rho: float, period: float, order: int = 2,
     ValueError
         A bound outside its range, or an order other than 2 or 3.
     """
-    if order not in (2, 3):
+    if isinstance(order, bool) or order not in (2, 3) or not isinstance(order, int):
         raise ValueError(f"current_form_gains: order = {order!r} must be 2 or 3")
-    for name, v, low in (("rho", rho, "> 0"), ("period", period, "> 0"),
-                         ("delay_s", delay_s, ">= 0")):
-        v = float(v)
-        if not np.isfinite(v) or (v < 0.0 if low == ">= 0" else v <= 0.0):
-            raise ValueError(f"current_form_gains: {name} = {v!r} must be finite and {low}")
-    Ts, D = float(period), float(delay_s)
-    Phi = np.array([[1.0, Ts, 0.5 * Ts * Ts], [0.0, 1.0, Ts], [0.0, 0.0, 1.0]])[:order, :order]
-    H = np.array([1.0, -D, 0.0])[:order]
+    o = "current_form_gains"
+    rho, Ts = positive_number(o, "rho", rho), positive_number(o, "period", period)
+    D = nonnegative_number(o, "delay_s", delay_s)
+    Phi = frame_transition(Ts, order)
+    H = delayed_measurement(D, order)
     C = H @ Phi
     O = np.vstack([C @ np.linalg.matrix_power(Phi, k) for k in range(order)])
-    p = np.exp(-float(rho) * Ts)
+    p = np.exp(-rho * Ts)
     coeffs = np.poly(np.full(order, p))            # (z - p)^order
     alpha = sum(c * np.linalg.matrix_power(Phi, order - k) for k, c in enumerate(coeffs))
     unit = np.zeros(order)
@@ -273,6 +297,8 @@ class DiscreteRampESO:
     ----------
     gains : ndarray (3,)
         ``(k1, k2/Ts, k3/Ts²)``: dimensionless, [1/s], [1/s²].
+    half_d2 : float
+        D²/2 [s²] of the innovation (:func:`ramp_eso_correct`).
     form : str
         ``"current"`` (the only form).
     """
@@ -281,33 +307,42 @@ class DiscreteRampESO:
     period: float
     delay_s: float = 0.0
     form: str = "current"
+    gains: np.ndarray = field(init=False, repr=False, compare=False)
+    half_d2: float = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
+        o = "DiscreteRampESO"
         if self.form != "current":
-            raise ValueError(f"DiscreteRampESO.form = {self.form!r}: the ramp ESO has the "
-                             f"'current' form only")
+            raise ValueError(f"{o}.form = {self.form!r}: the ramp ESO has the 'current' "
+                             f"form only")
+        for name in ("rho", "period"):
+            object.__setattr__(self, name, positive_number(o, name, getattr(self, name)))
+        object.__setattr__(self, "delay_s", nonnegative_number(o, "delay_s", self.delay_s))
         object.__setattr__(self, "gains", current_form_gains(self.rho, self.period, 3,
                                                              self.delay_s))
+        object.__setattr__(self, "half_d2", 0.5 * self.delay_s * self.delay_s)
 
     @property
     def poles(self) -> np.ndarray:
         """The poles of the corrected estimation error, ``(I - KH)Φ``."""
-        Ts, D = self.period, self.delay_s
-        Phi = np.array([[1.0, Ts, 0.5 * Ts * Ts], [0.0, 1.0, Ts], [0.0, 0.0, 1.0]])
         K = self.gains.reshape(3, 1)
-        return np.linalg.eigvals((np.eye(3) - K @ np.array([[1.0, -D, 0.0]])) @ Phi)
+        H = delayed_measurement(self.delay_s, 3).reshape(1, 3)
+        return np.linalg.eigvals((np.eye(3) - K @ H) @ frame_transition(self.period, 3))
 
     def correct(self, x1_prior, x2_prior, x3_prior, y):
-        """The correction with this sample's measurement ``y`` (moved forward by the delay
-        times the prior ``x2``, as the measurement path does)."""
+        """The correction with this sample's point ``y``: the point seen ``delay_s`` late,
+        already moved forward by ``delay_s`` times the prior ``x2`` (what the measurement
+        path hands the observer; the point itself without a delay)."""
         k1, k2, k3 = self.gains
         return ramp_eso_correct(x1_prior, x2_prior, x3_prior, np.asarray(y, dtype=float),
-                                k1, k2, k3)
+                                k1, k2, k3, self.half_d2)
 
-    def predict(self, x1, x2, x3, known, dt: float | None = None):
-        """The estimate at the next sample, over ``dt`` [s] (default the period)."""
+    def predict(self, x1, x2, x3, known, dt: float | None = None, image: bool = True):
+        """The estimate at the next sample, over ``dt`` [s] (default the period). After a
+        frame without an image (``image`` False) x2 is held, x3 kept (:func:`
+        ramp_eso_predict`)."""
         return ramp_eso_predict(x1, x2, x3, np.asarray(known, dtype=float),
-                                self.period if dt is None else dt)
+                                self.period if dt is None else dt, image)
 
 
 def robot_eso_rhs(w_hat, eps_hat, w, tau, robot, rho: float):

@@ -43,8 +43,9 @@ import numpy as np
 from ..kernels import kernel
 from ..validation import positive_number, positive_pair, real_number, set_positive_fields
 
-__all__ = ["LAW_POINTS", "VISUAL_MOTION_MODELS", "MODIFICATIONS", "ROBUST_DEFAULTS", "RobustTuning", "reference_velocity", "reference_step",
-           "bounded_rate", "bounded_bound_step", "command_scale"]
+__all__ = ["LAW_POINTS", "VISUAL_MOTION_MODELS", "MODIFICATIONS", "ROBUST_DEFAULTS",
+           "RobustTuning", "reference_velocity", "reference_step", "bounded_rate",
+           "bounded_bound_step", "command_scale"]
 
 #: The image points robust-eso's law may take (``RobustTuning.law_point``).
 LAW_POINTS = ("estimate", "measured")

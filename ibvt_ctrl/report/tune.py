@@ -35,9 +35,9 @@ def _fmt(v, nd=3):
 
 
 def _eval_row(label, ev, rho=None):
-    return (f"| {label} | {_fmt(ev.p95_max_error_px)} | {_fmt(ev.max_error_px)} | "
-            f"{_fmt(ev.rms_departure_V)} | {ev.lost} / {ev.runs} | {_fmt(ev.objective)} |"
-            + (f" {_fmt(rho, 4)} |" if rho is not None else ""))
+    return (f"| {label} | {_fmt(ev.p95_max_error_px)} | {_fmt(ev.p95_kept_px)} | "
+            f"{_fmt(ev.max_error_px)} | {_fmt(ev.rms_departure_V)} | {ev.lost} / {ev.runs} | "
+            f"{_fmt(ev.objective)} |" + (f" {_fmt(rho, 4)} |" if rho is not None else ""))
 
 
 def tuned_file_text(result: tu.TuneResult) -> str:
@@ -89,12 +89,12 @@ def write_tuning(result: tu.TuneResult, held_out: dict, out: Path, *,
     for t, d, v in zip(tun, result.default, result.values):
         g_lines.append(f"| {t.name} | {t.unit} | {t.bounds[0]:g}–{t.bounds[1]:g} | {d:.4g} | "
                        f"{v:.4g} | {t.description} |")
-    head = ("| gains | p95 max \\|e\\| [px] | max \\|e\\| [px] | RMS voltage departure [V] | "
-            "lost / runs | objective [px] |")
-    t_lines = [head + " spectral radius, known + 1 frame |", "|---|---|---|---|---|---|---|",
+    head = ("| gains | p95 max \\|e\\| [px] | p95 over the kept runs [px] | max \\|e\\| [px] | "
+            "RMS voltage departure [V] | lost / runs | objective [px] |")
+    t_lines = [head + " spectral radius, known + 1 frame |", "|---|---|---|---|---|---|---|---|",
                _eval_row("defaults", result.baseline, result.baseline_constraint),
                _eval_row("tuned", result.tuned, result.constraint)]
-    h_lines = [head, "|---|---|---|---|---|---|"]
+    h_lines = [head, "|---|---|---|---|---|---|---|"]
     h_lines += [_eval_row(k, v) for k, v in held_out.items()]
     d = held_out.get("defaults")
     t = held_out.get("tuned")
@@ -114,7 +114,8 @@ controller is told the noise and the latency (`camera_noise_px`, `known_latency_
 **Protocol.** Training: the robot grid's {len(p.grid)} starts × {len(p.seeds) if s.random else 1}
 camera seeds, {p.t_final:g} s runs, the error window from {p.steady_from:g} s, plus each start
 through an ideal camera for the voltage departure. Objective: the 95th percentile over the
-runs of max(max |e_x|, max |e_y|) in the window (a lost run counts {p.fail_px:g} px) plus
+runs kept of max(max |e_x|, max |e_y|) in the window (the tables' "p95 max |e|" counts a lost
+run as {p.fail_px:g} px, "p95 over the kept runs" leaves it out) plus
 {p.weight_px_per_V:g} px/V × the RMS voltage departure (u through this camera minus u through
 an ideal camera, same gains and start, both motors, the window), and {p.cap_penalty_px_per_V:g}
 px/V per volt of departure above the cap ({_fmt(result.cap_V)} V: the defaults' own).
@@ -181,8 +182,9 @@ STUDY_HELD_OUT_T = 60.0
 def run_tune_study(quick: bool = False) -> StudyOutput:
     protocol = tu.TuneProtocol()
     lines = ["| controller | camera | p95 max \\|e\\| defaults → tuned [px] | change | "
+             "p95 over the kept runs defaults → tuned [px] | "
              "RMS voltage departure defaults → tuned [V] | lost (defaults / tuned) |",
-             "|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|"]
     metrics, missing = {}, []
     for controller in tu.TUNABLES:
         for label, spec in TUNED_SPECS:
@@ -200,6 +202,7 @@ def run_tune_study(quick: bool = False) -> StudyOutput:
             change = 100 * (t.p95_max_error_px / d.p95_max_error_px - 1)
             lines.append(f"| {controller} | {label} | {d.p95_max_error_px:.3f} → "
                          f"{t.p95_max_error_px:.3f} | {change:+.1f} % | "
+                         f"{d.p95_kept_px:.3f} → {t.p95_kept_px:.3f} | "
                          f"{_fmt(d.rms_departure_V)} → {_fmt(t.rms_departure_V)} | "
                          f"{d.lost} / {t.lost} |")
             metrics[f"{controller}/{label}"] = {k: v.__dict__ for k, v in res.items()}

@@ -84,8 +84,8 @@ def reference_next_state(core: ControllerCore, state, meas, terms: LawTerms,
         s = np.asarray(meas, dtype=float)
         known = t.J @ s[3:5]
         if core.visual_ramp:        # the ramp ESO: the current form, open loop or not
-            pred = [e.predict(t.s_hat[i], t.eta_hat[i], t.eta_rate_hat[i], known[i], dt=dt)
-                    for i, e in enumerate(core.visual_esos)]
+            pred = [e.predict(t.s_hat[i], t.eta_hat[i], t.eta_rate_hat[i], known[i], dt=dt,
+                              image=image) for i, e in enumerate(core.visual_esos)]
             new["s_hat"], new["eta_hat"], new["eta_rate_hat"] = (
                 np.array([pred[0][j], pred[1][j]]) for j in range(3))
         elif image or core.visual_esos[0].form == "current":

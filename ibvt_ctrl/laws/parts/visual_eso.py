@@ -40,7 +40,7 @@ _PART = Part(
             ("eta_rate_hat", "visual_ramp", ("eta_rate_hat1", "eta_rate_hat2"))),
     flags=("visual_observer", "visual_compensation", "visual_linear", "visual_point",
            "visual_ramp"),
-    vector=(("vis_gains", 4), ("vis_Ad", 8), ("vis_Bd", 8), ("vis_ramp_gains", 6)))
+    vector=(("vis_gains", 4), ("vis_Ad", 8), ("vis_Bd", 8), ("vis_ramp_gains", 8)))
 
 
 @kernel(inline=True)
@@ -71,9 +71,9 @@ def _correct(xc, flags, cv, wx, wP, sm, Zm, image):
         if image:
             g = V_VIS_RAMP
             a1, b1, c1 = ramp_eso_correct(v1[0], v2[0], v3[0], sm[0], cv[g], cv[g + 1],
-                                          cv[g + 2])
-            a2, b2, c2 = ramp_eso_correct(v1[1], v2[1], v3[1], sm[1], cv[g + 3], cv[g + 4],
-                                          cv[g + 5])
+                                          cv[g + 2], cv[g + 3])
+            a2, b2, c2 = ramp_eso_correct(v1[1], v2[1], v3[1], sm[1], cv[g + 4], cv[g + 5],
+                                          cv[g + 6], cv[g + 7])
             v1 = (a1, a2)
             v2 = (b1, b2)
             v3 = (c1, c2)
@@ -101,11 +101,12 @@ def _predict(xc, flags, cv, wx, wP, s, J, w, dt, image):
     """ŝ, η̂ at the next frame: ``ŝ += Δt(Jϖ + η̂)``, η̂ held (current form, or a frame
     without an image: open loop), or ``Ad x̂ + Bd [Jϖ, s]`` with the measured s (the other
     forms), per image axis; the ramp ESO's ``ŝ += Δt(Jϖ + η̂) + Δt²/2 η̂̇``,
-    ``η̂ += Δt η̂̇``."""
+    ``η̂ += Δt η̂̇`` (without an image ``ŝ += Δt(Jϖ + η̂)``, η̂ held:
+    :func:`~ibvt_ctrl.laws.eso.ramp_eso_predict`)."""
     known = (J[0] * w[0] + J[1] * w[1], J[2] * w[0] + J[3] * w[1])     # Jϖ (eq. 7)
     if flags[F_RAMP] == 1:
-        p1, q1, r1 = ramp_eso_predict(wx[0], wx[2], wx[6], known[0], dt)
-        p2, q2, r2 = ramp_eso_predict(wx[1], wx[3], wx[7], known[1], dt)
+        p1, q1, r1 = ramp_eso_predict(wx[0], wx[2], wx[6], known[0], dt, image)
+        p2, q2, r2 = ramp_eso_predict(wx[1], wx[3], wx[7], known[1], dt, image)
         c = flags[AT_ETA_RATE_HAT]
         xc[c] = r1
         xc[c + 1] = r2
@@ -138,7 +139,7 @@ def _configure(core, flag, put):
                 work_size=8 if ramp else 6, visual_point=core.law_point == "estimate",
                 visual_ramp=ramp)
     if ramp and esos is not None:
-        put("vis_ramp_gains", np.concatenate([e.gains for e in esos]))
+        put("vis_ramp_gains", np.concatenate([np.append(e.gains, e.half_d2) for e in esos]))
     elif esos is not None:
         put("vis_gains", [g for e in esos for g in (e.l1 + delay_frames(core, "visual") * e.l2,
                                                      e.l2 / e.period)])
