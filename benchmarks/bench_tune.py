@@ -16,6 +16,7 @@ Usage::
     python benchmarks/bench_tune.py                     # everything (about 40 minutes)
     python benchmarks/bench_tune.py --only robust-eso   # one controller
     python benchmarks/bench_tune.py --no-pareto --held-out-s 60
+    python benchmarks/bench_tune.py --only kalman-vse --spec 0.2px --budget-s 900
 """
 from __future__ import annotations
 
@@ -73,6 +74,10 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--only", choices=sorted(tu.TUNABLES), default=None)
     ap.add_argument("--max-evals", type=int, default=300)
+    ap.add_argument("--budget-s", type=float, default=300.0,
+                    help="each search's wall-time cap [s] (tune's default 300 s): a larger "
+                         "one lets a slow machine finish the --max-evals evaluations, so that "
+                         "the file is the seed's on any machine")
     ap.add_argument("--held-out-s", type=float, default=600.0)
     ap.add_argument("--no-pareto", action="store_true")
     ap.add_argument("--spec", choices=[label for label, _ in TUNED_SPECS], default=None,
@@ -94,7 +99,8 @@ def main(argv=None) -> int:
             if args.spec is not None and label != args.spec:
                 continue
             t0 = time.perf_counter()
-            res = tu.tune(controller, spec, protocol, max_evals=args.max_evals, seed=0)
+            res = tu.tune(controller, spec, protocol, max_evals=args.max_evals, seed=0,
+                          budget_s=args.budget_s)
             default = tu.scenario_mapping(controller, res.default, spec, protocol)
             held = tu.compare_held_out(controller, {"defaults": default, "tuned": res.mapping},
                                        spec, protocol, t_final=args.held_out_s)
@@ -121,7 +127,8 @@ def main(argv=None) -> int:
         label, spec = TUNED_SPECS[1]
         for w in PARETO_WEIGHTS:
             pr = dataclasses.replace(protocol, weight_px_per_V=w, departure_cap=None)
-            res = tu.tune("robust-eso", spec, pr, max_evals=args.max_evals, seed=0)
+            res = tu.tune("robust-eso", spec, pr, max_evals=args.max_evals, seed=0,
+                          budget_s=args.budget_s)
             held = tu.compare_held_out("robust-eso", {"tuned": res.mapping}, spec, pr,
                                        t_final=args.held_out_s)["tuned"]
             pareto[f"{w:g}"] = dict(training=res.tuned.__dict__, held_out=held.__dict__,

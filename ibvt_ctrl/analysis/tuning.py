@@ -348,7 +348,7 @@ class Evaluation:
         them all, which the percentile alone would not do), plus the penalty of an
         infeasible candidate (:func:`tune`). The kept runs' percentile, not
         ``p95_max_error_px``: where every candidate loses a run or two (kalman-vse at 1 px,
-        4 frames and 10 % drops loses 3 of 36 training runs with any gains tried), the
+        4 frames and 10 % drops loses 2 of 36 training runs, defaults and tuned gains alike), the
         percentile over all runs is ``fail_px`` for all of them, and the search ranked them
         by the voltage departure alone (2026-12-24: a tuned file with 34 px of error where
         the defaults keep 4 px, ``docs/tuning.md``).
