@@ -57,10 +57,13 @@ def _engine_final_state(sc, controller, opts):
     """The sampled engine's loop run by hand, for what its result does not carry: the
     controller state where the run ended (its failure record, written at the end of every
     run; the last frame does not update the state)."""
-    from ibvt_ctrl.sim.engines import loop_function, resolve_backend
+    from ibvt_ctrl.sim.engines import loop_function, resolve_backend, start_perturbation
     from ibvt_ctrl.sim.loop import sampled_loop
     from ibvt_ctrl.sim.sampling import delta_bound, loop_constants, prepare_run, sampled_options
 
+    rel = start_perturbation()      # (the test hook moves the engine's start: the same here)
+    if rel:
+        sc = sc.perturbed_start(rel)
     o, n_sub = sampled_options(sc, opts, None, 1e-3)
     core = ControllerCore(controller, sc.controller_params, o, delta_bound=delta_bound(sc))
     run = prepare_run(sc, core, n_sub, None, 1e-3)
