@@ -26,8 +26,8 @@ import types
 import numpy as np
 
 __all__ = ["kernel", "is_kernel", "KernelSlot", "slot_lock", "compiled", "disk_cached",
-           "numba_available", "numba_module", "code_digest", "layout_offsets", "components", "matrix_components", "stack", "prange",
-           "NUMBA_DISABLE_ENV"]
+           "numba_available", "numba_module", "code_digest", "layout_offsets", "components",
+           "matrix_components", "stack", "prange", "NUMBA_DISABLE_ENV"]
 
 #: ``range`` in a kernel run as Python; ``numba.prange`` (threads) in a kernel compiled
 #: with ``parallel=True``.

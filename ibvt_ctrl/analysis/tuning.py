@@ -348,10 +348,10 @@ class Evaluation:
         them all, which the percentile alone would not do), plus the penalty of an
         infeasible candidate (:func:`tune`). The kept runs' percentile, not
         ``p95_max_error_px``: where every candidate loses a run or two (kalman-vse at 1 px,
-        4 frames and 10 % drops loses 2 of 36 training runs, defaults and tuned gains alike), the
-        percentile over all runs is ``fail_px`` for all of them, and the search ranked them
-        by the voltage departure alone (2026-12-24: a tuned file with 34 px of error where
-        the defaults keep 4 px, ``docs/tuning.md``).
+        4 frames and 10 % drops loses 2 of 36 training runs, defaults and tuned gains
+        alike), the percentile over all runs is ``fail_px`` for all of them, and the search
+        ranked them by the voltage departure alone (2026-12-24: a tuned file with 34 px of
+        error where the defaults keep 4 px, ``docs/tuning.md``).
     p95_max_error_px : float
         95th percentile over the runs of max(max |e_x|, max |e_y|) after ``steady_from``
         (a lost run counts as ``fail_px``) [px].
@@ -399,10 +399,9 @@ def evaluate(mapping: dict, controller: str, spec: CameraSpec, protocol: TunePro
     p95_kept = float(np.percentile(worst[kept], 95)) if kept.any() else protocol.fail_px
     w = nb.t >= protocol.steady_from
     iu = [nb.output_names.index(n) for n in ("u1", "u2")]
-    both = ok & (ib.status == "ok")[which]
     dep = math.nan
-    if both.any():
-        idx = np.flatnonzero(both)
+    if kept.any():
+        idx = np.flatnonzero(kept)
         du = nb.outputs[w][:, idx][:, :, iu] - ib.outputs[w][:, which[idx]][:, :, iu]
         dep = float(np.sqrt(np.mean(du ** 2)))
     lost = int((~ok).sum() + (ib.status != "ok").sum())

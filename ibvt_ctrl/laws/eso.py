@@ -257,10 +257,9 @@ class DiscreteESO:
         """Discrete poles: of the estimation error (``"current"``: the corrector–predictor
         recursion on a constant disturbance), or of the observer itself (``Ad``)."""
         if self.form == "current":
-            Ts = self.period
-            Phi = np.array([[1.0, Ts], [0.0, 1.0]])
-            K = np.array([[self.l1], [self.l2 / Ts]])
-            return np.linalg.eigvals((np.eye(2) - K @ np.array([[1.0, 0.0]])) @ Phi)
+            K = np.array([[self.l1], [self.l2 / self.period]])
+            return np.linalg.eigvals((np.eye(2) - K @ np.array([[1.0, 0.0]]))
+                                     @ frame_transition(self.period, 2))
         return np.linalg.eigvals(self.Ad)
 
     def correct(self, x1_prior, x2_prior, y):
